@@ -321,7 +321,7 @@ fn evaluate(eval: &EvalConfig, model: &Path) -> Result<Vec<Summary>, PipelineErr
             .map(|(id, f)| Ok(Job { id, instance: Arc::new(f.load(None)?), seed: eval.seed }))
             .collect::<Result<Vec<_>, LoadError>>()?;
         let folder_name = folder.display().to_string();
-        drive(&engine, jobs, &options, 8, |job, episode, seconds, agent_steps| {
+        drive(Some(&engine), jobs, &options, 8, |job, episode, seconds, agent_steps| {
             let instance = &files[job.id].name;
             records.push(RunRecord::new("pipeline", &folder_name, instance, job.seed, episode, seconds, agent_steps));
         })?;

@@ -97,7 +97,7 @@ fn dcc_instances_give_valid_plans_through_the_engine() {
     let n = jobs.len();
     let mut checked = 0;
     let options = PlannerOptions::default();
-    drive(&engine, jobs, &options, 4, |job, ep, _, _| {
+    drive(Some(&engine), jobs, &options, 4, |job, ep, _, _| {
         assert_eq!(validate(&job.instance, &ep.solution()), Ok(()), "job {}", job.id);
         assert!(ep.solution().horizon() <= 256);
         checked += 1;
@@ -120,8 +120,10 @@ fn cross_episode_batching_off_runs_one_request_per_forward() {
     let jobs: Vec<Job> =
         (0..3).map(|i| Job { id: i, instance: random_instance(i as u64, 12, 6), seed: i as u64 }).collect();
     let options = PlannerOptions { max_steps: Some(20), ..Default::default() };
-    drive(&engine, jobs, &options, 3, |job, ep, _, _| assert_eq!(validate(&job.instance, &ep.solution()), Ok(())))
-        .unwrap();
+    drive(Some(&engine), jobs, &options, 3, |job, ep, _, _| {
+        assert_eq!(validate(&job.instance, &ep.solution()), Ok(()))
+    })
+    .unwrap();
     let s = engine.stats();
     assert_eq!(s.forwards, s.requests);
 }
@@ -283,7 +285,7 @@ fn two_workers_with_small_batches_finish_every_episode() {
         (0..6).map(|i| Job { id: i, instance: random_instance(i as u64, 12, 6), seed: i as u64 }).collect();
     let options = PlannerOptions { max_steps: Some(30), ..Default::default() };
     let mut done = 0;
-    drive(&engine, jobs, &options, 6, |job, ep, _, _| {
+    drive(Some(&engine), jobs, &options, 6, |job, ep, _, _| {
         assert_eq!(validate(&job.instance, &ep.solution()), Ok(()));
         done += 1;
     })

@@ -1,7 +1,8 @@
 use crate::cli::planner_args::{InferenceArgs, TechniqueArgs};
 use crate::core::formats::folder::list_instances;
+use crate::core::{Instance, PlanMetrics, Solution};
 use crate::planner::eval::{drive, summarize, Estimate, Job, RunRecord};
-use crate::planner::{Engine, EngineConfig, PlannerOptions};
+use crate::planner::{default_step_limit, solve_whole, Engine, EngineConfig, Mode, PlannerOptions};
 use crate::policy::{ModelFile, TorchPolicy};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -11,9 +12,15 @@ use std::sync::Arc;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Model file (safetensors with himap metadata).
-    #[arg(long)]
+    /// Model file (safetensors with himap metadata); the shipped model by default.
+    #[arg(long, default_value = crate::policy::DEFAULT_MODEL)]
     model: PathBuf,
+    /// Planner mode(s), comma-separated; one report line per mode and folder.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [crate::planner::DEFAULT_MODE])]
+    mode: Vec<Mode>,
+    /// Whole-plan solvers (lacam, eecbs): seconds per instance.
+    #[arg(long, default_value_t = 30.0)]
+    time_limit: f64,
     /// MovingAI folders (`NNN.map` + `NNN.scen`), e.g. dcc-40x40-d0.3/agents-016.
     #[arg(required = true)]
     dirs: Vec<PathBuf>,
@@ -30,8 +37,10 @@ pub struct Args {
     agents: Option<usize>,
     #[command(flatten)]
     techniques: TechniqueArgs,
-    /// Also run the paper's ablations of the given configuration: no history,
-    /// no TCAO, and neither (one plot line each).
+    #[command(flatten)]
+    shield: crate::cli::planner_args::ShieldArgs,
+    /// Also run the ablations of the given configuration (himap mode): no
+    /// history, no TCAO, neither, greedy and τ = 1 (one plot line each).
     #[arg(long)]
     ablations: bool,
     #[command(flatten)]
@@ -62,8 +71,21 @@ pub struct Args {
     quiet: bool,
 }
 
-fn config_name(o: &PlannerOptions) -> String {
+fn config_name(mode: Mode, o: &PlannerOptions) -> String {
     let mut parts = Vec::new();
+    match (mode, &o.shield) {
+        (Mode::Shielded | Mode::Pibt, Some(s)) => {
+            parts.push(mode.as_str().to_string());
+            if s.stall_window == 0 {
+                parts.push("no-fallback".into());
+            }
+        }
+        (Mode::Himap, _) => {}
+        (m, _) => return m.as_str().to_string(),
+    }
+    if mode == Mode::Pibt {
+        return parts.join("+");
+    }
     if o.history == 0 {
         parts.push("no-history".to_string());
     } else if o.history != 5 {
@@ -84,6 +106,25 @@ fn config_name(o: &PlannerOptions) -> String {
     }
 }
 
+/// A whole-plan solver on one instance, as a record (a failed solve is a run
+/// where nobody moved).
+fn solve_record(
+    mode: Mode,
+    (folder, name, instance): &(String, String, Arc<Instance>),
+    seed: u64,
+    step_limit: Option<usize>,
+    time_limit: f64,
+) -> RunRecord {
+    let limit = step_limit.unwrap_or_else(|| default_step_limit(instance.grid()));
+    let started = std::time::Instant::now();
+    let solution = solve_whole(mode, instance, seed, crate::solvers::deadline_in(time_limit)).unwrap_or_else(|_| {
+        Solution::from_cells(instance.grid(), &instance.starts().iter().map(|&c| vec![c]).collect::<Vec<_>>())
+    });
+    let seconds = started.elapsed().as_secs_f64();
+    let m = PlanMetrics::compute(instance, &solution.truncated(limit), Some(limit));
+    RunRecord::of_metrics(mode.as_str(), folder, name, seed, &m, limit, seconds)
+}
+
 fn fmt(e: &Estimate, digits: usize) -> String {
     if e.n == 0 || e.mean.is_nan() {
         return "-".into();
@@ -97,20 +138,31 @@ pub fn run(args: Args) -> Result<ExitCode> {
             bail!("--plot writes SVG only; give a .svg file name");
         }
     }
-    let file = ModelFile::load(&args.model)?;
-    let model_id = file.meta.model_id.clone();
-    let base = args.techniques.options();
-    let mut configs = vec![base.clone()];
+    let base = PlannerOptions { shield: Some(args.shield.options()), ..args.techniques.options() };
+    let mut configs: Vec<(Mode, PlannerOptions)> = Vec::new();
+    for &mode in &args.mode {
+        configs.push((mode, mode.apply(&base)));
+    }
     if args.ablations {
-        let no_history = PlannerOptions { history: 0, ..base.clone() };
-        let no_tcao = PlannerOptions { finished_as_obstacles: false, ..base.clone() };
-        let neither = PlannerOptions { history: 0, finished_as_obstacles: false, ..base.clone() };
-        for c in [no_history, no_tcao, neither] {
-            if !configs.contains(&c) {
-                configs.push(c);
+        let himap = Mode::Himap.apply(&base);
+        let no_history = PlannerOptions { history: 0, ..himap.clone() };
+        let no_tcao = PlannerOptions { finished_as_obstacles: false, ..himap.clone() };
+        let neither = PlannerOptions { history: 0, finished_as_obstacles: false, ..himap.clone() };
+        let greedy = PlannerOptions { greedy: true, ..himap.clone() };
+        let tau1 = PlannerOptions { temperature: 1.0, ..himap.clone() };
+        for c in [himap, no_history, no_tcao, neither, greedy, tau1] {
+            if !configs.contains(&(Mode::Himap, c.clone())) {
+                configs.push((Mode::Himap, c));
             }
         }
     }
+    let needs_model = configs.iter().any(|(m, _)| m.uses_model());
+    let file = if needs_model {
+        Some(ModelFile::load(&args.model).with_context(|| format!("loading the model {}", args.model.display()))?)
+    } else {
+        None
+    };
+    let model_id = file.as_ref().map_or_else(|| "none".to_string(), |f| f.meta.model_id.clone());
     // Load every instance once; jobs share them.
     let mut instances = Vec::new();
     for dir in &args.dirs {
@@ -124,16 +176,19 @@ pub fn run(args: Args) -> Result<ExitCode> {
             instances.push((folder.clone(), f.name.clone(), Arc::new(inst)));
         }
     }
-    let engine = Engine::start(
-        TorchPolicy::factory(file, args.inference.precision),
-        EngineConfig {
-            workers: args.workers.unwrap_or_else(|| EngineConfig::default().workers),
-            torch_threads: args.inference.threads(),
-            max_batch_agents: args.max_batch,
-            cross_episode_batching: !args.no_cross_batching,
-            ..Default::default()
-        },
-    )?;
+    let engine = match file {
+        Some(file) => Some(Engine::start(
+            TorchPolicy::factory(file, args.inference.precision),
+            EngineConfig {
+                workers: args.workers.unwrap_or_else(|| EngineConfig::default().workers),
+                torch_threads: args.inference.threads(),
+                max_batch_agents: args.max_batch,
+                cross_episode_batching: !args.no_cross_batching,
+                ..Default::default()
+            },
+        )?),
+        None => None,
+    };
     let total = configs.len() * instances.len() * args.seeds as usize;
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(total as u64) };
     bar.set_style(
@@ -142,8 +197,18 @@ pub fn run(args: Args) -> Result<ExitCode> {
     );
     let mut records: Vec<RunRecord> = Vec::new();
     let mut throughput = Vec::new();
-    for options in &configs {
-        let name = config_name(options);
+    for (mode, options) in &configs {
+        let name = config_name(*mode, options);
+        if !mode.is_stepped() {
+            for s in 0..args.seeds {
+                for item in &instances {
+                    let r = solve_record(*mode, item, args.seed + s, options.max_steps, args.time_limit);
+                    bar.inc(1);
+                    records.push(r);
+                }
+            }
+            continue;
+        }
         // A job's id is its instance's index; seeds repeat the list.
         let mut jobs = Vec::new();
         for s in 0..args.seeds {
@@ -153,11 +218,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
         }
         let mean_agents = instances.iter().map(|(_, _, i)| i.num_agents()).sum::<usize>() / instances.len().max(1);
         // Enough episodes to give every worker a full batch.
-        let workers = engine.config().workers;
+        let workers = engine.as_ref().map_or(1, |e| e.config().workers);
         let in_flight = args.in_flight.unwrap_or((workers * args.max_batch / mean_agents.max(1)).clamp(1, 512));
         let (mut arrived_sum, mut done) = (0.0, 0usize);
-        let stats_before = engine.stats();
-        let timings = drive(&engine, jobs, options, in_flight, |job, ep, seconds, agent_steps| {
+        let stats_before = engine.as_ref().map(Engine::stats).unwrap_or_default();
+        let engine_for_mode = engine.as_ref().filter(|_| mode.uses_model());
+        let timings = drive(engine_for_mode, jobs, options, in_flight, |job, ep, seconds, agent_steps| {
             let (folder, instance, _) = &instances[job.id];
             let m = ep.metrics();
             arrived_sum += m.success_rate();
@@ -166,7 +232,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             bar.set_message(format!("{name}: success {:.1}%", 100.0 * arrived_sum / done as f64));
             records.push(RunRecord::new(&name, folder, instance, job.seed, ep, seconds, agent_steps));
         })?;
-        let stats = engine.stats();
+        let stats = engine.as_ref().map(Engine::stats).unwrap_or_default();
         let forwards = stats.forwards - stats_before.forwards;
         let rows = stats.rows - stats_before.rows;
         throughput.push((name, timings, forwards, rows, stats.forward_seconds - stats_before.forward_seconds));
@@ -178,12 +244,22 @@ pub fn run(args: Args) -> Result<ExitCode> {
         args.inference.precision, args.seeds
     );
     println!(
-        "{:<24} {:<14} {:>6} {:>5} {:>16} {:>16} {:>14} {:>18} {:>18}",
-        "config", "folder", "agents", "n", "success", "all-agents", "makespan", "sum of costs", "agent-steps/s"
+        "{:<24} {:<14} {:>6} {:>5} {:>16} {:>16} {:>14} {:>18} {:>18} {:>14} {:>9}",
+        "config",
+        "folder",
+        "agents",
+        "n",
+        "success",
+        "all-agents",
+        "makespan",
+        "sum of costs",
+        "agent-steps/s",
+        "s/run",
+        "fallback"
     );
     for s in &summaries {
         println!(
-            "{:<24} {:<14} {:>6.0} {:>5} {:>16} {:>16} {:>14} {:>18} {:>18}",
+            "{:<24} {:<14} {:>6.0} {:>5} {:>16} {:>16} {:>14} {:>18} {:>18} {:>14} {:>9}",
             s.config,
             s.folder,
             s.mean_agents,
@@ -192,7 +268,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
             fmt(&s.all_agents_success, 3),
             fmt(&s.makespan, 1),
             fmt(&s.sum_of_costs, 0),
-            fmt(&s.agent_steps_per_second, 0)
+            fmt(&s.agent_steps_per_second, 0),
+            fmt(&s.seconds, 3),
+            format!("{:.0}%", 100.0 * s.fallback_share)
         );
     }
     for (name, t, forwards, rows, fwd) in &throughput {

@@ -1,6 +1,6 @@
 //! Flags shared by `plan` and `eval`: the techniques and how inference runs.
 
-use crate::planner::PlannerOptions;
+use crate::planner::{PlannerOptions, ShieldOptions};
 use crate::policy::Precision;
 
 #[derive(clap::Args, Clone, Debug)]
@@ -33,6 +33,7 @@ impl TechniqueArgs {
             finished_as_obstacles: !self.no_tcao,
             greedy: self.greedy,
             max_steps: self.max_steps,
+            shield: None,
         }
     }
 }
@@ -51,5 +52,33 @@ pub struct InferenceArgs {
 impl InferenceArgs {
     pub fn threads(&self) -> usize {
         self.threads.unwrap_or_else(|| crate::planner::EngineConfig::default().torch_threads).max(1)
+    }
+}
+
+/// The shielded and PIBT modes' settings.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ShieldArgs {
+    /// Steps without a new best sum of distances before LaCAM takes over.
+    #[arg(long, default_value_t = ShieldOptions::default().stall_window)]
+    pub stall_window: usize,
+    /// No LaCAM fallback (the shield alone).
+    #[arg(long)]
+    pub no_fallback: bool,
+    /// LaCAM's seconds per fallback.
+    #[arg(long, default_value_t = ShieldOptions::default().fallback_seconds)]
+    pub fallback_seconds: f64,
+    /// Steps without progress after which an agent takes the shortest-path order.
+    #[arg(long, default_value_t = ShieldOptions::default().patience)]
+    pub patience: usize,
+}
+
+impl ShieldArgs {
+    pub fn options(&self) -> ShieldOptions {
+        ShieldOptions {
+            use_policy: true,
+            stall_window: if self.no_fallback { 0 } else { self.stall_window },
+            fallback_seconds: self.fallback_seconds,
+            patience: self.patience,
+        }
     }
 }

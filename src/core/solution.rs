@@ -69,6 +69,11 @@ impl Solution {
         p.get(t).or(p.last()).copied()
     }
 
+    /// The plan up to and including time step `last` (what a step limit keeps).
+    pub fn truncated(&self, last: usize) -> Solution {
+        Solution { paths: self.paths.iter().map(|p| p.iter().take(last + 1).copied().collect()).collect() }
+    }
+
     /// Every agent's position at `t`.
     pub fn configuration(&self, t: usize) -> Option<Vec<Coord>> {
         (0..self.num_agents()).map(|a| self.position(a, t)).collect()

@@ -4,13 +4,18 @@
 
 use crate::core::{Action, Cell, Coord, Instance, PlanMetrics, Solution, StepChecker, Violation};
 use crate::planner::conflicts::ConflictResolver;
+use crate::planner::shield::{PolicyPreference, Progress, ShieldOptions, ShieldStats};
 use crate::planner::techniques::{allowed_actions, choose, masked_softmax};
 use crate::planner::{default_step_limit, PlannerOptions};
 use crate::policy::model_file::ACTIONS;
 use crate::policy::observation::{Encoder, ObservationBatch, ObservationError, World};
+use crate::solvers::lacam;
+use crate::solvers::pibt::Pibt;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use std::collections::VecDeque;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 use thiserror::Error;
 
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -37,7 +42,8 @@ pub struct StepOutcome {
     pub positions: Vec<Coord>,
     /// Which agents are on their goal at `step`.
     pub on_goal: Vec<bool>,
-    /// Agents whose action was changed by conflict resolution this step.
+    /// Agents whose action was changed by conflict resolution this step (in
+    /// shielded mode: agents the shield did not give their first choice).
     pub sent_back: usize,
     /// Every agent is on its goal, or the step limit is reached.
     pub done: bool,
@@ -61,6 +67,21 @@ pub struct Episode {
     next: Vec<Cell>,
     t: usize,
     done: bool,
+    /// The shielded step's state (None: the paper's conflict correction).
+    shield: Option<Shield>,
+}
+
+/// State of a shielded episode.
+struct Shield {
+    options: ShieldOptions,
+    progress: Progress,
+    priorities: Vec<f64>,
+    probs: Vec<Option<[f32; Action::COUNT]>>,
+    first_choice: Vec<Option<Cell>>,
+    /// LaCAM's plan from a fallback, still to be walked.
+    queued: VecDeque<Vec<Cell>>,
+    stats: ShieldStats,
+    seed: u64,
 }
 
 impl Episode {
@@ -79,7 +100,18 @@ impl Episode {
         let step_limit = options.max_steps.unwrap_or_else(|| default_step_limit(grid));
         let positions = instance.starts().to_vec();
         let n = positions.len();
+        let shield = options.shield.clone().map(|o| Shield {
+            options: o,
+            progress: Progress::new(&instance),
+            priorities: Vec::with_capacity(n),
+            probs: vec![None; n],
+            first_choice: vec![None; n],
+            queued: VecDeque::new(),
+            stats: ShieldStats::default(),
+            seed,
+        });
         let mut ep = Episode {
+            shield,
             resolver: ConflictResolver::new(grid.num_cells()),
             checker: StepChecker::new(grid),
             paths: positions.iter().map(|&c| vec![c]).collect(),
@@ -104,13 +136,22 @@ impl Episode {
         let goals = self.instance.goals();
         let mut all_home = true;
         self.acting.clear();
+        // Shielded: who is on its goal now (a pushed agent acts again); no
+        // rows while a fallback plan is walked or without a policy.
+        let shield_rows = self.shield.as_ref().map(|s| s.options.use_policy && s.queued.is_empty());
         for (i, &p) in self.positions.iter().enumerate() {
             let home = p == goals[i];
             all_home &= home;
-            if self.options.finished_as_obstacles && home {
-                self.finished[i] = true;
+            match shield_rows {
+                None if self.options.finished_as_obstacles && home => self.finished[i] = true,
+                None => {}
+                Some(_) => self.finished[i] = home && self.options.finished_as_obstacles,
             }
-            if !self.finished[i] {
+            let acts = match shield_rows {
+                None => !self.finished[i],
+                Some(rows) => rows && !home,
+            };
+            if acts {
                 self.acting.push(i);
             }
         }
@@ -180,6 +221,30 @@ impl Episode {
         }
         let instance = self.instance.clone();
         let grid = instance.grid();
+        let sent_back = if self.shield.is_some() { self.shielded_moves(logits) } else { self.corrected_moves(logits) };
+        self.checker.check(grid, self.t + 1, &self.positions, &self.next).map_err(EpisodeError::InvalidStep)?;
+        std::mem::swap(&mut self.positions, &mut self.next);
+        for (path, &p) in self.paths.iter_mut().zip(&self.positions) {
+            path.push(p);
+        }
+        self.t += 1;
+        self.after_shielded_step();
+        self.after_step();
+        let goals = instance.goals();
+        Ok(StepOutcome {
+            step: self.t,
+            positions: self.positions.iter().map(|&c| grid.coord(c)).collect(),
+            on_goal: self.positions.iter().zip(goals).map(|(p, g)| p == g).collect(),
+            sent_back,
+            done: self.done,
+        })
+    }
+
+    /// The paper's step: sample each acting agent's action, then send agents
+    /// back until no conflict remains. Returns how many were sent back.
+    fn corrected_moves(&mut self, logits: &[f32]) -> usize {
+        let instance = self.instance.clone();
+        let grid = instance.grid();
         self.next.copy_from_slice(&self.positions);
         let h = self.options.history;
         for (row, &agent) in self.acting.iter().enumerate() {
@@ -196,22 +261,80 @@ impl Episode {
             };
             self.next[agent] = grid.step(at, action).unwrap_or(at);
         }
-        let sent_back = self.resolver.resolve(&self.positions, &mut self.next);
-        self.checker.check(grid, self.t + 1, &self.positions, &self.next).map_err(EpisodeError::InvalidStep)?;
-        std::mem::swap(&mut self.positions, &mut self.next);
-        for (path, &p) in self.paths.iter_mut().zip(&self.positions) {
-            path.push(p);
+        self.resolver.resolve(&self.positions, &mut self.next)
+    }
+
+    /// The shielded step: the policy's probabilities (after τ and the re-visit
+    /// ban) order each acting agent's cells and PIBT picks the joint move; or
+    /// the next configuration of a fallback plan. Returns how many agents did
+    /// not get their first choice.
+    fn shielded_moves(&mut self, logits: &[f32]) -> usize {
+        let instance = self.instance.clone();
+        let grid = instance.grid();
+        let Some(shield) = self.shield.as_mut() else { return 0 };
+        if let Some(config) = shield.queued.pop_front() {
+            self.next.copy_from_slice(&config);
+            shield.stats.fallback_steps += 1;
+            return 0;
         }
-        self.t += 1;
-        self.after_step();
-        let goals = instance.goals();
-        Ok(StepOutcome {
-            step: self.t,
-            positions: self.positions.iter().map(|&c| grid.coord(c)).collect(),
-            on_goal: self.positions.iter().zip(goals).map(|(p, g)| p == g).collect(),
-            sent_back,
-            done: self.done,
-        })
+        shield.probs.fill(None);
+        let h = self.options.history;
+        for (row, &agent) in self.acting.iter().enumerate() {
+            if shield.progress.stuck(agent) >= shield.options.patience {
+                continue; // impatient: the shortest-path order
+            }
+            let at = self.positions[agent];
+            let recent = &self.paths[agent][self.t.saturating_sub(h)..self.t];
+            let allowed = allowed_actions(grid, at, recent);
+            let l = &logits[row * ACTIONS..(row + 1) * ACTIONS];
+            shield.probs[agent] = masked_softmax(l, self.options.temperature, &allowed);
+        }
+        shield.progress.priorities(&mut shield.priorities);
+        let mut pibt = Pibt::new(&instance);
+        pibt.set_priorities(&shield.priorities);
+        let order = pibt.order();
+        shield.first_choice.fill(None);
+        let mut preference = PolicyPreference {
+            probs: &shield.probs,
+            greedy: self.options.greedy,
+            rng: &mut self.rng,
+            first_choice: &mut shield.first_choice,
+        };
+        let next =
+            pibt.step(&self.positions, &order, &[], &mut preference).expect("no pinned moves, so PIBT cannot fail");
+        self.next.copy_from_slice(&next);
+        let overridden = self.acting.iter().filter(|&&a| shield.first_choice[a].is_some_and(|c| c != next[a])).count();
+        shield.stats.overridden += overridden as u64;
+        overridden
+    }
+
+    /// Shielded bookkeeping after a step: progress, and the LaCAM fallback
+    /// when the episode has stalled for a whole window.
+    fn after_shielded_step(&mut self) {
+        let Some(shield) = self.shield.as_mut() else { return };
+        let instance = &self.instance;
+        shield.progress.update(instance, &self.positions, self.t);
+        let window = shield.options.stall_window;
+        let home = self.positions.as_slice() == instance.goals();
+        if window == 0 || home || !shield.queued.is_empty() || self.t >= self.step_limit {
+            return;
+        }
+        if shield.progress.stalled_for(self.t) < window {
+            return;
+        }
+        shield.stats.fallbacks += 1;
+        let deadline = Instant::now() + Duration::from_secs_f64(shield.options.fallback_seconds.max(0.0));
+        let seed = shield.seed ^ (self.t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        match lacam::solve_from(instance, &self.positions, seed, deadline) {
+            Ok((configs, _)) => shield.queued.extend(configs.into_iter().skip(1)),
+            Err(_) => shield.stats.fallback_failures += 1,
+        }
+        shield.progress.reset_stall(self.t);
+    }
+
+    /// What the shield did so far (None for the paper's mode).
+    pub fn shield_stats(&self) -> Option<&ShieldStats> {
+        self.shield.as_ref().map(|s| &s.stats)
     }
 
     /// The plan so far (the whole plan once done).

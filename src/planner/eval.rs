@@ -3,7 +3,7 @@
 //! (every live episode submits its step, then every reply is applied), and the
 //! statistics `himap eval` reports.
 
-use crate::core::Instance;
+use crate::core::{Instance, PlanMetrics};
 use crate::planner::engine::{Engine, EngineError};
 use crate::planner::episode::{Episode, EpisodeError};
 use crate::planner::PlannerOptions;
@@ -18,6 +18,8 @@ pub enum DriveError {
     Episode { job: usize, source: EpisodeError },
     #[error(transparent)]
     Engine(#[from] EngineError),
+    #[error("job {job} needs the policy, but no engine was given")]
+    NoEngine { job: usize },
 }
 
 /// One episode to run.
@@ -55,7 +57,7 @@ struct Live {
 /// Runs every job, at most `in_flight` at a time, calling `on_done(job, episode,
 /// seconds in flight, agent-steps)` as each finishes.
 pub fn drive(
-    engine: &Engine,
+    engine: Option<&Engine>,
     jobs: impl IntoIterator<Item = Job>,
     options: &PlannerOptions,
     in_flight: usize,
@@ -66,7 +68,8 @@ pub fn drive(
     let mut jobs = jobs.into_iter().peekable();
     let mut live: Vec<Live> = Vec::new();
     let mut pending = Vec::new();
-    let view = engine.view();
+    // Without an engine (PIBT alone) the view only sizes empty buffers.
+    let view = engine.map_or(crate::policy::observation::MIN_VIEW, Engine::view);
     loop {
         while live.len() < in_flight.max(1) {
             let Some(job) = jobs.next() else { break };
@@ -110,11 +113,25 @@ pub fn drive(
             timings.agent_steps += rows as u64;
         }
         timings.encode_seconds += t.elapsed().as_secs_f64();
+        // Episodes with no rows this step (PIBT alone, a fallback plan being
+        // walked) apply at once and need no engine.
         for l in live.iter_mut() {
             let buffer = l.buffer.take().unwrap_or_else(|| ObservationBatch::new(view));
-            pending.push(engine.submit_blocking(buffer)?);
+            if buffer.rows() == 0 {
+                l.buffer = Some(buffer);
+                pending.push(None);
+                continue;
+            }
+            let engine = engine.ok_or(DriveError::NoEngine { job: l.job.id })?;
+            pending.push(Some(engine.submit_blocking(buffer)?));
         }
         for (l, p) in live.iter_mut().zip(pending.drain(..)) {
+            let Some(p) = p else {
+                let t = Instant::now();
+                l.episode.apply(&[]).map_err(|source| DriveError::Episode { job: l.job.id, source })?;
+                timings.apply_seconds += t.elapsed().as_secs_f64();
+                continue;
+            };
             let t = Instant::now();
             let inferred = p.blocking_recv().map_err(|_| EngineError::Closed)??;
             timings.inference_wait_seconds += t.elapsed().as_secs_f64();
@@ -186,6 +203,9 @@ pub struct RunRecord {
     pub step_limit: usize,
     pub agent_steps: u64,
     pub seconds: f64,
+    /// Shielded and PIBT modes: LaCAM fallbacks, and the steps taken from them.
+    pub fallbacks: usize,
+    pub fallback_steps: usize,
 }
 
 impl RunRecord {
@@ -201,6 +221,26 @@ impl RunRecord {
         agent_steps: u64,
     ) -> RunRecord {
         let m = episode.metrics();
+        let mut r = RunRecord::of_metrics(config, folder, instance, seed, &m, episode.step_limit(), seconds);
+        r.agent_steps = agent_steps;
+        if let Some(s) = episode.shield_stats() {
+            r.fallbacks = s.fallbacks;
+            r.fallback_steps = s.fallback_steps;
+        }
+        r
+    }
+
+    /// The record of a plan from metrics (whole-plan solvers, or a failed
+    /// solve: metrics of the starts alone, nobody arrived).
+    pub fn of_metrics(
+        config: &str,
+        folder: &str,
+        instance: &str,
+        seed: u64,
+        m: &PlanMetrics,
+        step_limit: usize,
+        seconds: f64,
+    ) -> RunRecord {
         RunRecord {
             config: config.to_string(),
             folder: folder.to_string(),
@@ -212,9 +252,11 @@ impl RunRecord {
             makespan: m.makespan,
             sum_of_costs: m.sum_of_costs,
             steps: m.steps,
-            step_limit: episode.step_limit(),
-            agent_steps,
+            step_limit,
+            agent_steps: (m.steps * m.num_agents()) as u64,
             seconds,
+            fallbacks: 0,
+            fallback_steps: 0,
         }
     }
 }
@@ -252,6 +294,12 @@ pub struct Summary {
     /// share the engine, so this is the instance's share of the throughput; the
     /// aggregate is `DriveTimings::agent_steps / wall_seconds`.
     pub agent_steps_per_second: Estimate,
+    /// Wall seconds per run (per instance, seeds averaged).
+    pub seconds: Estimate,
+    /// Share of runs with at least one LaCAM fallback, and the mean number of
+    /// steps per run taken from fallback plans.
+    pub fallback_share: f64,
+    pub fallback_steps: f64,
 }
 
 pub fn summarize(records: &[RunRecord]) -> Vec<Summary> {
@@ -288,6 +336,9 @@ pub fn summarize(records: &[RunRecord]) -> Vec<Summary> {
                 agent_steps_per_second: Estimate::of(&per_instance(&|r| {
                     (r.seconds > 0.0).then(|| r.agent_steps as f64 / r.seconds)
                 })),
+                seconds: Estimate::of(&per_instance(&|r| Some(r.seconds))),
+                fallback_share: rows.iter().filter(|r| r.fallbacks > 0).count() as f64 / rows.len().max(1) as f64,
+                fallback_steps: rows.iter().map(|r| r.fallback_steps as f64).sum::<f64>() / rows.len().max(1) as f64,
                 config,
                 folder,
             }
@@ -314,6 +365,8 @@ mod summary_tests {
             step_limit: 256,
             agent_steps: 40,
             seconds: 1.0,
+            fallbacks: 0,
+            fallback_steps: 0,
         }
     }
 

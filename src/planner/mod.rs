@@ -34,10 +34,12 @@ pub mod conflicts;
 pub mod engine;
 pub mod episode;
 pub mod eval;
+pub mod shield;
 pub mod techniques;
 
 pub use engine::{Engine, EngineConfig, EngineError, EngineStats, Inferred};
 pub use episode::{Episode, EpisodeError, StepOutcome};
+pub use shield::{ShieldOptions, ShieldStats};
 
 use crate::core::Grid;
 use serde::{Deserialize, Serialize};
@@ -58,11 +60,107 @@ pub struct PlannerOptions {
     pub greedy: bool,
     /// Step limit; None applies [`default_step_limit`].
     pub max_steps: Option<usize>,
+    /// The shielded step (PIBT over the policy's preferences, LaCAM when the
+    /// episode stalls) instead of the paper's conflict correction; None is the
+    /// paper's mode.
+    #[serde(default)]
+    pub shield: Option<ShieldOptions>,
 }
 
 impl Default for PlannerOptions {
     fn default() -> Self {
-        PlannerOptions { history: 5, temperature: 2.0, finished_as_obstacles: true, greedy: false, max_steps: None }
+        PlannerOptions {
+            history: 5,
+            temperature: 2.0,
+            finished_as_obstacles: true,
+            greedy: false,
+            max_steps: None,
+            shield: None,
+        }
+    }
+}
+
+/// The mode `plan`, `eval` and the service use unless told otherwise: the one
+/// with the highest all-agents success on dcc-40x40 (BENCHMARKS.md, "Modes").
+pub const DEFAULT_MODE: Mode = Mode::Shielded;
+
+/// How a plan is made: the five modes of `himap plan`, `himap eval` and the
+/// service's `mode` option.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The learned policy behind a PIBT shield, LaCAM when the episode stalls.
+    Shielded,
+    /// The paper's HiMAP: the learned policy with conflict correction.
+    Himap,
+    /// PIBT alone (shortest-path preferences), with the same LaCAM fallback.
+    Pibt,
+    /// LaCAM from the start: complete search, no policy.
+    Lacam,
+    /// The EECBS expert (w = 1.2), no policy.
+    Eecbs,
+}
+
+impl Mode {
+    pub const ALL: [Mode; 5] = [Mode::Shielded, Mode::Himap, Mode::Pibt, Mode::Lacam, Mode::Eecbs];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Shielded => "shielded",
+            Mode::Himap => "himap",
+            Mode::Pibt => "pibt",
+            Mode::Lacam => "lacam",
+            Mode::Eecbs => "eecbs",
+        }
+    }
+
+    pub fn parse(text: &str) -> Option<Mode> {
+        Mode::ALL.into_iter().find(|m| m.as_str() == text)
+    }
+
+    /// Does this mode run the learned policy?
+    pub fn uses_model(self) -> bool {
+        matches!(self, Mode::Shielded | Mode::Himap)
+    }
+
+    /// Is this mode stepped as an [`Episode`] (one step per call)? The others
+    /// are whole-plan solvers.
+    pub fn is_stepped(self) -> bool {
+        matches!(self, Mode::Shielded | Mode::Himap | Mode::Pibt)
+    }
+
+    /// The step rule of a stepped mode on top of the technique options.
+    pub fn apply(self, options: &PlannerOptions) -> PlannerOptions {
+        let shield = match self {
+            Mode::Himap => None,
+            Mode::Pibt => Some(ShieldOptions { use_policy: false, ..options.shield.clone().unwrap_or_default() }),
+            _ => Some(ShieldOptions { use_policy: true, ..options.shield.clone().unwrap_or_default() }),
+        };
+        PlannerOptions { shield, ..options.clone() }
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Plans `instance` in a whole-plan solver mode (LaCAM or EECBS) by `deadline`.
+pub fn solve_whole(
+    mode: Mode,
+    instance: &crate::core::Instance,
+    seed: u64,
+    deadline: std::time::Instant,
+) -> Result<crate::core::Solution, crate::solvers::SolveError> {
+    use crate::solvers::{EecbsSolver, LacamSolver, Solver};
+    match mode {
+        Mode::Eecbs => EecbsSolver::default().solve(instance, deadline),
+        Mode::Lacam => LacamSolver { seed }.solve(instance, deadline),
+        stepped => Err(crate::solvers::SolveError::Invalid {
+            solver: stepped.as_str(),
+            message: "a stepped mode: run it as an Episode".into(),
+        }),
     }
 }
 

@@ -15,3 +15,7 @@ pub use inference::{BatchPolicy, PolicyError, PolicyFactory, TorchPolicy};
 pub use model_file::{ModelFile, ModelFileError, ModelMeta, NetConfig};
 pub use network::{Network, Precision};
 pub use observation::{Encoder, ObservationBatch, World};
+
+/// The shipped model (issue 6), relative to the repository root: the default
+/// of `himap plan`, `himap eval` and the service.
+pub const DEFAULT_MODEL: &str = "models/himap-default.safetensors";

@@ -34,6 +34,9 @@ pub enum ObservationError {
     BadView(usize),
 }
 
+/// The smallest view side, for buffers that never receive a row.
+pub const MIN_VIEW: usize = 3;
+
 /// Checks a view side: odd so the agent is at the centre.
 pub fn check_view(view: usize) -> Result<usize, ObservationError> {
     if view < 3 || view.is_multiple_of(2) {

@@ -77,6 +77,7 @@ pub fn planner_options(request: &PlanRequest) -> PlannerOptions {
         finished_as_obstacles: o.finished_as_obstacles,
         greedy: false,
         max_steps: Some(o.step_limit),
+        shield: None,
     }
 }
 

@@ -66,6 +66,10 @@ pub struct TrainConfig {
     pub max_batches_per_epoch: Option<usize>,
     /// Start from these weights instead of a random initialisation.
     pub init_model: Option<PathBuf>,
+    /// Wall-clock budget of the whole run (resumed parts included): an epoch is
+    /// not started when the time spent so far plus the mean epoch so far would
+    /// exceed it. None: always run all `epochs`.
+    pub time_budget_minutes: Option<f64>,
 }
 
 impl Default for TrainConfig {
@@ -87,6 +91,7 @@ impl Default for TrainConfig {
             keep_epoch_models: true,
             max_batches_per_epoch: None,
             init_model: None,
+            time_budget_minutes: None,
         }
     }
 }
@@ -113,6 +118,9 @@ impl TrainConfig {
         }
         if self.lr_decay_every == 0 || self.batch_size == 0 || self.epochs == 0 {
             return bad("lr_decay_every, batch_size and epochs must be positive".into());
+        }
+        if self.time_budget_minutes.is_some_and(|m| !(m > 0.0 && m.is_finite())) {
+            return bad(format!("time_budget_minutes must be positive, got {:?}", self.time_budget_minutes));
         }
         if !(0.0..1.0).contains(&self.validation_fraction) {
             return bad(format!("validation_fraction must be in [0, 1), got {}", self.validation_fraction));

@@ -268,6 +268,15 @@ fn figure(log: &EpochLog, by: BestBy) -> f64 {
     }
 }
 
+/// Would one more epoch (at the mean epoch time so far) overrun the budget?
+fn out_of_budget(config: &TrainConfig, history: &[EpochLog]) -> bool {
+    let (Some(minutes), false) = (config.time_budget_minutes, history.is_empty()) else {
+        return false;
+    };
+    let spent: f64 = history.iter().map(|l| l.seconds).sum();
+    spent + spent / history.len() as f64 > minutes * 60.0
+}
+
 /// Trains on a dataset folder as `config` says, writing into `opts.out`:
 /// `checkpoint.safetensors` (every epoch), `best.safetensors`,
 /// `epoch-NNN.safetensors` (with `keep_epoch_models`) and `train-log.jsonl`.
@@ -340,6 +349,9 @@ pub fn run(
         None => train.len(),
     };
     for epoch in state.epochs_done..config.epochs {
+        if out_of_budget(config, &state.history) {
+            break;
+        }
         let started = Instant::now();
         let lr = config.learning_rate_at(epoch);
         let mut order = epoch_order(&train, config.seed, epoch);
@@ -477,4 +489,35 @@ pub fn benchmark(config: &TrainConfig, dataset: &Path, warmup: usize, timed: usi
         device: format!("{device:?}"),
         threads: tch::get_num_threads(),
     })
+}
+
+#[cfg(test)]
+mod budget_tests {
+    use super::*;
+
+    fn epoch(seconds: f64) -> EpochLog {
+        EpochLog {
+            epoch: 1,
+            learning_rate: 1e-3,
+            train_loss: 1.0,
+            train_accuracy: 0.5,
+            train_samples: 10,
+            val_loss: None,
+            val_accuracy: None,
+            val_samples: 0,
+            seconds,
+            samples_per_s: 1.0,
+            best: false,
+        }
+    }
+
+    #[test]
+    fn an_epoch_that_would_overrun_the_budget_is_not_started() {
+        let config = TrainConfig { time_budget_minutes: Some(10.0), ..TrainConfig::default() };
+        assert!(!out_of_budget(&config, &[]));
+        // 2 × 200 s spent, mean 200 s: 600 s fits exactly, 601 would not.
+        assert!(!out_of_budget(&config, &[epoch(200.0), epoch(200.0)]));
+        assert!(out_of_budget(&config, &[epoch(200.0), epoch(200.5)]));
+        assert!(!out_of_budget(&TrainConfig::default(), &[epoch(1e9)]));
+    }
 }

@@ -1,0 +1,212 @@
+//! The shielded step (beyond the paper): the policy proposes, PIBT disposes.
+//!
+//! Each step every agent's candidate cells (its neighbours and its own cell)
+//! are ordered by the policy's action probabilities, after τ and the re-visit
+//! ban, and PIBT (priority inheritance with backtracking) picks the joint move
+//! from those orders. PIBT never sends an agent back: it pushes whoever stands
+//! in the way, by priority, so head-on swaps and the paper's cascades of
+//! corrections cannot form. Agents on their goal ask to stay, but a pushed one
+//! leaves and comes back later.
+//!
+//! Priorities are the steps since an agent last made progress (a new best
+//! distance to its goal since it last left it), so an agent that is stuck
+//! eventually outranks everyone; after `patience` such steps it also trades
+//! the policy's order for the shortest-path order, which is what PIBT's
+//! reachability argument needs. When the whole episode stalls (no new best
+//! sum of distances for `stall_window` steps), the episode hands over to LaCAM
+//! from the current configuration (see [`crate::planner::Episode`]).
+
+use crate::core::{Action, Cell, Instance};
+use crate::solvers::pibt::Preference;
+use rand::seq::SliceRandom;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// How the shield behaves. `Default` is the shipped shielded mode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShieldOptions {
+    /// Order cells by the policy's probabilities; false is PIBT alone
+    /// (shortest-path order, no observations, no model needed).
+    pub use_policy: bool,
+    /// Hand over to LaCAM after this many steps without a new best sum of
+    /// distances; 0 switches the fallback off.
+    pub stall_window: usize,
+    /// LaCAM's time budget per fallback, in seconds.
+    pub fallback_seconds: f64,
+    /// An agent without progress for this many steps takes the shortest-path
+    /// order instead of the policy's.
+    pub patience: usize,
+}
+
+impl Default for ShieldOptions {
+    fn default() -> Self {
+        ShieldOptions { use_policy: true, stall_window: 24, fallback_seconds: 5.0, patience: 8 }
+    }
+}
+
+/// What the shield did over an episode.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct ShieldStats {
+    /// Times the episode handed over to LaCAM (found a plan or not).
+    pub fallbacks: usize,
+    /// Fallbacks that ran out of time without a plan.
+    pub fallback_failures: usize,
+    /// Time steps taken from LaCAM's plans.
+    pub fallback_steps: usize,
+    /// Agent-steps where PIBT did not give an agent its first choice.
+    pub overridden: u64,
+}
+
+/// Per-agent progress bookkeeping: the priorities of the shield.
+pub struct Progress {
+    /// Best distance to goal since the agent last left its goal.
+    best: Vec<u32>,
+    /// Steps since the agent last improved `best` (0 on its goal).
+    stuck: Vec<usize>,
+    /// A fixed fractional tie-breaker per agent: farther starts first.
+    tie: Vec<f64>,
+    /// Best sum of distances so far, and the step it was reached.
+    best_total: u64,
+    best_total_at: usize,
+}
+
+impl Progress {
+    pub fn new(instance: &Instance) -> Progress {
+        let d = instance.distances();
+        let cells = instance.grid().num_cells() as f64 + 1.0;
+        let best: Vec<u32> = (0..instance.num_agents()).map(|a| d.get(a, instance.starts()[a])).collect();
+        let tie = best.iter().map(|&b| b as f64 / cells).collect();
+        let best_total = best.iter().map(|&b| b as u64).sum();
+        Progress { stuck: vec![0; best.len()], best, tie, best_total, best_total_at: 0 }
+    }
+
+    /// Records the configuration reached at step `t`.
+    pub fn update(&mut self, instance: &Instance, at: &[Cell], t: usize) {
+        let d = instance.distances();
+        let mut total = 0u64;
+        for (a, &c) in at.iter().enumerate() {
+            let now = d.get(a, c);
+            total += now as u64;
+            if now == 0 {
+                self.best[a] = 0;
+                self.stuck[a] = 0;
+            } else if self.best[a] == 0 || now < self.best[a] {
+                // Pushed off its goal, or a new best: progress either way.
+                self.best[a] = now;
+                self.stuck[a] = 0;
+            } else {
+                self.stuck[a] += 1;
+            }
+        }
+        if total < self.best_total {
+            self.best_total = total;
+            self.best_total_at = t;
+        }
+    }
+
+    /// Steps since the sum of distances last reached a new best.
+    pub fn stalled_for(&self, t: usize) -> usize {
+        t - self.best_total_at
+    }
+
+    /// Forgets the stall (after a fallback attempt), so the next one waits a
+    /// whole window again.
+    pub fn reset_stall(&mut self, t: usize) {
+        self.best_total_at = t;
+    }
+
+    pub fn stuck(&self, agent: usize) -> usize {
+        self.stuck[agent]
+    }
+
+    /// PIBT priorities: steps without progress plus the tie-breaker.
+    pub fn priorities(&self, out: &mut Vec<f64>) {
+        out.clear();
+        out.extend(self.stuck.iter().zip(&self.tie).map(|(&s, &t)| s as f64 + t));
+    }
+}
+
+/// The preference PIBT consults: the policy's probabilities for agents that
+/// have a row, the shortest-path order for the others (agents on their goal,
+/// impatient agents, and every agent in PIBT-alone mode).
+pub struct PolicyPreference<'a> {
+    /// Each agent's action probabilities, or None for the shortest-path order.
+    pub probs: &'a [Option<[f32; Action::COUNT]>],
+    pub greedy: bool,
+    pub rng: &'a mut ChaCha8Rng,
+    /// Each agent's first choice, recorded as PIBT asks.
+    pub first_choice: &'a mut [Option<Cell>],
+}
+
+impl Preference for PolicyPreference<'_> {
+    fn order(&mut self, instance: &Instance, agent: usize, from: Cell, candidates: &mut Vec<Cell>) {
+        let dist = instance.distances().of_agent(agent);
+        // Shuffle first so that every later stable sort breaks ties at random.
+        candidates.shuffle(&mut *self.rng);
+        candidates.sort_by_key(|c| dist[c.index()]);
+        if let Some(p) = self.probs[agent] {
+            let grid = instance.grid();
+            let prob =
+                |c: Cell| Action::ALL.iter().find(|&&a| grid.step(from, a) == Some(c)).map_or(0.0, |a| p[a.index()]);
+            let weights: Vec<f32> = candidates.iter().map(|&c| prob(c)).collect();
+            let mut idx: Vec<usize> = (0..candidates.len()).collect();
+            if self.greedy {
+                idx.sort_by(|&x, &y| weights[y].total_cmp(&weights[x]));
+            } else {
+                plackett_luce(&weights, &mut idx, &mut *self.rng);
+            }
+            let ordered: Vec<Cell> = idx.iter().map(|&i| candidates[i]).collect();
+            candidates.copy_from_slice(&ordered);
+        }
+        self.first_choice[agent] = candidates.first().copied();
+    }
+}
+
+/// Reorders `idx` as a draw without replacement, each step picking among the
+/// remaining items with probability proportional to its weight; items of
+/// weight 0 keep their order at the end.
+fn plackett_luce(weights: &[f32], idx: &mut [usize], rng: &mut impl Rng) {
+    for k in 0..idx.len() {
+        let total: f32 = idx[k..].iter().map(|&i| weights[i]).sum();
+        if total <= 0.0 {
+            // Only zero weights left: a stable move of the positive ones is done.
+            break;
+        }
+        let mut u = rng.random::<f32>() * total;
+        let mut pick = k;
+        for (j, &i) in idx.iter().enumerate().skip(k) {
+            if weights[i] <= 0.0 {
+                continue;
+            }
+            pick = j;
+            if u < weights[i] {
+                break;
+            }
+            u -= weights[i];
+        }
+        idx[k..=pick].rotate_right(1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn plackett_luce_follows_the_weights_and_keeps_zeros_last() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let weights = [0.0, 0.7, 0.3, 0.0];
+        let mut firsts = [0usize; 4];
+        for _ in 0..2000 {
+            let mut idx = [0, 1, 2, 3];
+            plackett_luce(&weights, &mut idx, &mut rng);
+            assert_eq!(&idx[2..], &[0, 3], "zero weights stay behind, in order");
+            firsts[idx[0]] += 1;
+        }
+        assert!((1250..1550).contains(&firsts[1]), "{firsts:?}");
+        assert_eq!(firsts[1] + firsts[2], 2000);
+    }
+}
