@@ -10,9 +10,8 @@
 #   docker build -t himap .
 #   docker run -p 8080:8080 himap
 #
-# Until a trained model ships, the image carries a random-init model (hidden 512,
-# view 11) written by `himap init-model`; mount a trained one over
-# /srv/himap/models/himap.safetensors (or set HIMAP_MODEL__PATH).
+# The image carries the shipped model (models/himap-default.safetensors, the
+# server's default model.path); mount another over it or set HIMAP_MODEL__PATH.
 
 ARG RUST_VERSION=1.95
 ARG TORCH_VERSION=2.15.0
@@ -34,9 +33,10 @@ COPY Cargo.toml Cargo.lock build.rs ./
 COPY src ./src
 COPY benches ./benches
 COPY config ./config
+COPY models ./models
 RUN cargo build --release --locked --bin himap \
  && mkdir -p /out/models \
- && target/release/himap init-model --hidden 512 --view 11 --seed 0 --out /out/models/himap.safetensors
+ && cp models/himap-default.safetensors /out/models/
 # The libraries the binary loads, in the wheel's layout (libtorch_cpu finds the
 # CUDA runtime through its RUNPATH, $ORIGIN/../../nvidia/cu13/lib).
 RUN set -eux; site=/opt/venv/lib/python3.11/site-packages; \

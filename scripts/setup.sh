@@ -47,11 +47,11 @@ mkdir -p "$demo"
 # The EECBS expert plans the example; the independent validator checks the plan.
 "$bin" expert --map examples/demo.map --scen examples/demo.scen --out "$demo/expert.solution"
 "$bin" validate --map examples/demo.map --scen examples/demo.scen --solution "$demo/expert.solution"
-# The learned planner on the same instance. No trained model ships yet (issue 6):
-# this runs the small random-init test model, so agents may well not arrive;
-# what it shows is a collision-free plan from the whole inference path.
-"$bin" plan --model tests/fixtures/random-h32-v11.safetensors --map examples/demo.map --scen examples/demo.scen \
-  --seed 1 --out "$demo/learned.solution"
-"$bin" validate --map examples/demo.map --scen examples/demo.scen --solution "$demo/learned.solution"
+# The learned planner with the shipped model (models/himap-default.safetensors),
+# in the default mode (shielded) and in the paper's mode; each plan validated.
+"$bin" plan --map examples/demo.map --scen examples/demo.scen --seed 1 --out "$demo/shielded.solution"
+"$bin" validate --map examples/demo.map --scen examples/demo.scen --solution "$demo/shielded.solution"
+"$bin" plan --mode himap --map examples/demo.map --scen examples/demo.scen --seed 1 --out "$demo/himap.solution"
+"$bin" validate --map examples/demo.map --scen examples/demo.scen --solution "$demo/himap.solution"
 # A freshly generated training-style instance, as `himap generate` writes them.
 "$bin" generate --size 40 --density 0.3 --maps 1 --agents 8 --seed 1 --out "$demo/generated"

@@ -1,6 +1,7 @@
-use crate::cli::planner_args::{InferenceArgs, TechniqueArgs};
+use crate::cli::planner_args::{InferenceArgs, ShieldArgs, TechniqueArgs};
 use crate::core::formats::folder::load_instance;
-use crate::planner::Episode;
+use crate::core::{PlanMetrics, Solution};
+use crate::planner::{default_step_limit, solve_whole, Episode, Mode, PlannerOptions};
 use crate::policy::{ModelFile, TorchPolicy};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
@@ -9,9 +10,16 @@ use std::sync::Arc;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Model file (safetensors with himap metadata).
-    #[arg(long)]
+    /// Model file (safetensors with himap metadata); the shipped model by default.
+    #[arg(long, default_value = crate::policy::DEFAULT_MODEL)]
     model: PathBuf,
+    /// How to plan: the learned policy behind the PIBT shield, the paper's
+    /// HiMAP, PIBT alone, LaCAM, or the EECBS expert.
+    #[arg(long, value_enum, default_value_t = crate::planner::DEFAULT_MODE)]
+    mode: Mode,
+    /// Whole-plan solvers (lacam, eecbs): seconds to find a plan.
+    #[arg(long, default_value_t = 60.0)]
+    time_limit: f64,
     #[arg(long)]
     map: PathBuf,
     #[arg(long)]
@@ -27,37 +35,60 @@ pub struct Args {
     #[command(flatten)]
     techniques: TechniqueArgs,
     #[command(flatten)]
+    shield: ShieldArgs,
+    #[command(flatten)]
     inference: InferenceArgs,
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
-    let file = ModelFile::load(&args.model)?;
     let instance = Arc::new(load_instance(&args.map, &args.scen, args.agents)?);
-    crate::policy::torch::set_threads(args.inference.threads());
-    let model_id = file.meta.model_id.clone();
-    let mut policy = TorchPolicy::new(&file, args.inference.precision);
-    let options = args.techniques.options();
-    let mut episode = Episode::new(instance, options.clone(), file.config().view, args.seed)?;
+    let base = PlannerOptions { shield: Some(args.shield.options()), ..args.techniques.options() };
+    let options = args.mode.apply(&base);
+    let step_limit = options.max_steps.unwrap_or_else(|| default_step_limit(instance.grid()));
     let start = std::time::Instant::now();
-    episode.run_with(&mut policy)?;
+    let (solution, described): (Solution, String) = if args.mode.is_stepped() {
+        let (mut policy, model_id, view) = if args.mode.uses_model() {
+            let file =
+                ModelFile::load(&args.model).with_context(|| format!("loading the model {}", args.model.display()))?;
+            crate::policy::torch::set_threads(args.inference.threads());
+            let id = file.meta.model_id.clone();
+            (Some(TorchPolicy::new(&file, args.inference.precision)), id, file.config().view)
+        } else {
+            (None, "none".to_string(), crate::policy::observation::MIN_VIEW)
+        };
+        let mut episode = Episode::new(instance.clone(), options.clone(), view, args.seed)?;
+        episode.run_to_end(policy.as_mut().map(|p| p as &mut dyn crate::policy::BatchPolicy))?;
+        if let Some(s) = episode.shield_stats() {
+            eprintln!(
+                "shield: {} fallback(s) to LaCAM ({} without a plan), {} steps from fallback plans, {} agent-steps overridden",
+                s.fallbacks, s.fallback_failures, s.fallback_steps, s.overridden
+            );
+        }
+        let described = format!(
+            "model_id={model_id} seed={} precision={:?} options={}",
+            args.seed,
+            args.inference.precision,
+            serde_json::to_string(&options)?
+        );
+        (episode.solution(), described)
+    } else {
+        let deadline = crate::solvers::deadline_in(args.time_limit);
+        let solution = solve_whole(args.mode, &instance, args.seed, deadline)
+            .with_context(|| format!("{} found no plan within {} s", args.mode, args.time_limit))?;
+        (solution.truncated(step_limit), format!("seed={} time_limit={}s", args.seed, args.time_limit))
+    };
     let seconds = start.elapsed().as_secs_f64();
-    let solution = episode.solution();
-    let header = format!(
-        "# himap plan: model_id={model_id} seed={} precision={:?} options={}\n",
-        args.seed,
-        args.inference.precision,
-        serde_json::to_string(&options)?
-    );
+    let header = format!("# himap plan: mode={} {described}\n", args.mode);
     std::fs::write(&args.out, header + &solution.to_text())
         .with_context(|| format!("writing {}", args.out.display()))?;
-    let m = episode.metrics();
+    let m = PlanMetrics::compute(&instance, &solution, Some(step_limit));
     println!(
         "{}: {}/{} agents arrived, {} steps (limit {}), sum of costs {}, makespan {}, {:.2} s",
         args.out.display(),
         m.agents_arrived,
         m.num_agents(),
         m.steps,
-        episode.step_limit(),
+        step_limit,
         m.sum_of_costs,
         m.makespan.map_or("-".to_string(), |x| x.to_string()),
         seconds

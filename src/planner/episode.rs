@@ -350,12 +350,20 @@ impl Episode {
     /// Drives the episode to the end with a policy in this thread (tests, or a
     /// single plan without an engine).
     pub fn run_with(&mut self, policy: &mut dyn crate::policy::BatchPolicy) -> Result<(), RunError> {
+        self.run_to_end(Some(policy))
+    }
+
+    /// Drives the episode to the end; a step with no acting rows (PIBT alone,
+    /// a fallback plan) needs no policy, any other step fails without one.
+    pub fn run_to_end(&mut self, mut policy: Option<&mut dyn crate::policy::BatchPolicy>) -> Result<(), RunError> {
         let mut batch = ObservationBatch::new(self.view());
         let mut logits = Vec::new();
         while !self.done {
             batch.clear(self.view());
-            self.observe(&mut batch);
-            policy.logits(&batch, &mut logits)?;
+            logits.clear();
+            if self.observe(&mut batch) > 0 {
+                policy.as_deref_mut().ok_or(RunError::NoPolicy)?.logits(&batch, &mut logits)?;
+            }
             self.apply(&logits)?;
         }
         Ok(())
@@ -369,4 +377,6 @@ pub enum RunError {
     Episode(#[from] EpisodeError),
     #[error(transparent)]
     Policy(#[from] crate::policy::PolicyError),
+    #[error("this step needs the policy, but none was given")]
+    NoPolicy,
 }

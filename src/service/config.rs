@@ -87,6 +87,7 @@ pub struct PlanStoreSettings {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlanDefaults {
+    pub mode: crate::planner::Mode,
     pub step_limit: usize,
     pub tau: f64,
     pub history: usize,

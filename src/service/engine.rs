@@ -4,7 +4,7 @@
 //! that knows the planner's API; everything else sees `source::PlanSource`.
 
 use crate::core::grid::Cell;
-use crate::planner::{Engine, EngineConfig, EngineStats, Episode, PlannerOptions};
+use crate::planner::{solve_whole, Engine, EngineConfig, EngineStats, Episode, Mode, PlannerOptions, ShieldOptions};
 use crate::policy::observation::ObservationBatch;
 use crate::policy::{ModelFile, Precision, TorchPolicy};
 use crate::service::config::Settings;
@@ -27,6 +27,8 @@ pub struct EngineSource {
     engine: Arc<Engine>,
     model: ModelInfo,
     view: usize,
+    /// Time a whole-plan solver (lacam, eecbs) may take: the plan deadline.
+    solver_seconds: f64,
 }
 
 impl EngineSource {
@@ -60,7 +62,12 @@ impl EngineSource {
             obj.insert("engine".into(), serde_json::to_value(&config).unwrap_or_default());
         }
         let view = engine.view();
-        Ok(EngineSource { engine: Arc::new(engine), model: ModelInfo { model_id: meta.model_id, metadata }, view })
+        Ok(EngineSource {
+            engine: Arc::new(engine),
+            model: ModelInfo { model_id: meta.model_id, metadata },
+            view,
+            solver_seconds: settings.limits.plan_deadline_seconds,
+        })
     }
 
     pub fn stats(&self) -> EngineStats {
@@ -68,17 +75,19 @@ impl EngineSource {
     }
 }
 
-/// The service's request options in the planner's terms.
+/// The service's request options in the planner's terms (the step rule of
+/// the request's mode included).
 pub fn planner_options(request: &PlanRequest) -> PlannerOptions {
     let o = &request.options;
-    PlannerOptions {
+    let base = PlannerOptions {
         history: if o.prevent_revisit { o.history } else { 0 },
         temperature: o.tau as f32,
         finished_as_obstacles: o.finished_as_obstacles,
         greedy: false,
         max_steps: Some(o.step_limit),
-        shield: None,
-    }
+        shield: Some(ShieldOptions::default()),
+    };
+    o.mode.apply(&base)
 }
 
 impl PlanSource for EngineSource {
@@ -93,10 +102,28 @@ impl PlanSource for EngineSource {
     }
 
     fn start(&self, request: &PlanRequest) -> Result<Box<dyn PlanRun>, SourceError> {
-        let episode =
-            Episode::new(Arc::new(request.instance.clone()), planner_options(request), self.view, request.options.seed)
-                .map_err(|e| SourceError::Failed(e.to_string()))?;
-        Ok(Box::new(EngineRun { engine: self.engine.clone(), episode, batch: Some(ObservationBatch::new(self.view)) }))
+        let instance = Arc::new(request.instance.clone());
+        let mode = request.options.mode;
+        if !mode.is_stepped() {
+            return Ok(Box::new(SolverRun {
+                mode,
+                instance,
+                seed: request.options.seed,
+                seconds: self.solver_seconds,
+                plan: None,
+            }));
+        }
+        let options = planner_options(request);
+        // A step may run LaCAM for seconds: keep it off the async workers.
+        let may_block = options.shield.as_ref().is_some_and(|s| s.stall_window > 0);
+        let episode = Episode::new(instance, options, self.view, request.options.seed)
+            .map_err(|e| SourceError::Failed(e.to_string()))?;
+        Ok(Box::new(EngineRun {
+            engine: self.engine.clone(),
+            episode: Some(episode),
+            batch: Some(ObservationBatch::new(self.view)),
+            may_block,
+        }))
     }
 
     fn batch_stats(&self) -> Option<BatchStats> {
@@ -112,22 +139,85 @@ impl PlanSource for EngineSource {
 
 struct EngineRun {
     engine: Arc<Engine>,
-    episode: Episode,
+    /// Lent to a blocking thread while a step that may fall back runs.
+    episode: Option<Episode>,
     /// The observation buffer, lent to the engine during a step.
     batch: Option<ObservationBatch>,
+    may_block: bool,
 }
 
 impl PlanRun for EngineRun {
     fn step(&mut self) -> BoxFuture<'_, Result<Vec<Cell>, SourceError>> {
         Box::pin(async move {
-            let view = self.episode.view();
+            let failed = |e: &dyn std::fmt::Display| SourceError::Failed(e.to_string());
+            let mut episode = self.episode.take().ok_or_else(|| failed(&"the plan failed earlier"))?;
+            let view = episode.view();
             let mut batch = self.batch.take().unwrap_or_else(|| ObservationBatch::new(view));
             batch.clear(view);
-            self.episode.observe(&mut batch);
-            let inferred = self.engine.infer(batch).await.map_err(|e| SourceError::Failed(e.to_string()))?;
-            self.episode.apply(&inferred.logits).map_err(|e| SourceError::Failed(e.to_string()))?;
-            self.batch = Some(inferred.batch);
-            Ok(self.episode.positions().to_vec())
+            // Steps without rows (PIBT alone, a fallback plan) skip the engine.
+            let logits = if episode.observe(&mut batch) > 0 {
+                let inferred = self.engine.infer(batch).await.map_err(|e| failed(&e))?;
+                batch = inferred.batch;
+                inferred.logits
+            } else {
+                Vec::new()
+            };
+            self.batch = Some(batch);
+            let episode = if self.may_block {
+                tokio::task::spawn_blocking(move || episode.apply(&logits).map(|_| episode))
+                    .await
+                    .map_err(|e| failed(&e))?
+            } else {
+                episode.apply(&logits).map(|_| episode)
+            }
+            .map_err(|e| failed(&e))?;
+            let positions = episode.positions().to_vec();
+            self.episode = Some(episode);
+            Ok(positions)
+        })
+    }
+}
+
+/// A whole-plan solver (LaCAM, EECBS): solved on a blocking thread at the
+/// first step, then streamed one configuration per step.
+struct SolverRun {
+    mode: Mode,
+    instance: Arc<crate::core::Instance>,
+    seed: u64,
+    seconds: f64,
+    /// The configurations after step 1, 2, ... still to stream.
+    plan: Option<std::collections::VecDeque<Vec<Cell>>>,
+}
+
+impl PlanRun for SolverRun {
+    fn step(&mut self) -> BoxFuture<'_, Result<Vec<Cell>, SourceError>> {
+        Box::pin(async move {
+            if self.plan.is_none() {
+                let (mode, instance, seed, seconds) = (self.mode, self.instance.clone(), self.seed, self.seconds);
+                let solution = tokio::task::spawn_blocking(move || {
+                    let deadline = crate::solvers::deadline_in(seconds);
+                    solve_whole(mode, &instance, seed, deadline).map(|s| {
+                        let grid = instance.grid();
+                        let steps = s.horizon();
+                        (1..=steps)
+                            .map(|t| {
+                                s.configuration(t)
+                                    .unwrap_or_default()
+                                    .into_iter()
+                                    .filter_map(|c| grid.cell(c))
+                                    .collect::<Vec<Cell>>()
+                            })
+                            .collect::<std::collections::VecDeque<_>>()
+                    })
+                })
+                .await
+                .map_err(|e| SourceError::Failed(e.to_string()))?
+                .map_err(|e| SourceError::Failed(e.to_string()))?;
+                self.plan = Some(solution);
+            }
+            let plan = self.plan.as_mut().ok_or_else(|| SourceError::Failed("no plan".into()))?;
+            // Past the plan's end every agent waits on its goal.
+            Ok(plan.pop_front().unwrap_or_else(|| self.instance.goals().to_vec()))
         })
     }
 }

@@ -15,6 +15,8 @@ pub struct Accepted {
     pub seed: u64,
     pub step_limit: u32,
     pub agent_ids: Vec<String>,
+    /// The planner mode (`shielded`, `himap`, `pibt`, `lacam`, `eecbs`).
+    pub mode: String,
 }
 
 /// Every agent's position at time `step` (0 = the starts); the SSE event id.

@@ -6,13 +6,11 @@
 use crate::core::formats::map::{parse_map, passable_char};
 use crate::core::grid::{Coord, Grid};
 use crate::core::instance::{Endpoint, Instance, InstanceError};
+use crate::planner::Mode;
 use crate::service::config::{Limits, PlanDefaults};
 use crate::service::error::ApiError;
 use serde::Deserialize;
 use std::sync::Arc;
-
-/// The only planner mode this server offers (the shielded mode is not built yet).
-pub const MODE_HIMAP: &str = "himap";
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -58,13 +56,14 @@ pub struct OptionsBody {
     pub seed: Option<u64>,
     pub prevent_revisit: Option<bool>,
     pub finished_as_obstacles: Option<bool>,
-    /// Only `"himap"` (the plain planner) is accepted.
+    /// `shielded`, `himap`, `pibt`, `lacam` or `eecbs` (default: the server's).
     pub mode: Option<String>,
 }
 
 /// Planner options after defaults and limits.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlanOptions {
+    pub mode: Mode,
     pub step_limit: usize,
     pub tau: f64,
     pub history: usize,
@@ -177,15 +176,17 @@ pub fn decode(bytes: &[u8]) -> Result<PlanBody, ApiError> {
 }
 
 fn parse_options(o: OptionsBody, limits: &Limits, d: &PlanDefaults, seed: u64) -> Result<PlanOptions, ApiError> {
-    if let Some(mode) = &o.mode {
-        if mode != MODE_HIMAP {
-            return Err(ApiError::unprocessable(
+    let mode = match &o.mode {
+        None => d.mode,
+        Some(text) => Mode::parse(text).ok_or_else(|| {
+            let offered: Vec<&str> = Mode::ALL.iter().map(|m| m.as_str()).collect();
+            ApiError::unprocessable(
                 "unknown_mode",
                 "options.mode",
-                format!("mode `{mode}` is not offered; this server plans with `{MODE_HIMAP}` only"),
-            ));
-        }
-    }
+                format!("mode `{text}` is not offered; choose one of {}", offered.join(", ")),
+            )
+        })?,
+    };
     let step_limit = match o.step_limit {
         None => d.step_limit,
         Some(s) if s == 0 || s > limits.max_step_limit as u64 => {
@@ -209,6 +210,7 @@ fn parse_options(o: OptionsBody, limits: &Limits, d: &PlanDefaults, seed: u64) -
         Some(h) => h as usize,
     };
     Ok(PlanOptions {
+        mode,
         step_limit,
         tau,
         history,
@@ -382,7 +384,7 @@ mod tests {
             r#"{"map": {"rows": [".@.", "@@.", "..."]}, "agents": [{"start": {"x":0,"y":0}, "goal": {"x":2,"y":2}}]}"#;
         assert_eq!(code_and_field(walled), ("unreachable_goal".into(), Some("agents[0].goal".into())));
         let mode =
-            format!(r#"{{"map": {ROWS}, "agents": [{}], "options": {{"mode": "shielded"}}}}"#, agent((0, 0), (2, 2)));
+            format!(r#"{{"map": {ROWS}, "agents": [{}], "options": {{"mode": "oracle"}}}}"#, agent((0, 0), (2, 2)));
         assert_eq!(code_and_field(&mode), ("unknown_mode".into(), Some("options.mode".into())));
     }
 }

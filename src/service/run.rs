@@ -64,13 +64,20 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
     let instance = &request.instance;
     let grid = instance.grid();
     let opts = &request.options;
-    tracing::info!(agents = instance.num_agents(), step_limit = opts.step_limit, seed = opts.seed, "plan accepted");
+    tracing::info!(
+        mode = opts.mode.as_str(),
+        agents = instance.num_agents(),
+        step_limit = opts.step_limit,
+        seed = opts.seed,
+        "plan accepted"
+    );
     entry.push(PlanEvent::Accepted(Accepted {
         plan_id: entry.id,
         model_id: model_id.clone(),
         seed: opts.seed,
         step_limit: opts.step_limit as u32,
         agent_ids: request.agent_ids.clone(),
+        mode: opts.mode.as_str().into(),
     }));
 
     let goals = instance.goals();

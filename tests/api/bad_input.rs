@@ -76,7 +76,7 @@ async fn every_bad_input_class_is_a_clear_4xx() {
     limit["options"]["step_limit"] = json!(0);
     expect_error(&app, app.post_json(&limit).await, 422, "invalid_step_limit", Some("options.step_limit")).await;
     let mut mode = plan_body(2, 10);
-    mode["options"]["mode"] = json!("shielded");
+    mode["options"]["mode"] = json!("oracle");
     expect_error(&app, app.post_json(&mode).await, 422, "unknown_mode", Some("options.mode")).await;
 
     // Nothing else broke: a good plan still runs, and refusals were counted.

@@ -200,3 +200,41 @@ fn sigterm_drains_and_exits_zero() {
         assert!(uuid::Uuid::parse_str(v["span"]["request_id"].as_str().unwrap()).is_ok(), "{v}");
     }
 }
+
+/// Every mode the server offers streams a plan the validator accepts; the
+/// search-backed modes bring every agent home on this easy instance.
+#[tokio::test]
+async fn every_mode_streams_a_validator_clean_plan() {
+    let app = spawn_engine(|_| {}).await;
+    let text = format!("type octile\nheight 10\nwidth 10\nmap\n{}\n", rows_10().join("\n"));
+    let grid = std::sync::Arc::new(himap::core::formats::map::parse_map(&text).unwrap());
+    for mode in ["shielded", "himap", "pibt", "lacam", "eecbs"] {
+        let mut body = plan_body(8, 100);
+        body["options"]["mode"] = mode.into();
+        let (status, _, mut events) = app.post_sse(&body).await;
+        assert_eq!(status, 200, "{mode}");
+        let events = collect_events(&mut events).await;
+        assert_eq!(data(&events[0])["mode"], mode);
+        let done = events.last().unwrap();
+        assert_eq!(done.event, "done", "{mode}: {}", done.data);
+        let configs: Vec<Vec<Coord>> =
+            events.iter().filter(|e| e.event == "step").map(|e| coords(&data(e)["positions"])).collect();
+        let pairs: Vec<(Coord, Coord)> =
+            body["agents"].as_array().unwrap().iter().map(|a| (coord(&a["start"]), coord(&a["goal"]))).collect();
+        let inst = himap::core::Instance::new(grid.clone(), &pairs).unwrap();
+        validate(&inst, &Solution::from_configurations(&configs)).unwrap_or_else(|v| panic!("{mode}: {v}"));
+        if mode != "himap" {
+            assert_eq!(data(done)["all_agents_success"], true, "{mode}: {}", done.data);
+        }
+    }
+}
+
+#[tokio::test]
+async fn the_configured_default_mode_applies_when_a_request_names_none() {
+    let app = spawn_engine(|s| s.defaults.mode = himap::planner::Mode::Pibt).await;
+    let (status, _, mut events) = app.post_sse(&plan_body(4, 60)).await;
+    assert_eq!(status, 200);
+    let events = collect_events(&mut events).await;
+    assert_eq!(data(&events[0])["mode"], "pibt");
+    assert_eq!(events.last().unwrap().event, "done");
+}

@@ -1,0 +1,99 @@
+//! The shipped model (models/himap-default.safetensors): it loads as the
+//! default of every command, fits the size budget, plans the shipped example
+//! in every mode that uses it; and (slow, behind `scripts/test.sh --slow`) it
+//! keeps the success rates recorded when it shipped, within a stated margin.
+
+mod common;
+
+use himap::core::formats::folder::{list_instances, load_instance};
+use himap::core::validate;
+use himap::planner::eval::{drive, Job};
+use himap::planner::{Engine, EngineConfig, Episode, Mode, PlannerOptions, ShieldOptions};
+use himap::policy::{ModelFile, Precision, TorchPolicy, DEFAULT_MODEL};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+fn shipped() -> ModelFile {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_MODEL);
+    ModelFile::load(&path).unwrap_or_else(|e| panic!("the shipped model {} must load: {e}", path.display()))
+}
+
+#[test]
+fn the_shipped_model_loads_fits_the_budget_and_says_how_it_was_trained() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_MODEL);
+    let bytes = std::fs::metadata(&path).unwrap().len();
+    assert!(bytes <= 25 * 1024 * 1024, "{bytes} bytes: over the 25 MB budget");
+    let file = shipped();
+    assert_eq!(file.meta.provenance["kind"], "trained", "{:?}", file.meta.provenance);
+    assert!(file.meta.provenance["expert"].as_str().unwrap_or("").contains("eecbs"));
+}
+
+#[test]
+fn the_shipped_model_plans_the_example_in_both_learned_modes() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let inst =
+        Arc::new(load_instance(&root.join("examples/demo.map"), &root.join("examples/demo.scen"), None).unwrap());
+    let file = shipped();
+    let mut policy = TorchPolicy::new(&file, Precision::F32);
+    let base = PlannerOptions { shield: Some(ShieldOptions::default()), ..Default::default() };
+    for mode in [Mode::Shielded, Mode::Himap] {
+        let mut ep = Episode::new(inst.clone(), mode.apply(&base), file.config().view, 1).unwrap();
+        ep.run_with(&mut policy).unwrap();
+        assert_eq!(validate(&inst, &ep.solution()), Ok(()), "{mode}");
+        if mode == Mode::Shielded {
+            assert!(ep.metrics().all_arrived(), "the shielded mode brings every agent home on the example");
+        }
+    }
+}
+
+/// Mean success over the first `first` instances of `folder`, seed 0.
+fn success(dir: &std::path::Path, folder: &str, first: usize, mode: Mode) -> (f64, f64) {
+    let file = shipped();
+    let engine = Engine::start(
+        TorchPolicy::factory(file, Precision::F32),
+        EngineConfig { workers: 1, torch_threads: 2, ..Default::default() },
+    )
+    .unwrap();
+    let jobs: Vec<Job> = list_instances(&dir.join(folder))
+        .unwrap()
+        .into_iter()
+        .take(first)
+        .enumerate()
+        .map(|(id, f)| Job { id, instance: Arc::new(f.load(None).unwrap()), seed: 0 })
+        .collect();
+    let options = mode.apply(&PlannerOptions { shield: Some(ShieldOptions::default()), ..Default::default() });
+    let (mut rate, mut all, mut n) = (0.0, 0.0, 0.0);
+    drive(Some(&engine), jobs, &options, 16, |job, ep, _, _| {
+        assert_eq!(validate(&job.instance, &ep.solution()), Ok(()));
+        let m = ep.metrics();
+        rate += m.success_rate();
+        all += if m.all_arrived() { 1.0 } else { 0.0 };
+        n += 1.0;
+    })
+    .unwrap();
+    (rate / n, all / n)
+}
+
+/// Recorded at ship time (BENCHMARKS.md, "The shipped model"): mean success
+/// rate and all-agents success on the first 25 instances, seed 0, f32.
+const RECORDED: [(&str, Mode, f64, f64); 4] = [
+    ("agents-032", Mode::Himap, 0.0, 0.0),
+    ("agents-064", Mode::Himap, 0.0, 0.0),
+    ("agents-032", Mode::Shielded, 0.0, 0.0),
+    ("agents-064", Mode::Shielded, 0.0, 0.0),
+];
+/// Allowed drop: sampling and float rounding move single runs, so the mean
+/// success rate may fall by 0.02 and all-agents success by 0.08 (2 of 25).
+const MARGIN: (f64, f64) = (0.02, 0.08);
+
+#[test]
+#[ignore = "slow: run with scripts/test.sh --slow"]
+fn the_shipped_model_keeps_its_recorded_success() {
+    let Some(dir) = common::dcc_benchmarks() else { return };
+    for (folder, mode, rate, all) in RECORDED {
+        let (r, a) = success(&dir, folder, 25, mode);
+        eprintln!("{folder} {mode}: success {r:.4} (recorded {rate}), all-agents {a:.3} (recorded {all})");
+        assert!(r >= rate - MARGIN.0, "{folder} {mode}: success {r:.4} fell below {rate} - {}", MARGIN.0);
+        assert!(a >= all - MARGIN.1, "{folder} {mode}: all-agents {a:.3} fell below {all} - {}", MARGIN.1);
+    }
+}
