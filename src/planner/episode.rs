@@ -9,8 +9,8 @@ use crate::planner::techniques::{allowed_actions, choose, masked_softmax};
 use crate::planner::{default_step_limit, PlannerOptions};
 use crate::policy::model_file::ACTIONS;
 use crate::policy::observation::{Encoder, ObservationBatch, ObservationError, World};
-use crate::solvers::lacam;
 use crate::solvers::pibt::Pibt;
+use crate::solvers::{eecbs, lacam};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
@@ -323,11 +323,10 @@ impl Episode {
             return;
         }
         shield.stats.fallbacks += 1;
-        let deadline = Instant::now() + Duration::from_secs_f64(shield.options.fallback_seconds.max(0.0));
         let seed = shield.seed ^ (self.t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        match lacam::solve_from(instance, &self.positions, seed, deadline) {
-            Ok((configs, _)) => shield.queued.extend(configs.into_iter().skip(1)),
-            Err(_) => shield.stats.fallback_failures += 1,
+        match fallback_plan(instance, &self.positions, seed, shield.options.fallback_seconds) {
+            Some(configs) => shield.queued.extend(configs.into_iter().skip(1)),
+            None => shield.stats.fallback_failures += 1,
         }
         shield.progress.reset_stall(self.t);
     }
@@ -368,6 +367,26 @@ impl Episode {
         }
         Ok(())
     }
+}
+
+/// A plan from `from` to the goals, as configurations (the first is `from`):
+/// EECBS (w = 1.2) with half the budget, for its short plans, then LaCAM with
+/// the rest, for its completeness. None when neither finds one in time.
+fn fallback_plan(instance: &Instance, from: &[Cell], seed: u64, seconds: f64) -> Option<Vec<Vec<Cell>>> {
+    let started = Instant::now();
+    let budget = Duration::from_secs_f64(seconds.max(0.0));
+    let grid = instance.grid();
+    let pairs: Vec<(Coord, Coord)> =
+        from.iter().zip(instance.goals()).map(|(&s, &g)| (grid.coord(s), grid.coord(g))).collect();
+    if let Ok(here) = Instance::new(instance.shared_grid().clone(), &pairs) {
+        let config = eecbs::EecbsConfig { time_limit: budget / 2, ..Default::default() };
+        if let Ok(solution) = eecbs::solve(&here, &config) {
+            let steps = solution.paths.iter().map(Vec::len).max().unwrap_or(1);
+            let at = |p: &Vec<Cell>, t: usize| p.get(t).or(p.last()).copied();
+            return (0..steps).map(|t| solution.paths.iter().map(|p| at(p, t)).collect()).collect();
+        }
+    }
+    lacam::solve_from(instance, from, seed, started + budget).ok().map(|(configs, _)| configs)
 }
 
 /// Driving an episode with a policy can fail in either.

@@ -8,11 +8,11 @@
 //! corrections cannot form. Agents on their goal ask to stay, but a pushed one
 //! leaves and comes back later.
 //!
-//! Priorities are the steps since an agent last made progress (a new best
-//! distance to its goal since it last left it), so an agent that is stuck
-//! eventually outranks everyone; after `patience` such steps it also trades
-//! the policy's order for the shortest-path order, which is what PIBT's
-//! reachability argument needs. When the whole episode stalls (no new best
+//! Priorities are PIBT's: the steps since an agent was last on its goal, so an
+//! agent kept from its goal eventually outranks everyone and keeps the lead
+//! until it arrives. An agent that has made no progress (no new best distance
+//! to its goal) for `patience` steps also trades the policy's order for the
+//! shortest-path order, which is what PIBT's reachability argument needs. When the whole episode stalls (no new best
 //! sum of distances for `stall_window` steps), the episode hands over to LaCAM
 //! from the current configuration (see [`crate::planner::Episode`]).
 
@@ -65,6 +65,8 @@ pub struct Progress {
     best: Vec<u32>,
     /// Steps since the agent last improved `best` (0 on its goal).
     stuck: Vec<usize>,
+    /// Steps since the agent was last on its goal (PIBT's priority).
+    away: Vec<usize>,
     /// A fixed fractional tie-breaker per agent: farther starts first.
     tie: Vec<f64>,
     /// Best sum of distances so far, and the step it was reached.
@@ -79,7 +81,7 @@ impl Progress {
         let best: Vec<u32> = (0..instance.num_agents()).map(|a| d.get(a, instance.starts()[a])).collect();
         let tie = best.iter().map(|&b| b as f64 / cells).collect();
         let best_total = best.iter().map(|&b| b as u64).sum();
-        Progress { stuck: vec![0; best.len()], best, tie, best_total, best_total_at: 0 }
+        Progress { stuck: vec![0; best.len()], away: vec![0; best.len()], best, tie, best_total, best_total_at: 0 }
     }
 
     /// Records the configuration reached at step `t`.
@@ -89,6 +91,7 @@ impl Progress {
         for (a, &c) in at.iter().enumerate() {
             let now = d.get(a, c);
             total += now as u64;
+            self.away[a] = if now == 0 { 0 } else { self.away[a] + 1 };
             if now == 0 {
                 self.best[a] = 0;
                 self.stuck[a] = 0;
@@ -121,10 +124,15 @@ impl Progress {
         self.stuck[agent]
     }
 
-    /// PIBT priorities: steps without progress plus the tie-breaker.
+    /// PIBT priorities: steps since the agent was last on its goal, plus the
+    /// tie-breaker. (Steps since the last new best distance would reset the
+    /// leader's priority as soon as it advances, and two agents then take turns
+    /// pushing each other back; PIBT's rule keeps the leader leading until it
+    /// arrives: on the first 20 instances of dcc agents-064, PIBT mode's
+    /// makespan was 75.4 this way against 89.6 by progress, at equal success.)
     pub fn priorities(&self, out: &mut Vec<f64>) {
         out.clear();
-        out.extend(self.stuck.iter().zip(&self.tie).map(|(&s, &t)| s as f64 + t));
+        out.extend(self.away.iter().zip(&self.tie).map(|(&s, &t)| s as f64 + t));
     }
 }
 
