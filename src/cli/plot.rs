@@ -43,7 +43,7 @@ pub fn success_svg(summaries: &[Summary]) -> String {
         out += &format!("<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{a:.0}</text>\n", px(a), top + ph + 18.0);
     }
     out += &format!(
-        "<rect x=\"{left}\" y=\"{top}\" width=\"{pw}\" height=\"{ph}\" fill=\"none\" stroke=\"black\"/>\n<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">agents</text>\n<text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">success rate</text>\n",
+        "<rect x=\"{left}\" y=\"{top}\" width=\"{pw}\" height=\"{ph}\" fill=\"none\" stroke=\"black\"/>\n<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">agents</text>\n<text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">success (solid: agents, dashed: all agents)</text>\n",
         left + pw / 2.0,
         h - 14.0,
         top + ph / 2.0,
@@ -51,24 +51,32 @@ pub fn success_svg(summaries: &[Summary]) -> String {
     );
     for (i, c) in configs.iter().enumerate() {
         let color = COLORS[i % COLORS.len()];
-        let mut pts: Vec<(f64, f64, f64)> = summaries
-            .iter()
-            .filter(|s| s.config == *c)
-            .map(|s| (s.mean_agents, s.success_rate.mean, s.success_rate.ci95))
-            .collect();
-        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let path: Vec<String> = pts.iter().map(|&(a, v, _)| format!("{:.1},{:.1}", px(a), py(v))).collect();
-        out +=
-            &format!("<polyline fill=\"none\" stroke=\"{color}\" stroke-width=\"2\" points=\"{}\"/>\n", path.join(" "));
-        for &(a, v, ci) in &pts {
+        // Solid: the paper's success rate; dashed: all-agents success.
+        for (dash, metric) in [("", 0), ("6,4", 1)] {
+            let mut pts: Vec<(f64, f64, f64)> = summaries
+                .iter()
+                .filter(|s| s.config == *c)
+                .map(|s| {
+                    let e = if metric == 0 { &s.success_rate } else { &s.all_agents_success };
+                    (s.mean_agents, e.mean, e.ci95)
+                })
+                .collect();
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let path: Vec<String> = pts.iter().map(|&(a, v, _)| format!("{:.1},{:.1}", px(a), py(v))).collect();
             out += &format!(
-                "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"3\" fill=\"{color}\"/><line x1=\"{x:.1}\" x2=\"{x:.1}\" y1=\"{:.1}\" y2=\"{:.1}\" stroke=\"{color}\"/>\n",
-                px(a),
-                py(v),
-                py((v + ci).min(1.0)),
-                py((v - ci).max(0.0)),
-                x = px(a)
+                "<polyline fill=\"none\" stroke=\"{color}\" stroke-width=\"2\" stroke-dasharray=\"{dash}\" points=\"{}\"/>\n",
+                path.join(" ")
             );
+            for &(a, v, ci) in &pts {
+                out += &format!(
+                    "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"3\" fill=\"{color}\"/><line x1=\"{x:.1}\" x2=\"{x:.1}\" y1=\"{:.1}\" y2=\"{:.1}\" stroke=\"{color}\"/>\n",
+                    px(a),
+                    py(v),
+                    py((v + ci).min(1.0)),
+                    py((v - ci).max(0.0)),
+                    x = px(a)
+                );
+            }
         }
         let ly = top + 14.0 + i as f64 * 18.0;
         out += &format!(
