@@ -105,7 +105,7 @@ fn the_fallback_fires_on_a_policy_deadlock_and_solves_it() {
     let inst = dense_instance(7, 10, 0.3);
     // Impatient agents would take the shortest-path order; this test wants the
     // policy's deadlock to stand, so patience exceeds the episode.
-    let stuck = ShieldOptions { stall_window: 6, patience: 1000, fallback_seconds: 10.0, use_policy: true };
+    let stuck = ShieldOptions { stall_window: 6, patience: 1000, fallback_seconds: 10.0, ..Default::default() };
     let options = PlannerOptions { history: 0, ..shielded(stuck.clone(), 200) };
     let mut ep = Episode::new(inst.clone(), options.clone(), 9, 1).unwrap();
     run(&mut ep, FakePolicy::Stay, 1);

@@ -70,6 +70,24 @@ pub struct ShieldArgs {
     /// Steps without progress after which an agent takes the shortest-path order.
     #[arg(long, default_value_t = ShieldOptions::default().patience)]
     pub patience: usize,
+    /// Order cells by distance − W·ln p (W ≥ 0); `sample` draws them in
+    /// proportion to the policy's probabilities instead.
+    #[arg(long, default_value = "0.3", value_parser = parse_blend)]
+    pub blend: Blend,
+}
+
+/// `--blend`: a weight, or `sample`.
+#[derive(Clone, Copy, Debug)]
+pub struct Blend(pub Option<f32>);
+
+fn parse_blend(text: &str) -> Result<Blend, String> {
+    if text == "sample" {
+        return Ok(Blend(None));
+    }
+    match text.parse::<f32>() {
+        Ok(w) if w.is_finite() && w >= 0.0 => Ok(Blend(Some(w))),
+        _ => Err(format!("expected a weight >= 0 or `sample`, got `{text}`")),
+    }
 }
 
 impl ShieldArgs {
@@ -79,6 +97,7 @@ impl ShieldArgs {
             stall_window: if self.no_fallback { 0 } else { self.stall_window },
             fallback_seconds: self.fallback_seconds,
             patience: self.patience,
+            blend: self.blend.0,
         }
     }
 }

@@ -297,6 +297,7 @@ impl Episode {
         let mut preference = PolicyPreference {
             probs: &shield.probs,
             greedy: self.options.greedy,
+            blend: shield.options.blend,
             rng: &mut self.rng,
             first_choice: &mut shield.first_choice,
         };

@@ -38,11 +38,17 @@ pub struct ShieldOptions {
     /// An agent without progress for this many steps takes the shortest-path
     /// order instead of the policy's.
     pub patience: usize,
+    /// How the policy orders cells. Some(w): by distance to goal minus
+    /// w · ln(probability), so the policy picks among near-equal cells and
+    /// overrides the distance where it is confident; None: drawn without
+    /// replacement in proportion to the probabilities (or sorted with
+    /// `greedy`), distance only breaking ties.
+    pub blend: Option<f32>,
 }
 
 impl Default for ShieldOptions {
     fn default() -> Self {
-        ShieldOptions { use_policy: true, stall_window: 24, fallback_seconds: 5.0, patience: 8 }
+        ShieldOptions { use_policy: true, stall_window: 24, fallback_seconds: 5.0, patience: 8, blend: Some(0.3) }
     }
 }
 
@@ -143,6 +149,7 @@ pub struct PolicyPreference<'a> {
     /// Each agent's action probabilities, or None for the shortest-path order.
     pub probs: &'a [Option<[f32; Action::COUNT]>],
     pub greedy: bool,
+    pub blend: Option<f32>,
     pub rng: &'a mut ChaCha8Rng,
     /// Each agent's first choice, recorded as PIBT asks.
     pub first_choice: &'a mut [Option<Cell>],
@@ -160,7 +167,11 @@ impl Preference for PolicyPreference<'_> {
                 |c: Cell| Action::ALL.iter().find(|&&a| grid.step(from, a) == Some(c)).map_or(0.0, |a| p[a.index()]);
             let weights: Vec<f32> = candidates.iter().map(|&c| prob(c)).collect();
             let mut idx: Vec<usize> = (0..candidates.len()).collect();
-            if self.greedy {
+            if let Some(w) = self.blend {
+                // Zero probability (banned, or into a wall) costs +inf: last, by distance.
+                let cost = |i: usize| dist[candidates[i].index()] as f32 - w * weights[i].ln();
+                idx.sort_by(|&x, &y| cost(x).total_cmp(&cost(y)));
+            } else if self.greedy {
                 idx.sort_by(|&x, &y| weights[y].total_cmp(&weights[x]));
             } else {
                 plackett_luce(&weights, &mut idx, &mut *self.rng);
