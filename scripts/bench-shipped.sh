@@ -7,8 +7,9 @@
 #   ablations  no history / no TCAO / neither / greedy / tau = 1, first 50 per folder
 #   large      50 generated 80x80 instances with 128, 256, 512 agents (seed 2026,
 #              pockets style like the DCC maps), paper and shielded modes
-#   modes      shielded, shielded without fallback, himap, pibt, lacam on all
-#              1000 dcc instances, 1 seed
+#              (LARGE_LIMIT=N: the first N only)
+#   modes      shielded, pibt, lacam on all 1000 dcc instances, 1 seed; shielded
+#              without fallback (NO_FALLBACK_LIMIT=N: first N per folder)
 #   cost       the shield's cost per step: shielded without fallback against
 #              himap, one episode in flight, first 50 of agents-064
 set -euo pipefail
@@ -35,13 +36,15 @@ for stage in "${stages[@]}"; do
     large)
       [ -d runs/bench80 ] || "$bin" generate --size 80 --density 0.3 --maps 50 --agents 128,256,512 \
         --seed 2026 --style pockets --out runs/bench80
-      "$bin" eval --mode himap,shielded "${common[@]}" --json "$out/large.json" --csv "$out/large.csv" \
+      "$bin" eval --mode himap,shielded --limit "${LARGE_LIMIT:-50}" "${common[@]}" --json "$out/large.json" --csv "$out/large.csv" \
         runs/bench80/agents-128 runs/bench80/agents-256 runs/bench80/agents-512 | tee "$out/large.txt" ;;
     modes)
-      "$bin" eval --mode shielded,himap,pibt,lacam --time-limit 10 "${common[@]}" --json "$out/modes.json" \
+      # himap's seed-0 runs are in the paper stage's CSV.
+      "$bin" eval --mode shielded,pibt,lacam --time-limit 10 "${common[@]}" --json "$out/modes.json" \
         --csv "$out/modes.csv" --plot "$out/modes.svg" "${folders[@]}" | tee "$out/modes.txt"
-      "$bin" eval --mode shielded --no-fallback "${common[@]}" --json "$out/modes-no-fallback.json" \
-        --csv "$out/modes-no-fallback.csv" "${folders[@]}" | tee "$out/modes-no-fallback.txt" ;;
+      "$bin" eval --mode shielded --no-fallback --limit "${NO_FALLBACK_LIMIT:-200}" "${common[@]}" \
+        --json "$out/modes-no-fallback.json" --csv "$out/modes-no-fallback.csv" "${folders[@]}" \
+        | tee "$out/modes-no-fallback.txt" ;;
     cost)
       "$bin" eval --mode himap,shielded --no-fallback --in-flight 1 --limit 50 "${common[@]}" \
         "$dcc"/agents-064 | tee "$out/cost.txt" ;;

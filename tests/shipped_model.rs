@@ -77,8 +77,8 @@ fn success(dir: &std::path::Path, folder: &str, first: usize, mode: Mode) -> (f6
 /// Recorded at ship time (BENCHMARKS.md, "The shipped model"): mean success
 /// rate and all-agents success on the first 25 instances, seed 0, f32.
 const RECORDED: [(&str, Mode, f64, f64); 4] = [
-    ("agents-032", Mode::Himap, 0.0, 0.0),
-    ("agents-064", Mode::Himap, 0.0, 0.0),
+    ("agents-032", Mode::Himap, 0.866, 0.08),
+    ("agents-064", Mode::Himap, 0.811, 0.04),
     ("agents-032", Mode::Shielded, 0.0, 0.0),
     ("agents-064", Mode::Shielded, 0.0, 0.0),
 ];
