@@ -48,8 +48,8 @@ mkdir -p "$demo"
 "$bin" expert --map examples/demo.map --scen examples/demo.scen --out "$demo/expert.solution"
 "$bin" validate --map examples/demo.map --scen examples/demo.scen --solution "$demo/expert.solution"
 # The learned planner with the shipped model (models/himap-default.safetensors),
-# in the default mode (shielded) and in the paper's mode; each plan validated.
-"$bin" plan --map examples/demo.map --scen examples/demo.scen --seed 1 --out "$demo/shielded.solution"
+# in the shielded mode and in the paper's mode; each plan validated.
+"$bin" plan --mode shielded --map examples/demo.map --scen examples/demo.scen --seed 1 --out "$demo/shielded.solution"
 "$bin" validate --map examples/demo.map --scen examples/demo.scen --solution "$demo/shielded.solution"
 "$bin" plan --mode himap --map examples/demo.map --scen examples/demo.scen --seed 1 --out "$demo/himap.solution"
 "$bin" validate --map examples/demo.map --scen examples/demo.scen --solution "$demo/himap.solution"

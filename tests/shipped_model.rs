@@ -79,8 +79,8 @@ fn success(dir: &std::path::Path, folder: &str, first: usize, mode: Mode) -> (f6
 const RECORDED: [(&str, Mode, f64, f64); 4] = [
     ("agents-032", Mode::Himap, 0.866, 0.08),
     ("agents-064", Mode::Himap, 0.811, 0.04),
-    ("agents-032", Mode::Shielded, 0.0, 0.0),
-    ("agents-064", Mode::Shielded, 0.0, 0.0),
+    ("agents-032", Mode::Shielded, 1.0, 1.0),
+    ("agents-064", Mode::Shielded, 1.0, 1.0),
 ];
 /// Allowed drop: sampling and float rounding move single runs, so the mean
 /// success rate may fall by 0.02 and all-agents success by 0.08 (2 of 25).

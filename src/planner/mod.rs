@@ -81,8 +81,11 @@ impl Default for PlannerOptions {
 }
 
 /// The mode `plan`, `eval` and the service use unless told otherwise: the one
-/// with the highest all-agents success on dcc-40x40 (BENCHMARKS.md, "Modes").
-pub const DEFAULT_MODE: Mode = Mode::Shielded;
+/// with the highest all-agents success on dcc-40x40, ties to the lower
+/// makespan (BENCHMARKS.md, "Modes"). Measured with the shipped model: PIBT
+/// alone and shielded tie on success (100/100/100/100/99 %), PIBT's makespan
+/// is lower (75.8 against 82.8 at 64 agents).
+pub const DEFAULT_MODE: Mode = Mode::Pibt;
 
 /// How a plan is made: the five modes of `himap plan`, `himap eval` and the
 /// service's `mode` option.
