@@ -36,6 +36,8 @@ pub async fn spawn_engine(configure: impl FnOnce(&mut himap::service::Settings))
     let mut s = test_settings();
     s.model.path = model().0.clone();
     s.workers.torch_threads = 1;
+    // These tests exercise the model: the paper's mode unless a test says otherwise.
+    s.defaults.mode = himap::planner::Mode::Himap;
     configure(&mut s);
     let token = None;
     let app = Application::build(s).await.expect("the app builds with the real engine");
