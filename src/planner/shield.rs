@@ -55,11 +55,11 @@ impl Default for ShieldOptions {
 /// What the shield did over an episode.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct ShieldStats {
-    /// Times the episode handed over to LaCAM (found a plan or not).
+    /// Times the episode handed over to search (EECBS, then LaCAM), plan found or not.
     pub fallbacks: usize,
     /// Fallbacks that ran out of time without a plan.
     pub fallback_failures: usize,
-    /// Time steps taken from LaCAM's plans.
+    /// Time steps taken from the fallback plans.
     pub fallback_steps: usize,
     /// Agent-steps where PIBT did not give an agent its first choice.
     pub overridden: u64,
