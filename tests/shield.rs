@@ -4,9 +4,10 @@
 //! fallback fires on a constructed deadlock and is what solves it; the solver
 //! trait and the whole-plan modes give valid plans.
 
-use himap::core::formats::map::parse_map;
-use himap::core::generator::{generate_agents, generate_map, map_rng, scenario_rng, MapStyle};
-use himap::core::{validate, Action, Coord, Grid, Instance, PlanMetrics};
+mod common;
+
+use common::grid;
+use himap::core::{validate, Action, Coord, Instance, PlanMetrics};
 use himap::planner::{solve_whole, Episode, Mode, PlannerOptions, ShieldOptions};
 use himap::solvers::{deadline_in, EecbsSolver, LacamSolver, PibtSolver, SolveError, Solver};
 use proptest::prelude::*;
@@ -14,16 +15,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 
-fn grid(rows: &[&str]) -> Arc<Grid> {
-    let text = format!("type octile\nheight {}\nwidth {}\nmap\n{}\n", rows.len(), rows[0].len(), rows.join("\n"));
-    Arc::new(parse_map(&text).unwrap())
-}
-
 fn dense_instance(seed: u64, size: u32, fill: f64) -> Arc<Instance> {
-    let g = generate_map(size, 0.2, MapStyle::Connected, &mut map_rng(seed, 0)).unwrap();
-    let agents = ((g.free_count() as f64 * fill) as usize).max(1);
-    let a = generate_agents(&g, agents, &mut scenario_rng(seed, 0, agents as u64)).unwrap();
-    Arc::new(Instance::new(Arc::new(g), &a).unwrap())
+    Arc::new(common::dense_instance(seed, size, 0.2, fill))
 }
 
 /// What the test's stand-in policy says.
@@ -145,6 +138,8 @@ fn a_sensible_policy_solves_without_fallback_and_beats_the_step_limit() {
     run(&mut ep, FakePolicy::TowardGoal, 0);
     assert_eq!(validate(&inst, &ep.solution()), Ok(()));
     assert!(ep.metrics().all_arrived());
+    assert_eq!(ep.shield_stats().unwrap().fallbacks, 0, "the shield alone solved it");
+    assert!(ep.step() < ep.step_limit(), "finished before the step limit");
 }
 
 #[test]

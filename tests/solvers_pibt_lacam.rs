@@ -2,30 +2,19 @@
 //! instances, dense ones included; LaCAM solves instances that force agents off
 //! their goals and proves tiny unsolvable ones unsolvable.
 
-use himap::core::formats::map::parse_map;
+mod common;
+
+use common::{dense_instance, grid};
 use himap::core::generator::{generate_agents, generate_map, map_rng, scenario_rng, MapStyle};
-use himap::core::{validate, Coord, Grid, Instance, PlanMetrics, StepChecker};
+use himap::core::{validate, Coord, Instance, PlanMetrics, StepChecker};
 use himap::solvers::lacam::{self, LacamError};
 use himap::solvers::pibt::{self, DistancePreference, Pibt};
 use proptest::prelude::*;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-fn grid(rows: &[&str]) -> Arc<Grid> {
-    let text = format!("type octile\nheight {}\nwidth {}\nmap\n{}\n", rows.len(), rows[0].len(), rows.join("\n"));
-    Arc::new(parse_map(&text).unwrap())
-}
-
 fn c(x: i32, y: i32) -> Coord {
     Coord::new(x, y)
-}
-
-/// A random instance occupying `fill` of the free cells.
-fn dense_instance(seed: u64, size: u32, density: f64, fill: f64) -> Instance {
-    let g = generate_map(size, density, MapStyle::Connected, &mut map_rng(seed, 0)).unwrap();
-    let agents = ((g.free_count() as f64 * fill) as usize).max(1);
-    let a = generate_agents(&g, agents, &mut scenario_rng(seed, 0, agents as u64)).unwrap();
-    Instance::new(Arc::new(g), &a).unwrap()
 }
 
 fn soon() -> Instant {
