@@ -226,7 +226,7 @@ fn main() {
     let dir = std::env::temp_dir().join(format!("himap-service-load-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let model = dir.join("model.safetensors");
-    let file = ModelFile::random(NetConfig { hidden: o.hidden, view: o.view }, 1, None).expect("model");
+    let file = ModelFile::random(NetConfig::paper(o.hidden, o.view), 1, None).expect("model");
     file.save(&model).expect("save model");
     let bodies = Arc::new(workload(&o));
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().expect("runtime");

@@ -212,7 +212,7 @@ proptest! {
 /// The smallest valid architecture (hidden 16, view 9): a few thousand
 /// weights, so each case parses a whole file in microseconds.
 static MODEL_BYTES: LazyLock<Vec<u8>> = LazyLock::new(|| {
-    let config = NetConfig { hidden: 16, view: 9 };
+    let config = NetConfig::paper(16, 9);
     ModelFile::random(config, 1, None).expect("a valid config").to_bytes().expect("serializes")
 });
 
@@ -274,7 +274,7 @@ proptest! {
 
     #[test]
     fn models_round_trip(hidden in prop::sample::select(vec![16usize, 20, 32]), view in prop::sample::select(vec![9usize, 11]), seed in any::<u64>()) {
-        let m = ModelFile::random(NetConfig { hidden, view }, seed, None).expect("a valid config");
+        let m = ModelFile::random(NetConfig::paper(hidden, view), seed, None).expect("a valid config");
         prop_assert_eq!(load(&m.to_bytes().expect("serializes")).expect("loads"), m);
     }
 }

@@ -32,7 +32,7 @@ fn policy(view: usize, precision: Precision) -> TorchPolicy {
 }
 
 fn batch(case: &Case) -> ObservationBatch {
-    let mut b = ObservationBatch::new(case.view);
+    let mut b = ObservationBatch::new(paper(case.view));
     let per = 4 * case.view * case.view;
     for row in 0..case.batch {
         let (m, v) = b.push_zeroed();
@@ -77,4 +77,9 @@ fn a_wrong_view_is_an_error_not_a_panic() {
     let mut p = policy(11, Precision::F32);
     let mut out = Vec::new();
     assert!(p.logits(&batch(case), &mut out).is_err());
+}
+
+/// The paper's observation at `view`.
+fn paper(view: usize) -> himap::policy::observation::ObservationSpec {
+    himap::policy::observation::ObservationSpec::paper(view).expect("an odd view of at least 3")
 }

@@ -47,8 +47,8 @@ fn random_instance(seed: u64, size: u32, agents: usize) -> Arc<Instance> {
 struct RandomLogits(rand_chacha::ChaCha8Rng, usize);
 
 impl BatchPolicy for RandomLogits {
-    fn view(&self) -> usize {
-        self.1
+    fn spec(&self) -> himap::policy::observation::ObservationSpec {
+        paper(self.1)
     }
     fn logits(&mut self, batch: &ObservationBatch, out: &mut Vec<f32>) -> Result<(), himap::policy::PolicyError> {
         out.clear();
@@ -71,7 +71,7 @@ proptest! {
     ) {
         let inst = random_instance(seed, size, agents.min((size * size / 4) as usize));
         let options = PlannerOptions { history, finished_as_obstacles: tcao, greedy, max_steps: Some(48), ..Default::default() };
-        let mut ep = Episode::new(inst.clone(), options, 11, seed).unwrap();
+        let mut ep = Episode::new(inst.clone(), options, paper(11), seed).unwrap();
         ep.run_with(&mut policy()).unwrap();
         let solution = ep.solution();
         prop_assert_eq!(validate(&inst, &solution), Ok(()));
@@ -141,7 +141,7 @@ fn same_seed_same_plan() {
     let inst = random_instance(5, 16, 12);
     let plan = |seed| {
         let mut ep =
-            Episode::new(inst.clone(), PlannerOptions { max_steps: Some(64), ..Default::default() }, 11, seed).unwrap();
+            Episode::new(inst.clone(), PlannerOptions { max_steps: Some(64), ..Default::default() }, paper(11), seed).unwrap();
         ep.run_with(&mut policy()).unwrap();
         ep.solution()
     };
@@ -158,7 +158,7 @@ fn banned_cells_are_entered_only_by_forced_stays() {
         let inst = random_instance(seed, 10, if seed % 2 == 0 { 1 } else { 8 });
         let options =
             PlannerOptions { history: 5, finished_as_obstacles: false, max_steps: Some(60), ..Default::default() };
-        let mut ep = Episode::new(inst.clone(), options, 11, seed).unwrap();
+        let mut ep = Episode::new(inst.clone(), options, paper(11), seed).unwrap();
         ep.run_with(&mut RandomLogits(rand_chacha::ChaCha8Rng::seed_from_u64(seed), 11)).unwrap();
         let grid = inst.grid();
         for (agent, path) in ep.solution().paths().iter().enumerate() {
@@ -199,7 +199,7 @@ fn greedy() -> PlannerOptions {
 #[test]
 fn a_planted_swap_sends_both_back() {
     let inst = instance(&["....."], &[((1, 0), (4, 0)), ((2, 0), (0, 0))]);
-    let mut ep = Episode::new(inst, greedy(), 9, 0).unwrap();
+    let mut ep = Episode::new(inst, greedy(), paper(9), 0).unwrap();
     let out = ep.apply(&prefer(&[RIGHT, LEFT])).unwrap();
     assert_eq!(out.positions, vec![Coord::new(1, 0), Coord::new(2, 0)]);
     assert_eq!(out.sent_back, 2);
@@ -209,12 +209,12 @@ fn a_planted_swap_sends_both_back() {
 fn a_planted_vertex_conflict_goes_to_the_stayer_or_the_lowest_index() {
     // Two movers into (1,0): agent 0 (lower index) wins.
     let inst = instance(&["...", "..."], &[((0, 0), (2, 1)), ((2, 0), (0, 1))]);
-    let mut ep = Episode::new(inst, greedy(), 9, 0).unwrap();
+    let mut ep = Episode::new(inst, greedy(), paper(9), 0).unwrap();
     let out = ep.apply(&prefer(&[RIGHT, LEFT])).unwrap();
     assert_eq!(out.positions, vec![Coord::new(1, 0), Coord::new(2, 0)]);
     // A stayer keeps its cell against a lower-index mover.
     let inst = instance(&["...", "..."], &[((0, 0), (2, 1)), ((1, 0), (0, 1))]);
-    let mut ep = Episode::new(inst, greedy(), 9, 0).unwrap();
+    let mut ep = Episode::new(inst, greedy(), paper(9), 0).unwrap();
     let out = ep.apply(&prefer(&[RIGHT, STAY])).unwrap();
     assert_eq!(out.positions, vec![Coord::new(0, 0), Coord::new(1, 0)]);
 }
@@ -226,7 +226,7 @@ fn a_planted_chain_unwinds() {
         &["......"],
         &[((0, 0), (5, 0)), ((1, 0), (0, 0)), ((2, 0), (1, 0)), ((3, 0), (2, 0)), ((4, 0), (3, 0))],
     );
-    let mut ep = Episode::new(inst, greedy(), 9, 0).unwrap();
+    let mut ep = Episode::new(inst, greedy(), paper(9), 0).unwrap();
     let out = ep.apply(&prefer(&[RIGHT, RIGHT, RIGHT, RIGHT, STAY])).unwrap();
     assert_eq!(out.positions, (0..5).map(|x| Coord::new(x, 0)).collect::<Vec<_>>());
     assert_eq!(out.sent_back, 4);
@@ -244,7 +244,7 @@ fn with_every_move_masked_the_agent_stays() {
         max_steps: Some(10),
         ..Default::default()
     };
-    let mut ep = Episode::new(inst, options, 9, 0).unwrap();
+    let mut ep = Episode::new(inst, options, paper(9), 0).unwrap();
     for step in 0..4 {
         let out = ep.apply(&prefer(&[LEFT, if step == 0 { RIGHT } else { UP }])).unwrap();
         assert_eq!(out.positions[0], Coord::new(3, 0));
@@ -258,9 +258,9 @@ fn with_every_move_masked_the_agent_stays() {
 #[test]
 fn finished_agents_are_frozen_and_not_observed() {
     let inst = instance(&["....."], &[((0, 0), (0, 0)), ((4, 0), (2, 0))]);
-    let mut ep = Episode::new(inst, PlannerOptions { greedy: true, ..Default::default() }, 9, 0).unwrap();
+    let mut ep = Episode::new(inst, PlannerOptions { greedy: true, ..Default::default() }, paper(9), 0).unwrap();
     assert_eq!(ep.acting_agents(), &[1]);
-    let mut b = ObservationBatch::new(9);
+    let mut b = ObservationBatch::new(paper(9));
     assert_eq!(ep.observe(&mut b), 1);
     assert!(ep.apply(&prefer(&[LEFT, LEFT])).is_err(), "logits for a frozen agent are refused");
     let out = ep.apply(&prefer(&[LEFT])).unwrap();
@@ -323,14 +323,14 @@ fn an_async_caller_drives_an_episode_through_the_engine() {
     .unwrap();
     let inst = random_instance(9, 12, 5);
     let options = PlannerOptions { max_steps: Some(20), ..Default::default() };
-    let mut ep = Episode::new(inst.clone(), options.clone(), engine.view(), 7).unwrap();
-    let mut batch = ObservationBatch::new(engine.view());
+    let mut ep = Episode::new(inst.clone(), options.clone(), engine.spec(), 7).unwrap();
+    let mut batch = ObservationBatch::new(engine.spec());
     let mut steps = 0;
     block_on(async {
         while !ep.is_done() {
-            batch.clear(engine.view());
+            batch.clear(engine.spec());
             ep.observe(&mut batch);
-            let inferred = engine.infer(std::mem::take(&mut batch)).await.unwrap();
+            let inferred = engine.infer(std::mem::replace(&mut batch, ObservationBatch::new(engine.spec()))).await.unwrap();
             let outcome = ep.apply(&inferred.logits).unwrap();
             batch = inferred.batch;
             steps = outcome.step;
@@ -339,7 +339,7 @@ fn an_async_caller_drives_an_episode_through_the_engine() {
     assert_eq!(validate(&inst, &ep.solution()), Ok(()));
     assert_eq!(steps, ep.step());
     // The same plan as a synchronous run with the same seed (same batches: one episode).
-    let mut sync = Episode::new(inst, options, 11, 7).unwrap();
+    let mut sync = Episode::new(inst, options, paper(11), 7).unwrap();
     sync.run_with(&mut policy()).unwrap();
     assert_eq!(sync.solution(), ep.solution());
 }
@@ -353,4 +353,9 @@ fn the_engine_is_shareable_and_episodes_are_sendable() {
     send_sync::<Engine>();
     send::<Episode>();
     send::<himap::planner::engine::Pending>();
+}
+
+/// The paper's observation at `view`.
+fn paper(view: usize) -> himap::policy::observation::ObservationSpec {
+    himap::policy::observation::ObservationSpec::paper(view).expect("an odd view of at least 3")
 }

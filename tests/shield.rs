@@ -78,7 +78,7 @@ proptest! {
         let inst = dense_instance(seed, size, fill);
         let policy = [FakePolicy::TowardGoal, FakePolicy::Random, FakePolicy::Stay][pick];
         let shield = ShieldOptions { fallback_seconds: 0.5, stall_window: 8, ..Default::default() };
-        let mut ep = Episode::new(inst.clone(), shielded(shield, 60), 9, seed).unwrap();
+        let mut ep = Episode::new(inst.clone(), shielded(shield, 60), paper(9), seed).unwrap();
         run(&mut ep, policy, seed);
         prop_assert_eq!(validate(&inst, &ep.solution()), Ok(()));
     }
@@ -89,7 +89,7 @@ proptest! {
         let inst = dense_instance(seed, size, fill);
         let shield = ShieldOptions { fallback_seconds: 0.5, ..Default::default() };
         let options = PlanSettings { max_steps: Some(60), shield, ..Default::default() }.for_mode(Mode::Pibt).unwrap();
-        let mut ep = Episode::new(inst.clone(), options, 3, seed).unwrap();
+        let mut ep = Episode::new(inst.clone(), options, paper(3), seed).unwrap();
         ep.run_to_end(None).expect("PIBT mode never asks for the policy");
         prop_assert_eq!(validate(&inst, &ep.solution()), Ok(()));
     }
@@ -102,7 +102,7 @@ fn the_fallback_fires_on_a_policy_deadlock_and_solves_it() {
     // policy's deadlock to stand, so patience exceeds the episode.
     let stuck = ShieldOptions { stall_window: 6, patience: 1000, fallback_seconds: 10.0, ..Default::default() };
     let options = PlannerOptions { history: 0, ..shielded(stuck.clone(), 200) };
-    let mut ep = Episode::new(inst.clone(), options.clone(), 9, 1).unwrap();
+    let mut ep = Episode::new(inst.clone(), options.clone(), paper(9), 1).unwrap();
     run(&mut ep, FakePolicy::Stay, 1);
     let stats = ep.shield_stats().unwrap().clone();
     assert!(stats.fallbacks >= 1, "{stats:?}");
@@ -112,7 +112,7 @@ fn the_fallback_fires_on_a_policy_deadlock_and_solves_it() {
 
     // Without the fallback the same deadlock keeps everyone where they are.
     let off = PlannerOptions { history: 0, ..shielded(ShieldOptions { stall_window: 0, ..stuck }, 200) };
-    let mut ep = Episode::new(inst.clone(), off, 9, 1).unwrap();
+    let mut ep = Episode::new(inst.clone(), off, paper(9), 1).unwrap();
     run(&mut ep, FakePolicy::Stay, 1);
     assert_eq!(ep.shield_stats().unwrap().fallbacks, 0);
     assert!(!ep.metrics().all_arrived());
@@ -124,7 +124,7 @@ fn a_parked_agent_is_pushed_off_its_goal_and_returns() {
     let g = grid(&["@@.@@", "....."]);
     let pairs = [(Coord::new(2, 1), Coord::new(2, 1)), (Coord::new(0, 1), Coord::new(4, 1))];
     let inst = Arc::new(Instance::new(g.clone(), &pairs).unwrap());
-    let mut ep = Episode::new(inst.clone(), shielded(ShieldOptions::default(), 40), 9, 0).unwrap();
+    let mut ep = Episode::new(inst.clone(), shielded(ShieldOptions::default(), 40), paper(9), 0).unwrap();
     run(&mut ep, FakePolicy::TowardGoal, 0);
     let solution = ep.solution();
     assert_eq!(validate(&inst, &solution), Ok(()));
@@ -136,7 +136,7 @@ fn a_parked_agent_is_pushed_off_its_goal_and_returns() {
 #[test]
 fn a_sensible_policy_solves_without_fallback_and_beats_the_step_limit() {
     let inst = dense_instance(3, 12, 0.15);
-    let mut ep = Episode::new(inst.clone(), shielded(ShieldOptions::default(), 100), 9, 0).unwrap();
+    let mut ep = Episode::new(inst.clone(), shielded(ShieldOptions::default(), 100), paper(9), 0).unwrap();
     run(&mut ep, FakePolicy::TowardGoal, 0);
     assert_eq!(validate(&inst, &ep.solution()), Ok(()));
     assert!(ep.metrics().all_arrived());
@@ -174,4 +174,9 @@ fn every_solver_behind_the_trait_gives_valid_plans_or_typed_failures() {
         assert_eq!(validate(&inst, &solution), Ok(()), "{mode}");
     }
     assert!(solve_whole(Mode::Shielded, &inst, 0, &Budget::seconds(1.0)).is_err(), "a stepped mode is not a solver");
+}
+
+/// The paper's observation at `view`.
+fn paper(view: usize) -> himap::policy::observation::ObservationSpec {
+    himap::policy::observation::ObservationSpec::paper(view).expect("an odd view of at least 3")
 }

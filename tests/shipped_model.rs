@@ -37,7 +37,7 @@ fn the_shipped_model_plans_the_example_in_both_learned_modes() {
     let mut policy = TorchPolicy::new(&file, Precision::F32);
     for mode in [Mode::Shielded, Mode::Himap] {
         let mut ep =
-            Episode::new(inst.clone(), PlanSettings::default().for_mode(mode).unwrap(), file.config().view, 1).unwrap();
+            Episode::new(inst.clone(), PlanSettings::default().for_mode(mode).unwrap(), file.config().observation_spec(), 1).unwrap();
         ep.run_with(&mut policy).unwrap();
         assert_eq!(validate(&inst, &ep.solution()), Ok(()), "{mode}");
         if mode == Mode::Shielded {

@@ -7,7 +7,8 @@ use himap::core::formats::{map::write_map, scen::write_scen};
 use himap::core::generator::{generate_agents, generate_map, map_rng, scenario_for, scenario_rng, MapStyle};
 use himap::core::{Action, Cell, Instance, PlanMetrics, Solution};
 use himap::planner::{Episode, PlannerOptions};
-use himap::policy::observation::{Encoder, ObservationBatch, World};
+use himap::core::distance::DistanceTable;
+use himap::policy::observation::{Encoder, ObservationBatch, ObservationKind, ObservationSpec, World};
 use himap::policy::train::augment::Symmetry;
 use himap::policy::train::checkpoint::Checkpoint;
 use himap::policy::train::dataset::{build, encode_solution, read_all, sources, DatasetOptions, Samples};
@@ -89,8 +90,8 @@ fn dataset_round_trips_and_counts_samples() {
     let (back_manifest, stored) = read_all(&root.join("ds")).unwrap();
     assert_eq!(back_manifest, m);
     // The same samples, encoded directly in memory, instance by instance.
-    let mut expected = Samples::new(9);
-    let mut encoder = Encoder::new(9).unwrap();
+    let mut expected = Samples::new(paper(9));
+    let mut encoder = Encoder::new(paper(9)).unwrap();
     let all = sources(&folders, &root.join("solutions")).unwrap();
     for (i, s) in all.iter().enumerate() {
         if let Ok(text) = std::fs::read_to_string(&s.solution) {
@@ -113,10 +114,15 @@ fn dataset_round_trips_and_counts_samples() {
     assert_eq!(counts, m.action_counts);
     // Unpacking gives the encoder's f32 values back.
     let (instance, solution) = load(&folders[0], &root.join("solutions"), "000");
-    let mut batch = ObservationBatch::new(9);
+    let mut batch = ObservationBatch::new(paper(9));
     let positions = configuration(&instance, &solution, 0);
-    let world =
-        World { grid: instance.grid(), positions: &positions, goals: instance.goals(), drawn_as_obstacles: &[] };
+    let world = World {
+        grid: instance.grid(),
+        positions: &positions,
+        goals: instance.goals(),
+        distances: instance.distances(),
+        drawn_as_obstacles: &[],
+    };
     encoder.encode(&world, &[0, 1, 2], &mut batch);
     for row in 0..3 {
         let (map, vector, action) = unpack_sample(&stored, row);
@@ -170,9 +176,21 @@ fn split_by_map_keeps_every_map_on_one_side() {
 
 #[test]
 fn augmented_samples_equal_the_encoding_of_the_transformed_world() {
-    let root = temp("augment");
+    augmented_samples_match(ObservationKind::Paper);
+}
+
+/// The shorter-move channels are permuted with the moves (a quarter turn
+/// makes "down" planes "right" planes), which only this comparison checks.
+#[test]
+fn augmented_cost_to_go_samples_equal_the_encoding_of_the_transformed_world() {
+    augmented_samples_match(ObservationKind::CostToGo);
+}
+
+fn augmented_samples_match(kind: ObservationKind) {
+    let spec = ObservationSpec::new(kind, 11).unwrap();
+    let root = temp(&format!("augment-{kind}"));
     let folders = tiny_set(&root, 9, 1, &[6], 21);
-    let opts = options(11, true);
+    let opts = DatasetOptions { observation: kind, ..options(11, true) };
     let solutions = root.join("solutions");
     let m = build(&sources(&folders, &solutions).unwrap(), &opts, &root.join("ds")).unwrap();
     let (_, stored) = read_all(&root.join("ds")).unwrap();
@@ -181,7 +199,7 @@ fn augmented_samples_equal_the_encoding_of_the_transformed_world() {
     assert_eq!(stored.len() as u64, 8 * PlanMetrics::compute(&instance, &solution, None).sum_of_costs);
     let arrival: Vec<usize> =
         PlanMetrics::compute(&instance, &solution, None).arrival.iter().map(|a| a.unwrap()).collect();
-    let mut encoder = Encoder::new(11).unwrap();
+    let mut encoder = Encoder::new(spec).unwrap();
     let mut checked = [0usize; 8];
     for i in 0..stored.len() {
         let [_, agent, t, s] = stored.origin(i);
@@ -190,8 +208,15 @@ fn augmented_samples_equal_the_encoding_of_the_transformed_world() {
         let positions: Vec<Cell> = configuration(&instance, &solution, t).into_iter().map(&to).collect();
         let goals: Vec<Cell> = instance.goals().iter().map(|&g| to(g)).collect();
         let finished: Vec<bool> = arrival.iter().map(|&a| a <= t).collect();
-        let world = World { grid: &grid, positions: &positions, goals: &goals, drawn_as_obstacles: &finished };
-        let mut batch = ObservationBatch::new(11);
+        let distances = DistanceTable::new(&grid, &goals);
+        let world = World {
+            grid: &grid,
+            positions: &positions,
+            goals: &goals,
+            distances: &distances,
+            drawn_as_obstacles: &finished,
+        };
+        let mut batch = ObservationBatch::new(spec);
         encoder.encode(&world, &[agent], &mut batch);
         let (map, vector, action) = unpack_sample(&stored, i);
         assert_eq!(map, batch.map(0), "sample {i}, symmetry {s}");
@@ -247,8 +272,8 @@ fn stored_observations_equal_the_planner_live_encoding() {
             let pairs: Vec<_> =
                 (0..instance.num_agents()).map(|a| (g.coord(config[a]), g.coord(instance.goals()[a]))).collect();
             let at_t = Arc::new(Instance::new(instance.shared_grid().clone(), &pairs).unwrap());
-            let mut episode = Episode::new(at_t, PlannerOptions::default(), 11, 0).unwrap();
-            let mut batch = ObservationBatch::new(11);
+            let mut episode = Episode::new(at_t, PlannerOptions::default(), paper(11), 0).unwrap();
+            let mut batch = ObservationBatch::new(paper(11));
             let rows = episode.observe(&mut batch);
             let acting = episode.acting_agents().to_vec();
             let stored_rows: Vec<usize> = (0..stored.len())
@@ -342,7 +367,7 @@ fn tiny_model_overfits_and_checkpoints_reload_identically() {
     let best_epoch = summary.best_epoch.unwrap();
     let best_ck_logits = if best_epoch == 150 { Some(logits.clone()) } else { None };
     let mut policy = TorchPolicy::new(&best, Precision::F32);
-    let mut obs = ObservationBatch::new(9);
+    let mut obs = ObservationBatch::new(paper(9));
     for r in 0..batch.rows {
         let (m, v) = obs.push_zeroed();
         m.copy_from_slice(&batch.maps[r * 324..(r + 1) * 324]);
@@ -404,4 +429,9 @@ fn mse_loss_and_bf16_train_too() {
         assert!(last.train_loss < first.train_loss, "{precision:?}: {} -> {}", first.train_loss, last.train_loss);
     }
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// The paper's observation at `view`.
+fn paper(view: usize) -> himap::policy::observation::ObservationSpec {
+    himap::policy::observation::ObservationSpec::paper(view).expect("an odd view of at least 3")
 }

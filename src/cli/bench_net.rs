@@ -2,7 +2,7 @@
 //! kind of inputs as scripts/bench_torch.py (0/1 maps with density 0.3 from the
 //! same LCG), one JSON line per configuration, for the side-by-side benchmark.
 
-use crate::policy::observation::ObservationBatch;
+use crate::policy::observation::{ObservationBatch, ObservationSpec};
 use crate::policy::{BatchPolicy, ModelFile, Precision, TorchPolicy};
 use anyhow::Result;
 use std::path::PathBuf;
@@ -26,13 +26,13 @@ pub struct Args {
 }
 
 /// The LCG of scripts/himap_net.py `fixed_inputs`.
-fn fixed_inputs(batch: usize, view: usize, seed: u32) -> ObservationBatch {
+fn fixed_inputs(batch: usize, spec: ObservationSpec, seed: u32) -> ObservationBatch {
     let mut state = seed;
     let mut next = || {
         state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
         state as f64 / 4_294_967_296.0
     };
-    let mut b = ObservationBatch::new(view);
+    let mut b = ObservationBatch::new(spec);
     for _ in 0..batch {
         let (m, _) = b.push_zeroed();
         for x in m.iter_mut() {
@@ -41,7 +41,7 @@ fn fixed_inputs(batch: usize, view: usize, seed: u32) -> ObservationBatch {
     }
     // Goal vectors follow the maps in the LCG stream, as in the Python.
     let vectors: Vec<f32> = (0..batch * 3).map(|_| (next() * 2.0 - 1.0) as f32).collect();
-    let mut out = ObservationBatch::new(view);
+    let mut out = ObservationBatch::new(spec);
     for row in 0..batch {
         let (m, v) = out.push_zeroed();
         m.copy_from_slice(b.map(row));
@@ -54,11 +54,11 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let file = ModelFile::load(&args.model)?;
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     crate::policy::torch::set_threads(threads);
-    let view = file.config().view;
+    let spec = file.config().observation_spec();
     for &precision in &args.precision {
         let mut policy = TorchPolicy::new(&file, precision);
         for &batch in &args.batch {
-            let input = fixed_inputs(batch, view, 1);
+            let input = fixed_inputs(batch, spec, 1);
             let mut out = Vec::new();
             for _ in 0..3 {
                 policy.logits(&input, &mut out)?;
@@ -76,7 +76,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
                 "{}",
                 serde_json::json!({
                     "impl": "rust-tch", "precision": format!("{precision:?}").to_lowercase(), "hidden": file.config().hidden,
-                    "view": view, "batch": batch, "threads": threads, "iters": times.len(),
+                    "view": spec.view, "observation": spec.kind.as_str(), "batch": batch, "threads": threads, "iters": times.len(),
                     "median_ms": median * 1e3, "min_ms": times[0] * 1e3, "rows_per_s": batch as f64 / median,
                 })
             );

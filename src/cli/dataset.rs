@@ -1,3 +1,4 @@
+use crate::policy::observation::ObservationKind;
 use crate::policy::train::dataset::{build, sources, DatasetOptions};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
@@ -19,6 +20,10 @@ pub struct Args {
     /// Observation side (the model's view).
     #[arg(long, default_value_t = 11)]
     view: usize,
+    /// Observation: `paper` (the paper's four channels) or `cost-to-go`
+    /// (plus four shorter-move channels).
+    #[arg(long, default_value = "paper")]
+    observation: ObservationKind,
     /// Draw finished agents as ordinary agents (the planner's technique 3 off).
     #[arg(long)]
     finished_as_agents: bool,
@@ -39,6 +44,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<ExitCode> {
     let options = DatasetOptions {
         view: args.view,
+        observation: args.observation,
         finished_as_obstacles: !args.finished_as_agents,
         augment: args.augment,
         shard_samples: args.shard_samples,

@@ -1,3 +1,4 @@
+use crate::policy::observation::ObservationKind;
 use crate::policy::{ModelFile, NetConfig};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
@@ -11,6 +12,10 @@ pub struct Args {
     /// Observation side (9 in the paper, 11 in the reference code).
     #[arg(long, default_value_t = 11)]
     view: usize,
+    /// Observation: `paper` (the paper's four channels) or `cost-to-go`
+    /// (plus four shorter-move channels).
+    #[arg(long, default_value = "paper")]
+    observation: ObservationKind,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Model id to record (default: derived from the config, seed and weights).
@@ -21,13 +26,15 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
-    let file = ModelFile::random(NetConfig { hidden: args.hidden, view: args.view }, args.seed, args.model_id)?;
+    let config = NetConfig { hidden: args.hidden, view: args.view, observation: args.observation };
+    let file = ModelFile::random(config, args.seed, args.model_id)?;
     file.save(&args.out).with_context(|| format!("writing {}", args.out.display()))?;
     println!(
-        "wrote {} ({} parameters, hidden {}, view {}, model id {})",
+        "wrote {} ({} parameters, hidden {}, {} observation, view {}, model id {})",
         args.out.display(),
         file.parameter_count(),
         args.hidden,
+        args.observation,
         args.view,
         file.meta.model_id
     );

@@ -44,16 +44,16 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let step_limit = settings.max_steps.unwrap_or_else(|| default_step_limit(instance.grid()));
     let start = std::time::Instant::now();
     let (solution, described): (Solution, String) = if let Some(options) = settings.for_mode(args.mode) {
-        let (mut policy, model_id, view) = if args.mode.uses_model() {
+        let (mut policy, model_id, spec) = if args.mode.uses_model() {
             let file =
                 ModelFile::load(&args.model).with_context(|| format!("loading the model {}", args.model.display()))?;
             crate::policy::torch::set_threads(args.inference.threads());
             let id = file.meta.model_id.clone();
-            (Some(TorchPolicy::new(&file, args.inference.precision)), id, file.config().view)
+            (Some(TorchPolicy::new(&file, args.inference.precision)), id, file.config().observation_spec())
         } else {
-            (None, "none".to_string(), crate::policy::observation::MIN_VIEW)
+            (None, "none".to_string(), crate::policy::observation::NO_OBSERVATION)
         };
-        let mut episode = Episode::new(instance.clone(), options.clone(), view, args.seed)?;
+        let mut episode = Episode::new(instance.clone(), options.clone(), spec, args.seed)?;
         episode.run_to_end(policy.as_mut().map(|p| p as &mut dyn crate::policy::BatchPolicy))?;
         if let Some(s) = episode.shield_stats() {
             eprintln!(

@@ -14,7 +14,7 @@
 //! Bounds: the queue holds `queue_capacity` requests; a caller submitting to a
 //! full queue waits (`blocking_send` / `.await`): backpressure, not memory growth.
 
-use crate::policy::observation::ObservationBatch;
+use crate::policy::observation::{ObservationBatch, ObservationSpec, NO_OBSERVATION};
 use crate::policy::{BatchPolicy, PolicyError, PolicyFactory};
 use serde::Serialize;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -30,8 +30,8 @@ pub enum EngineError {
     Start(String),
     #[error("the engine has shut down")]
     Closed,
-    #[error("the batch has view {batch}, the engine's model takes {engine}")]
-    View { batch: usize, engine: usize },
+    #[error("the batch holds the {batch}, the engine's model takes the {engine}")]
+    Observation { batch: ObservationSpec, engine: ObservationSpec },
     #[error("inference failed: {0}")]
     Inference(String),
 }
@@ -125,7 +125,7 @@ pub struct Engine {
     tx: Option<mpsc::Sender<Request>>,
     workers: Vec<JoinHandle<()>>,
     counters: Arc<Counters>,
-    view: usize,
+    spec: ObservationSpec,
     config: EngineConfig,
 }
 
@@ -136,7 +136,7 @@ impl Engine {
         let (tx, rx) = mpsc::channel::<Request>(config.queue_capacity.max(1));
         let rx = Arc::new(Mutex::new(rx));
         let counters = Arc::new(Counters::default());
-        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<usize, String>>();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<ObservationSpec, String>>();
         let mut workers = Vec::new();
         for w in 0..config.workers.max(1) {
             let (factory, rx, counters, ready, config) =
@@ -147,7 +147,7 @@ impl Engine {
                     crate::policy::torch::set_threads(config.torch_threads);
                     let policy = match factory() {
                         Ok(p) => {
-                            let _ = ready.send(Ok(p.view()));
+                            let _ = ready.send(Ok(p.spec()));
                             p
                         }
                         Err(e) => {
@@ -162,16 +162,16 @@ impl Engine {
             workers.push(handle);
         }
         drop(ready_tx);
-        let mut view = None;
+        let mut spec = None;
         let mut failure = None;
         for _ in 0..workers.len() {
             match ready_rx.recv() {
-                Ok(Ok(v)) => view = Some(v),
+                Ok(Ok(s)) => spec = Some(s),
                 Ok(Err(e)) => failure = Some(e),
                 Err(_) => failure = Some("a worker exited while starting".into()),
             }
         }
-        let mut engine = Engine { tx: Some(tx), workers, counters, view: view.unwrap_or(0), config };
+        let mut engine = Engine { tx: Some(tx), workers, counters, spec: spec.unwrap_or(NO_OBSERVATION), config };
         if let Some(e) = failure {
             engine.shutdown();
             return Err(EngineError::Start(e));
@@ -179,9 +179,9 @@ impl Engine {
         Ok(engine)
     }
 
-    /// The observation side the engine's model takes.
-    pub fn view(&self) -> usize {
-        self.view
+    /// The observation the engine's model takes.
+    pub fn spec(&self) -> ObservationSpec {
+        self.spec
     }
 
     pub fn config(&self) -> &EngineConfig {
@@ -189,8 +189,8 @@ impl Engine {
     }
 
     fn request(&self, batch: ObservationBatch) -> Result<(Request, Pending), EngineError> {
-        if batch.view() != self.view {
-            return Err(EngineError::View { batch: batch.view(), engine: self.view });
+        if batch.spec() != self.spec {
+            return Err(EngineError::Observation { batch: batch.spec(), engine: self.spec });
         }
         let (reply, pending) = oneshot::channel();
         Ok((Request { batch, reply }, pending))
@@ -257,7 +257,7 @@ fn worker_loop(
 ) {
     let mut carried: Option<Request> = None;
     let mut requests: Vec<Request> = Vec::new();
-    let mut batch = ObservationBatch::new(policy.view());
+    let mut batch = ObservationBatch::new(policy.spec());
     let mut logits = Vec::new();
     loop {
         let mut rows = 0;
@@ -307,7 +307,7 @@ fn worker_loop(
         let result = if requests.len() == 1 {
             run(&mut *policy, &requests[0].batch, &mut logits, counters)
         } else {
-            batch.clear(policy.view());
+            batch.clear(policy.spec());
             for r in &requests {
                 batch.extend_from(&r.batch);
             }

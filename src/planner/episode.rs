@@ -7,7 +7,7 @@ use crate::planner::conflicts::ConflictResolver;
 use crate::planner::options::{default_step_limit, PlannerOptions, PolicyOrder, ShieldOptions, StepRule};
 use crate::planner::shield::{PolicyPreference, Progress, ShieldStats};
 use crate::planner::techniques::{allowed_actions, choose, masked_softmax};
-use crate::policy::observation::{Encoder, ObservationBatch, ObservationError, World};
+use crate::policy::observation::{Encoder, ObservationBatch, ObservationError, ObservationSpec, World};
 use crate::solvers::guidance::Guidance;
 use crate::solvers::lacam::LacamConfig;
 use crate::solvers::pibt::Pibt;
@@ -118,14 +118,14 @@ struct Shield {
 const GUIDANCE_SECONDS: f64 = 1.0;
 
 impl Episode {
-    /// `view` is the policy's observation side; `seed` fixes the sampling.
+    /// `spec` is the policy's observation; `seed` fixes the sampling.
     pub fn new(
         instance: Arc<Instance>,
         options: PlannerOptions,
-        view: usize,
+        spec: ObservationSpec,
         seed: u64,
     ) -> Result<Episode, EpisodeError> {
-        let encoder = Encoder::new(view)?;
+        let encoder = Encoder::new(spec)?;
         if !(options.temperature > 0.0 && options.temperature.is_finite()) {
             return Err(EpisodeError::Temperature(options.temperature));
         }
@@ -213,8 +213,9 @@ impl Episode {
         &self.options
     }
 
-    pub fn view(&self) -> usize {
-        self.encoder.view()
+    /// The observation the episode encodes (its policy's).
+    pub fn spec(&self) -> ObservationSpec {
+        self.encoder.spec()
     }
 
     pub fn is_done(&self) -> bool {
@@ -250,6 +251,7 @@ impl Episode {
             grid: self.instance.grid(),
             positions: &self.positions,
             goals: self.instance.goals(),
+            distances: self.instance.distances(),
             drawn_as_obstacles: drawn,
         };
         self.encoder.encode(&world, &self.acting, batch);
@@ -453,10 +455,10 @@ impl Episode {
     /// Drives the episode to the end; a step with no acting rows (PIBT alone,
     /// a fallback plan) needs no policy, any other step fails without one.
     pub fn run_to_end(&mut self, mut policy: Option<&mut dyn crate::policy::BatchPolicy>) -> Result<(), RunError> {
-        let mut batch = ObservationBatch::new(self.view());
+        let mut batch = ObservationBatch::new(self.spec());
         let mut logits = Vec::new();
         while !self.done {
-            batch.clear(self.view());
+            batch.clear(self.spec());
             logits.clear();
             if self.observe(&mut batch) > 0 {
                 policy.as_deref_mut().ok_or(RunError::NoPolicy)?.logits(&batch, &mut logits)?;

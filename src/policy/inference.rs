@@ -8,7 +8,7 @@
 use crate::core::Action;
 use crate::policy::model_file::{ModelFile, ModelFileError};
 use crate::policy::network::{Network, Precision};
-use crate::policy::observation::{ObservationBatch, CHANNELS, GOAL_VECTOR};
+use crate::policy::observation::{ObservationBatch, ObservationSpec, GOAL_VECTOR};
 use std::path::Path;
 use std::sync::Arc;
 use thiserror::Error;
@@ -17,16 +17,16 @@ use thiserror::Error;
 pub enum PolicyError {
     #[error(transparent)]
     ModelFile(#[from] ModelFileError),
-    #[error("the batch has view {batch} but the model takes view {model}")]
-    ViewMismatch { batch: usize, model: usize },
+    #[error("the batch holds the {batch} but the model takes the {model}")]
+    ObservationMismatch { batch: ObservationSpec, model: ObservationSpec },
     #[error("inference failed: {0}")]
     Torch(String),
 }
 
 /// Observations in, logits (`rows × 5`, action order of `core::Action`) out.
 pub trait BatchPolicy {
-    /// The observation side the policy takes.
-    fn view(&self) -> usize;
+    /// The observation the policy takes.
+    fn spec(&self) -> ObservationSpec;
     /// Overwrites `out` with `batch.rows() * 5` logits.
     fn logits(&mut self, batch: &ObservationBatch, out: &mut Vec<f32>) -> Result<(), PolicyError>;
 }
@@ -37,7 +37,7 @@ pub type PolicyFactory = Arc<dyn Fn() -> Result<Box<dyn BatchPolicy>, PolicyErro
 /// The network on the CPU (or the first GPU when present).
 pub struct TorchPolicy {
     network: Network,
-    view: usize,
+    spec: ObservationSpec,
     /// Rows padded to a bucketed batch size (see [`padded_rows`]).
     maps: Vec<f32>,
     vectors: Vec<f32>,
@@ -60,7 +60,7 @@ pub fn padded_rows(rows: usize) -> usize {
 impl TorchPolicy {
     pub fn new(file: &ModelFile, precision: Precision) -> TorchPolicy {
         let network = Network::new(file, precision, crate::policy::torch::best_device());
-        TorchPolicy { network, view: file.config().view, maps: Vec::new(), vectors: Vec::new() }
+        TorchPolicy { network, spec: file.config().observation_spec(), maps: Vec::new(), vectors: Vec::new() }
     }
 
     pub fn load(path: &Path, precision: Precision) -> Result<TorchPolicy, PolicyError> {
@@ -79,20 +79,20 @@ impl TorchPolicy {
 }
 
 impl BatchPolicy for TorchPolicy {
-    fn view(&self) -> usize {
-        self.view
+    fn spec(&self) -> ObservationSpec {
+        self.spec
     }
 
     fn logits(&mut self, batch: &ObservationBatch, out: &mut Vec<f32>) -> Result<(), PolicyError> {
-        if batch.view() != self.view {
-            return Err(PolicyError::ViewMismatch { batch: batch.view(), model: self.view });
+        if batch.spec() != self.spec {
+            return Err(PolicyError::ObservationMismatch { batch: batch.spec(), model: self.spec });
         }
         out.clear();
         let rows = batch.rows();
         if rows == 0 {
             return Ok(());
         }
-        let v = self.view as i64;
+        let (v, channels) = (self.spec.view as i64, self.spec.channels() as i64);
         let padded = padded_rows(rows);
         self.maps.clear();
         self.maps.extend_from_slice(batch.maps());
@@ -103,7 +103,7 @@ impl BatchPolicy for TorchPolicy {
         let (maps, vectors) = (&self.maps, &self.vectors);
         let network = &self.network;
         let logits = tch::no_grad(|| -> Result<tch::Tensor, tch::TchError> {
-            let maps = tch::Tensor::f_from_slice(maps)?.f_reshape([padded as i64, CHANNELS as i64, v, v])?;
+            let maps = tch::Tensor::f_from_slice(maps)?.f_reshape([padded as i64, channels, v, v])?;
             let vectors = tch::Tensor::f_from_slice(vectors)?.f_reshape([padded as i64, GOAL_VECTOR as i64])?;
             Ok(network.forward(&maps, &vectors).narrow(0, 0, rows as i64).contiguous())
         })

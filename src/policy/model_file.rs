@@ -8,7 +8,7 @@
 //! file is a clear [`ModelFileError`], never a panic at the first forward pass.
 
 use crate::core::Action;
-use crate::policy::observation::ObservationKind;
+use crate::policy::observation::{ObservationKind, ObservationSpec};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
@@ -50,9 +50,23 @@ pub struct NetConfig {
     pub hidden: usize,
     /// Observation side the model takes.
     pub view: usize,
+    /// The observation's channels (the first convolution's input); files and
+    /// checkpoints from before it was recorded are the paper's.
+    #[serde(default)]
+    pub observation: ObservationKind,
 }
 
 impl NetConfig {
+    /// The paper's observation at `view`.
+    pub fn paper(hidden: usize, view: usize) -> NetConfig {
+        NetConfig { hidden, view, observation: ObservationKind::Paper }
+    }
+
+    /// The shape of the observation the network takes.
+    pub fn observation_spec(self) -> ObservationSpec {
+        ObservationSpec { kind: self.observation, view: self.view }
+    }
+
     /// R must split into quarters and leave room for the goal embedding; the view
     /// must pool twice down to the 2×2 that the last conv reduces to 1×1.
     pub fn check(self) -> Result<NetConfig, ModelFileError> {
@@ -68,16 +82,12 @@ impl NetConfig {
         Ok(self)
     }
 
-    /// Every parameter's name and shape for the paper's observation.
-    pub fn parameters(self) -> Vec<(String, Vec<usize>)> {
-        self.parameters_for(ObservationKind::Paper)
-    }
-
     /// Every parameter's name and shape, in the order PyTorch's definition
     /// (`scripts/himap_net.py`) registers them: the first convolution takes
     /// the observation's channels, the goal embedding its goal vector, the
     /// policy head one logit per [`Action`].
-    pub fn parameters_for(self, observation: ObservationKind) -> Vec<(String, Vec<usize>)> {
+    pub fn parameters(self) -> Vec<(String, Vec<usize>)> {
+        let observation = self.observation;
         let r = self.hidden;
         let (q, h) = (r / 4, r / 2);
         let mut out = Vec::new();
@@ -137,7 +147,7 @@ pub struct ModelMeta {
 
 impl ModelMeta {
     pub fn config(&self) -> NetConfig {
-        NetConfig { hidden: self.hidden, view: self.view }
+        NetConfig { hidden: self.hidden, view: self.view, observation: self.observation }
     }
 }
 
@@ -182,7 +192,7 @@ impl ModelFile {
             architecture: ARCHITECTURE.into(),
             hidden: config.hidden,
             view: config.view,
-            observation: ObservationKind::Paper,
+            observation: config.observation,
             model_id,
             provenance: serde_json::json!({ "kind": "random-init", "seed": seed }),
         };
@@ -259,7 +269,7 @@ impl ModelFile {
         let mismatch =
             |reason: String| ModelFileError::Mismatch { path: p(), architecture: ARCHITECTURE.into(), reason };
         // An unknown observation is refused by serde above, as bad metadata.
-        let expected = config.parameters_for(meta.observation);
+        let expected = config.parameters();
         let mut names: Vec<&String> = st.names();
         names.sort();
         if let Some(extra) = names.iter().find(|n| !expected.iter().any(|(e, _)| e == **n)) {
@@ -306,25 +316,25 @@ mod tests {
 
     #[test]
     fn hidden_512_has_the_paper_parameter_count() {
-        let c = NetConfig { hidden: 512, view: 11 };
+        let c = NetConfig::paper(512, 11);
         assert_eq!(c.parameter_count(), 4_916_905);
-        assert_eq!(NetConfig { hidden: 512, view: 9 }.parameter_count(), 4_916_905);
+        assert_eq!(NetConfig::paper(512, 9).parameter_count(), 4_916_905);
         let file = ModelFile::random(c, 0, None).unwrap();
         assert_eq!(file.parameter_count(), 4_916_905);
     }
 
     #[test]
     fn rejects_bad_configs() {
-        assert!(NetConfig { hidden: 30, view: 11 }.check().is_err());
-        assert!(NetConfig { hidden: 8, view: 11 }.check().is_err());
-        assert!(NetConfig { hidden: 32, view: 7 }.check().is_err());
-        assert!(NetConfig { hidden: 32, view: 13 }.check().is_err());
-        assert!(NetConfig { hidden: 32, view: 10 }.check().is_err());
+        assert!(NetConfig::paper(30, 11).check().is_err());
+        assert!(NetConfig::paper(8, 11).check().is_err());
+        assert!(NetConfig::paper(32, 7).check().is_err());
+        assert!(NetConfig::paper(32, 13).check().is_err());
+        assert!(NetConfig::paper(32, 10).check().is_err());
     }
 
     #[test]
     fn round_trips_and_is_reproducible() {
-        let c = NetConfig { hidden: 32, view: 9 };
+        let c = NetConfig::paper(32, 9);
         let a = ModelFile::random(c, 3, None).unwrap();
         let b = ModelFile::random(c, 3, None).unwrap();
         assert_eq!(a, b);
@@ -338,7 +348,7 @@ mod tests {
 
     #[test]
     fn bad_files_fail_with_clear_errors() {
-        let a = ModelFile::random(NetConfig { hidden: 32, view: 11 }, 0, None).unwrap();
+        let a = ModelFile::random(NetConfig::paper(32, 11), 0, None).unwrap();
         let bytes = a.to_bytes().unwrap();
         let p = Path::new("m.safetensors");
         let truncated = ModelFile::from_bytes(&bytes[..bytes.len() - 100], p).unwrap_err();

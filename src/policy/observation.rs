@@ -1,9 +1,9 @@
 //! The observation encoder (pure Rust, no tch): what one agent sees, written
-//! straight into a batch buffer that the network (inference) and, later, the
-//! training data pipeline both consume. There is one copy of this logic.
+//! straight into a batch buffer that the network (inference) and the training
+//! data pipeline both consume. There is one copy of this logic.
 //!
 //! Per agent, a `view`×`view` square centred on it (row-major, row = map row),
-//! four channels in the network's order (REFERENCE.md):
+//! the paper's four channels in the network's order (REFERENCE.md):
 //! 0. positions: 1 where an agent stands (itself included);
 //! 1. own goal: 1 at its own goal if the goal is inside the view;
 //! 2. others' goals: for every *other* agent visible in the view, its goal,
@@ -12,14 +12,25 @@
 //!    obstacles (finished agents when that technique is on; such an agent is in
 //!    neither the positions channel nor the others'-goals channel).
 //!
-//! Plus a goal vector `(d_row/|d|, d_col/|d|, |d|)` from the agent to its goal
-//! (Euclidean), `(0, 0, 0)` on the goal.
+//! The cost-to-go observation ([`ObservationKind::CostToGo`]) adds DHC's four
+//! heuristic channels, one per move in [`Action::MOVES`] order (down, right,
+//! up, left):
+//! 4–7. 1 at a free cell of the view where that move leads to a cell strictly
+//!    closer to the agent's own goal (BFS distance on the map, so walls and
+//!    dead ends are seen as they are, not as the Euclidean goal vector sees them).
+//!
+//! Every channel is 0/1, so the dataset keeps bit-packing them. The paper's
+//! goal vector `(d_row/|d|, d_col/|d|, |d|)` from the agent to its goal
+//! (Euclidean), `(0, 0, 0)` on the goal, comes with both.
 
-use crate::core::grid::{Cell, Grid};
+use crate::core::distance::{DistanceTable, UNREACHABLE};
+use crate::core::grid::{Action, Cell, Grid};
 use thiserror::Error;
 
-/// Number of observation channels.
+/// Number of the paper's observation channels.
 pub const CHANNELS: usize = 4;
+/// Channels of the cost-to-go observation: the paper's and one per move.
+pub const COST_TO_GO_CHANNELS: usize = CHANNELS + 4;
 /// Length of the goal vector.
 pub const GOAL_VECTOR: usize = 3;
 
@@ -27,16 +38,19 @@ pub const CH_POSITIONS: usize = 0;
 pub const CH_OWN_GOAL: usize = 1;
 pub const CH_OTHER_GOALS: usize = 2;
 pub const CH_OBSTACLES: usize = 3;
+/// The first of the four "this move shortens my path" channels.
+pub const CH_SHORTER_MOVES: usize = 4;
 
-/// Which observation a model was trained on, recorded in its file so a
-/// model meets only the encoder it was made for. One variant today; a new
-/// one adds its shapes here and the model format follows.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
+/// Which observation a model was trained on, recorded in its file and in its
+/// dataset's manifest so a model meets only the encoder it was made for.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum ObservationKind {
     /// The paper's: [`CHANNELS`] maps and a [`GOAL_VECTOR`]-long goal vector.
     #[default]
     Paper,
+    /// The paper's channels plus the four shorter-move channels.
+    CostToGo,
 }
 
 impl ObservationKind {
@@ -44,14 +58,73 @@ impl ObservationKind {
     pub fn channels(self) -> usize {
         match self {
             ObservationKind::Paper => CHANNELS,
+            ObservationKind::CostToGo => COST_TO_GO_CHANNELS,
         }
     }
 
     /// Length of the goal vector.
     pub fn goal_vector(self) -> usize {
+        GOAL_VECTOR
+    }
+
+    pub fn as_str(self) -> &'static str {
         match self {
-            ObservationKind::Paper => GOAL_VECTOR,
+            ObservationKind::Paper => "paper",
+            ObservationKind::CostToGo => "cost-to-go",
         }
+    }
+}
+
+impl std::fmt::Display for ObservationKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for ObservationKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "paper" => Ok(ObservationKind::Paper),
+            "cost-to-go" => Ok(ObservationKind::CostToGo),
+            other => Err(format!("unknown observation `{other}` (paper, cost-to-go)")),
+        }
+    }
+}
+
+/// The shape of one observation: which channels, and the view side. Batches,
+/// encoders, datasets and policies each carry one, and a batch reaches only a
+/// policy of the same shape.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct ObservationSpec {
+    pub kind: ObservationKind,
+    pub view: usize,
+}
+
+impl ObservationSpec {
+    /// Checks the view side.
+    pub fn new(kind: ObservationKind, view: usize) -> Result<ObservationSpec, ObservationError> {
+        Ok(ObservationSpec { kind, view: check_view(view)? })
+    }
+
+    /// The paper's observation at `view` (checked).
+    pub fn paper(view: usize) -> Result<ObservationSpec, ObservationError> {
+        ObservationSpec::new(ObservationKind::Paper, view)
+    }
+
+    pub fn channels(self) -> usize {
+        self.kind.channels()
+    }
+
+    /// Floats per observation map (`channels × view × view`).
+    pub fn map_len(self) -> usize {
+        self.channels() * self.view * self.view
+    }
+}
+
+impl std::fmt::Display for ObservationSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} observation at view {}", self.kind, self.view)
     }
 }
 
@@ -64,6 +137,9 @@ pub enum ObservationError {
 /// The smallest view side, for buffers that never receive a row.
 pub const MIN_VIEW: usize = 3;
 
+/// The shape of buffers that never receive a row (episodes without a policy).
+pub const NO_OBSERVATION: ObservationSpec = ObservationSpec { kind: ObservationKind::Paper, view: MIN_VIEW };
+
 /// Checks a view side: odd so the agent is at the centre.
 pub fn check_view(view: usize) -> Result<usize, ObservationError> {
     if view < 3 || view.is_multiple_of(2) {
@@ -73,34 +149,42 @@ pub fn check_view(view: usize) -> Result<usize, ObservationError> {
 }
 
 /// Observations of many agents, contiguous as the network takes them:
-/// `maps` is `rows × CHANNELS × view × view`, `vectors` is `rows × GOAL_VECTOR`.
+/// `maps` is `rows × channels × view × view`, `vectors` is `rows × GOAL_VECTOR`.
 /// Reused across steps: `clear` keeps the allocation, so encoding a step
 /// allocates nothing once the buffer has grown to its working size.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct ObservationBatch {
-    view: usize,
+    spec: ObservationSpec,
     rows: usize,
     maps: Vec<f32>,
     vectors: Vec<f32>,
 }
 
 impl ObservationBatch {
-    pub fn new(view: usize) -> ObservationBatch {
-        ObservationBatch { view, rows: 0, maps: Vec::new(), vectors: Vec::new() }
+    pub fn new(spec: ObservationSpec) -> ObservationBatch {
+        ObservationBatch { spec, rows: 0, maps: Vec::new(), vectors: Vec::new() }
     }
 
-    pub fn with_capacity(view: usize, rows: usize) -> ObservationBatch {
-        let per = CHANNELS * view * view;
-        ObservationBatch { view, rows: 0, maps: Vec::with_capacity(rows * per), vectors: Vec::with_capacity(rows * 3) }
+    pub fn with_capacity(spec: ObservationSpec, rows: usize) -> ObservationBatch {
+        ObservationBatch {
+            spec,
+            rows: 0,
+            maps: Vec::with_capacity(rows * spec.map_len()),
+            vectors: Vec::with_capacity(rows * GOAL_VECTOR),
+        }
+    }
+
+    pub fn spec(&self) -> ObservationSpec {
+        self.spec
     }
 
     pub fn view(&self) -> usize {
-        self.view
+        self.spec.view
     }
 
     /// Floats per observation map.
     pub fn map_len(&self) -> usize {
-        CHANNELS * self.view * self.view
+        self.spec.map_len()
     }
 
     pub fn rows(&self) -> usize {
@@ -119,17 +203,17 @@ impl ObservationBatch {
         &self.vectors
     }
 
-    /// Empties the batch, keeping its memory; may change the view side.
-    pub fn clear(&mut self, view: usize) {
-        self.view = view;
+    /// Empties the batch, keeping its memory; may change its shape.
+    pub fn clear(&mut self, spec: ObservationSpec) {
+        self.spec = spec;
         self.rows = 0;
         self.maps.clear();
         self.vectors.clear();
     }
 
-    /// Appends every row of another batch of the same view.
+    /// Appends every row of another batch of the same shape.
     pub fn extend_from(&mut self, other: &ObservationBatch) {
-        debug_assert_eq!(self.view, other.view);
+        debug_assert_eq!(self.spec, other.spec);
         self.maps.extend_from_slice(&other.maps);
         self.vectors.extend_from_slice(&other.vectors);
         self.rows += other.rows;
@@ -158,7 +242,8 @@ impl ObservationBatch {
 
     /// Value of channel `ch` at view row `r`, column `c` of row `row`.
     pub fn at(&self, row: usize, ch: usize, r: usize, c: usize) -> f32 {
-        self.map(row)[(ch * self.view + r) * self.view + c]
+        let v = self.view();
+        self.map(row)[(ch * v + r) * v + c]
     }
 }
 
@@ -169,6 +254,9 @@ pub struct World<'a> {
     /// Every agent's cell, agent order.
     pub positions: &'a [Cell],
     pub goals: &'a [Cell],
+    /// Every agent's BFS distances to its goal (the instance's table); read
+    /// by the cost-to-go channels only.
+    pub distances: &'a DistanceTable,
     /// Agents drawn only as obstacles (finished agents with the technique on).
     /// Empty means none.
     pub drawn_as_obstacles: &'a [bool],
@@ -180,23 +268,28 @@ const EMPTY: u32 = u32::MAX;
 /// that finding the agents in a view is a look-up, not a scan of all agents.
 #[derive(Clone, Debug)]
 pub struct Encoder {
-    view: usize,
+    spec: ObservationSpec,
     occupant: Vec<u32>,
 }
 
 impl Encoder {
-    pub fn new(view: usize) -> Result<Encoder, ObservationError> {
-        Ok(Encoder { view: check_view(view)?, occupant: Vec::new() })
+    pub fn new(spec: ObservationSpec) -> Result<Encoder, ObservationError> {
+        check_view(spec.view)?;
+        Ok(Encoder { spec, occupant: Vec::new() })
+    }
+
+    pub fn spec(&self) -> ObservationSpec {
+        self.spec
     }
 
     pub fn view(&self) -> usize {
-        self.view
+        self.spec.view
     }
 
-    /// Appends the observations of `agents` (in that order) to `out`, whose view
-    /// must be this encoder's.
+    /// Appends the observations of `agents` (in that order) to `out`, whose
+    /// shape must be this encoder's.
     pub fn encode(&mut self, world: &World<'_>, agents: &[usize], out: &mut ObservationBatch) {
-        assert_eq!(out.view(), self.view, "batch view differs from the encoder's");
+        assert_eq!(out.spec(), self.spec, "batch shape differs from the encoder's");
         let grid = world.grid;
         if self.occupant.len() != grid.num_cells() {
             self.occupant = vec![EMPTY; grid.num_cells()];
@@ -213,7 +306,7 @@ impl Encoder {
     }
 
     fn encode_one(&self, world: &World<'_>, agent: usize, out: &mut ObservationBatch) {
-        let v = self.view as i64;
+        let v = self.spec.view as i64;
         let half = v / 2;
         let grid = world.grid;
         let (w, h) = (grid.width() as i64, grid.height() as i64);
@@ -222,6 +315,8 @@ impl Encoder {
         let (gr, gc) = grid.row_col(world.goals[agent]);
         let (gr, gc) = (gr as i64, gc as i64);
         let plane = (v * v) as usize;
+        let shorter_moves = self.spec.kind == ObservationKind::CostToGo;
+        let to_goal = world.distances.of_agent(agent);
         let (map, vector) = out.push_zeroed();
         let idx = |ch: usize, lr: i64, lc: i64| ch * plane + (lr * v + lc) as usize;
         for lr in 0..v {
@@ -236,6 +331,16 @@ impl Encoder {
                 if !grid.is_passable(cell) {
                     map[idx(CH_OBSTACLES, lr, lc)] = 1.0;
                     continue;
+                }
+                if shorter_moves {
+                    let here = to_goal[cell.index()];
+                    if here != UNREACHABLE {
+                        for (k, &m) in Action::MOVES.iter().enumerate() {
+                            if grid.step(cell, m).is_some_and(|n| to_goal[n.index()] < here) {
+                                map[idx(CH_SHORTER_MOVES + k, lr, lc)] = 1.0;
+                            }
+                        }
+                    }
                 }
                 let occ = self.occupant[cell.index()];
                 if occ == EMPTY {
@@ -305,9 +410,24 @@ mod tests {
         obst: &[bool],
         agents: &[usize],
     ) -> ObservationBatch {
-        let mut enc = Encoder::new(view).unwrap();
-        let mut b = ObservationBatch::new(view);
-        enc.encode(&World { grid: g, positions: pos, goals, drawn_as_obstacles: obst }, agents, &mut b);
+        encode_as(ObservationKind::Paper, g, view, pos, goals, obst, agents)
+    }
+
+    fn encode_as(
+        kind: ObservationKind,
+        g: &Grid,
+        view: usize,
+        pos: &[Cell],
+        goals: &[Cell],
+        obst: &[bool],
+        agents: &[usize],
+    ) -> ObservationBatch {
+        let spec = ObservationSpec::new(kind, view).unwrap();
+        let mut enc = Encoder::new(spec).unwrap();
+        let mut b = ObservationBatch::new(spec);
+        let distances = DistanceTable::new(g, goals);
+        let world = World { grid: g, positions: pos, goals, distances: &distances, drawn_as_obstacles: obst };
+        enc.encode(&world, agents, &mut b);
         b
     }
 
@@ -381,19 +501,63 @@ mod tests {
 
     #[test]
     fn reuses_its_buffer_and_rejects_even_views() {
-        assert_eq!(Encoder::new(8).unwrap_err(), ObservationError::BadView(8));
+        assert_eq!(ObservationSpec::paper(8).unwrap_err(), ObservationError::BadView(8));
+        let bad = ObservationSpec { kind: ObservationKind::Paper, view: 8 };
+        assert_eq!(Encoder::new(bad).unwrap_err(), ObservationError::BadView(8));
         let g = grid(&["....."; 5]);
         let pos = [cell(&g, 0, 0), cell(&g, 4, 4)];
         let goals = [cell(&g, 4, 4), cell(&g, 0, 0)];
-        let mut enc = Encoder::new(9).unwrap();
-        let mut b = ObservationBatch::new(9);
-        let world = World { grid: &g, positions: &pos, goals: &goals, drawn_as_obstacles: &[] };
+        let spec = ObservationSpec::paper(9).unwrap();
+        let mut enc = Encoder::new(spec).unwrap();
+        let mut b = ObservationBatch::new(spec);
+        let distances = DistanceTable::new(&g, &goals);
+        let world = World { grid: &g, positions: &pos, goals: &goals, distances: &distances, drawn_as_obstacles: &[] };
         enc.encode(&world, &[0, 1], &mut b);
         let first = b.maps().to_vec();
         let capacity = b.maps.capacity();
-        b.clear(9);
+        b.clear(spec);
         enc.encode(&world, &[0, 1], &mut b);
         assert_eq!(b.maps(), &first[..]);
         assert_eq!(b.maps.capacity(), capacity);
+    }
+
+    /// The shorter-move channels follow BFS distance around a wall, not the
+    /// straight line: on this map the agent at (0,0) must go down to reach
+    /// (0,2) behind the wall, although its goal is to the right.
+    ///
+    /// ```text
+    /// . @ G
+    /// . @ .
+    /// . . .
+    /// ```
+    #[test]
+    fn cost_to_go_channels_mark_the_moves_that_shorten_the_path() {
+        let g = grid(&[".@.", ".@.", "..."]);
+        let pos = [cell(&g, 0, 0)];
+        let goals = [cell(&g, 0, 2)];
+        let b = encode_as(ObservationKind::CostToGo, &g, 9, &pos, &goals, &[], &[0]);
+        assert_eq!(b.map_len(), COST_TO_GO_CHANNELS * 81);
+        // The paper's channels are unchanged by the variant.
+        let paper = encode(&g, 9, &pos, &goals, &[], &[0]);
+        assert_eq!(&b.map(0)[..CHANNELS * 81], paper.map(0));
+        // View index = map index + 4. Moves in Action::MOVES order: down, right, up, left.
+        let [down, right, up, left] = [0, 1, 2, 3].map(|k| ones(&b, 0, CH_SHORTER_MOVES + k));
+        // Down along the left column, right along the bottom row, up the right column.
+        assert_eq!(down, vec![(4, 4), (5, 4)]);
+        assert_eq!(right, vec![(6, 4), (6, 5)]);
+        assert_eq!(up, vec![(5, 6), (6, 6)]);
+        // Nothing moves left, and the goal itself has no shorter move.
+        assert!(left.is_empty());
+        assert_eq!(b.at(0, CH_SHORTER_MOVES + 2, 4, 6), 0.0);
+    }
+
+    #[test]
+    fn the_kind_names_round_trip() {
+        for kind in [ObservationKind::Paper, ObservationKind::CostToGo] {
+            assert_eq!(kind.as_str().parse::<ObservationKind>().unwrap(), kind);
+            let json = serde_json::to_string(&kind).unwrap();
+            assert_eq!(json, format!("\"{kind}\""));
+        }
+        assert!("dhc".parse::<ObservationKind>().is_err());
     }
 }

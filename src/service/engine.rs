@@ -5,7 +5,7 @@
 
 use crate::core::grid::Cell;
 use crate::planner::{solve_whole, Engine, EngineConfig, EngineStats, Episode, Mode, SearchControl};
-use crate::policy::observation::ObservationBatch;
+use crate::policy::observation::{ObservationBatch, ObservationSpec};
 use crate::policy::{ModelFile, TorchPolicy};
 use crate::service::config::Settings;
 use crate::service::request::PlanRequest;
@@ -27,7 +27,7 @@ pub enum EngineLoadError {
 pub struct EngineSource {
     engine: Arc<Engine>,
     model: ModelInfo,
-    view: usize,
+    spec: ObservationSpec,
     searches: SearchPool,
 }
 
@@ -91,11 +91,11 @@ impl EngineSource {
             obj.insert("path".into(), settings.model.path.display().to_string().into());
             obj.insert("engine".into(), serde_json::to_value(&config).unwrap_or_default());
         }
-        let view = engine.view();
+        let spec = engine.spec();
         Ok(EngineSource {
             engine: Arc::new(engine),
             model: ModelInfo { model_id: meta.model_id, metadata },
-            view,
+            spec,
             searches: SearchPool {
                 slots: Arc::new(Semaphore::new(settings.limits.max_searches)),
                 running: Arc::new(AtomicI64::new(0)),
@@ -139,7 +139,7 @@ impl PlanSource for EngineSource {
         }
         let settings = request.options.settings(self.searches.fallback_seconds);
         let options = settings.for_mode(mode).ok_or_else(|| SourceError::Failed(format!("{mode} is not stepped")))?;
-        let mut episode = Episode::new(instance, options, self.view, request.options.seed)
+        let mut episode = Episode::new(instance, options, self.spec, request.options.seed)
             .map_err(|e| SourceError::Failed(e.to_string()))?;
         episode.set_search_control(SearchControl {
             stop: stop.clone(),
@@ -149,7 +149,7 @@ impl PlanSource for EngineSource {
         Ok(Box::new(EngineRun {
             engine: self.engine.clone(),
             episode: Some(episode),
-            batch: Some(ObservationBatch::new(self.view)),
+            batch: Some(ObservationBatch::new(self.spec)),
             pool: self.searches.clone(),
             stop,
             reports: Vec::new(),
@@ -194,9 +194,9 @@ impl PlanRun for EngineRun {
         Box::pin(async move {
             let failed = |e: &dyn std::fmt::Display| SourceError::Failed(e.to_string());
             let mut episode = self.episode.take().ok_or_else(|| failed(&"the plan failed earlier"))?;
-            let view = episode.view();
-            let mut batch = self.batch.take().unwrap_or_else(|| ObservationBatch::new(view));
-            batch.clear(view);
+            let spec = episode.spec();
+            let mut batch = self.batch.take().unwrap_or_else(|| ObservationBatch::new(spec));
+            batch.clear(spec);
             // Steps without rows (PIBT alone, a fallback plan) skip the engine.
             let logits = if episode.observe(&mut batch) > 0 {
                 let inferred = self.engine.infer(batch).await.map_err(|e| failed(&e))?;

@@ -25,7 +25,7 @@ pub fn scratch() -> &'static Path {
 pub fn model() -> &'static (PathBuf, String) {
     static MODEL: OnceLock<(PathBuf, String)> = OnceLock::new();
     MODEL.get_or_init(|| {
-        let file = ModelFile::random(NetConfig { hidden: 32, view: 11 }, 7, None).expect("random model");
+        let file = ModelFile::random(NetConfig::paper(32, 11), 7, None).expect("random model");
         let path = scratch().join("random-h32.safetensors");
         file.save(&path).expect("save");
         (path, file.meta.model_id)
@@ -251,7 +251,7 @@ fn a_missing_truncated_or_mismatched_model_ends_start_up() {
     assert!(err.contains("foreign.safetensors"), "{err}");
 
     // A himap model whose metadata does not match its tensors.
-    let mut file = ModelFile::random(NetConfig { hidden: 32, view: 11 }, 1, None).unwrap();
+    let mut file = ModelFile::random(NetConfig::paper(32, 11), 1, None).unwrap();
     file.meta.hidden = 64;
     let mismatched = scratch().join("mismatched.safetensors");
     file.save(&mismatched).unwrap();

@@ -37,8 +37,14 @@ fn a_search_stops_within_a_second_of_its_client_leaving() {
         let mut events = server.post_sse(&hard_search_body()).await;
         assert_eq!(events.next().await.unwrap().event, "accepted");
         server.wait_for_metric("himap_searches_running", Duration::from_secs(5), |v| v == 1.0).await;
-        tokio::time::sleep(Duration::from_millis(2000)).await;
-        let during = server.rss_bytes();
+        // The search grows the server by tens of MB a second on an idle
+        // machine; a busy one takes longer, so wait for the growth, not a time.
+        let grown = Instant::now();
+        let mut during = server.rss_bytes();
+        while during <= before + (20 << 20) && grown.elapsed() < Duration::from_secs(20) {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            during = server.rss_bytes();
+        }
         assert!(during > before + (20 << 20), "the search grew the server: {before} -> {during} bytes");
         drop(events);
         let left = Instant::now();

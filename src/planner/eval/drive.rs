@@ -67,17 +67,17 @@ pub fn drive(
     let mut jobs = jobs.into_iter().peekable();
     let mut live: Vec<Live> = Vec::new();
     let mut pending = Vec::new();
-    // Without an engine (PIBT alone) the view only sizes empty buffers.
-    let view = engine.map_or(crate::policy::observation::MIN_VIEW, Engine::view);
+    // Without an engine (PIBT alone) the shape only sizes empty buffers.
+    let spec = engine.map_or(crate::policy::observation::NO_OBSERVATION, Engine::spec);
     loop {
         while live.len() < in_flight.max(1) {
             let Some(job) = jobs.next() else { break };
-            let episode = Episode::new(job.instance.clone(), options.clone(), view, job.seed)
+            let episode = Episode::new(job.instance.clone(), options.clone(), spec, job.seed)
                 .map_err(|source| DriveError::Episode { job: job.id, source })?;
             live.push(Live {
                 job,
                 episode,
-                buffer: Some(ObservationBatch::new(view)),
+                buffer: Some(ObservationBatch::new(spec)),
                 started: Instant::now(),
                 agent_steps: 0,
             });
@@ -105,8 +105,8 @@ pub fn drive(
         // than one of them starting on the first request alone.
         let t = Instant::now();
         for l in live.iter_mut() {
-            let buffer = l.buffer.get_or_insert_with(|| ObservationBatch::new(view));
-            buffer.clear(view);
+            let buffer = l.buffer.get_or_insert_with(|| ObservationBatch::new(spec));
+            buffer.clear(spec);
             let rows = l.episode.observe(buffer);
             l.agent_steps += rows as u64;
             timings.agent_steps += rows as u64;
@@ -115,7 +115,7 @@ pub fn drive(
         // Episodes with no rows this step (PIBT alone, a fallback plan being
         // walked) apply at once and need no engine.
         for l in live.iter_mut() {
-            let buffer = l.buffer.take().unwrap_or_else(|| ObservationBatch::new(view));
+            let buffer = l.buffer.take().unwrap_or_else(|| ObservationBatch::new(spec));
             if buffer.rows() == 0 {
                 l.buffer = Some(buffer);
                 pending.push(None);

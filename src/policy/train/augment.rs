@@ -11,7 +11,12 @@
 //! check that against the encoder.
 
 use crate::core::grid::{Action, Cell, Grid};
-use crate::policy::observation::{CHANNELS, GOAL_VECTOR};
+use crate::policy::observation::{ObservationSpec, CH_SHORTER_MOVES, GOAL_VECTOR};
+
+/// Position of a move in [`Action::MOVES`] (the shorter-move channels' order).
+fn move_index(action: Action) -> usize {
+    Action::MOVES.iter().position(|&m| m == action).expect("a symmetry maps moves to moves")
+}
 
 /// One of the eight symmetries: `(d_row, d_col) ↦ (a·d_row + b·d_col, c·d_row + d·d_col)`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -51,16 +56,31 @@ impl Symmetry {
         Action::ALL.into_iter().find(|a| a.delta() == d).expect("a symmetry permutes the moves")
     }
 
-    /// Transforms one encoded observation (`CHANNELS × view × view`, and its goal vector).
-    pub fn observation(self, view: usize, map: &[f32], vector: &[f32], map_out: &mut [f32], vector_out: &mut [f32]) {
+    /// Transforms one encoded observation (`channels × view × view`, and its
+    /// goal vector). A shorter-move channel belongs to a move, so it goes
+    /// where the symmetry takes that move: the "down" plane of a sample
+    /// rotated a quarter turn is its image's "right" plane, moved.
+    pub fn observation(
+        self,
+        spec: ObservationSpec,
+        map: &[f32],
+        vector: &[f32],
+        map_out: &mut [f32],
+        vector_out: &mut [f32],
+    ) {
+        let view = spec.view;
         let half = (view / 2) as i32;
         let plane = view * view;
-        for ch in 0..CHANNELS {
+        for ch in 0..spec.channels() {
+            let to = match ch.checked_sub(CH_SHORTER_MOVES) {
+                Some(k) => CH_SHORTER_MOVES + move_index(self.action(Action::MOVES[k])),
+                None => ch,
+            };
             for r in 0..view {
                 for c in 0..view {
                     let (tr, tc) = self.apply((r as i32 - half, c as i32 - half));
                     let (tr, tc) = ((tr + half) as usize, (tc + half) as usize);
-                    map_out[ch * plane + tr * view + tc] = map[ch * plane + r * view + c];
+                    map_out[to * plane + tr * view + tc] = map[ch * plane + r * view + c];
                 }
             }
         }

@@ -14,8 +14,10 @@
 //!
 //! A dataset is a folder: `manifest.json` and `shard-NNNN.safetensors`. Each
 //! shard holds `n` samples as
-//! - `maps`: U8 `n × ⌈4·V·V / 8⌉`, the four channels bit-packed (bit k of byte
-//!   j is element 8j + k of the channel-major map, least significant bit first);
+//! - `maps`: U8 `n × ⌈C·V·V / 8⌉`, the observation's C channels (4 for the
+//!   paper's, 8 with cost-to-go; the manifest's `options.observation`)
+//!   bit-packed (bit k of byte j is element 8j + k of the channel-major map,
+//!   least significant bit first);
 //! - `vectors`: F32 `n × 3`, the goal vectors exactly as encoded;
 //! - `actions`: U8 `n`, the expert action (`core::Action` order);
 //! - `origins`: U32 `n × 4`: instance index (into the manifest), agent, time
@@ -30,8 +32,9 @@ use crate::core::formats::folder::{list_instances, InstanceFiles, LoadError};
 use crate::core::grid::{Action, Cell, Grid};
 use crate::core::IoError;
 use crate::core::{validate, Instance, PlanMetrics, Solution};
-use crate::policy::observation::CHANNELS;
-use crate::policy::observation::{check_view, Encoder, ObservationBatch, ObservationError, World, GOAL_VECTOR};
+use crate::policy::observation::{
+    Encoder, ObservationBatch, ObservationError, ObservationKind, ObservationSpec, World, GOAL_VECTOR,
+};
 use crate::policy::train::augment::Symmetry;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
@@ -66,6 +69,8 @@ pub enum DatasetError {
 pub struct DatasetOptions {
     /// Observation side (the planner's model view).
     pub view: usize,
+    /// Which observation the samples hold (the model trained on them takes it).
+    pub observation: ObservationKind,
     /// Technique 3 as the planner applies it at inference (default on).
     pub finished_as_obstacles: bool,
     /// Also store the 7 non-trivial symmetric images of every sample.
@@ -83,12 +88,20 @@ impl Default for DatasetOptions {
     fn default() -> Self {
         DatasetOptions {
             view: 11,
+            observation: ObservationKind::Paper,
             finished_as_obstacles: true,
             augment: false,
             shard_samples: 1 << 18,
             threads: 0,
             expert: String::from("unknown"),
         }
+    }
+}
+
+impl DatasetOptions {
+    /// The observation the samples are encoded as (the view checked).
+    pub fn spec(&self) -> Result<ObservationSpec, ObservationError> {
+        ObservationSpec::new(self.observation, self.view)
     }
 }
 
@@ -156,8 +169,8 @@ pub fn instance_fingerprint(instance: &Instance) -> String {
 }
 
 /// Bytes of one bit-packed observation map.
-pub fn packed_len(view: usize) -> usize {
-    (CHANNELS * view * view).div_ceil(8)
+pub fn packed_len(spec: ObservationSpec) -> usize {
+    spec.map_len().div_ceil(8)
 }
 
 /// Packs a 0/1 map into bits (LSB first).
@@ -174,9 +187,9 @@ pub fn pack_bits(map: &[f32], out: &mut Vec<u8>) {
 }
 
 /// Samples in memory, in the shard layout.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Samples {
-    pub view: usize,
+    pub spec: ObservationSpec,
     pub maps: Vec<u8>,
     pub vectors: Vec<f32>,
     pub actions: Vec<u8>,
@@ -184,8 +197,8 @@ pub struct Samples {
 }
 
 impl Samples {
-    pub fn new(view: usize) -> Samples {
-        Samples { view, ..Samples::default() }
+    pub fn new(spec: ObservationSpec) -> Samples {
+        Samples { spec, maps: Vec::new(), vectors: Vec::new(), actions: Vec::new(), origins: Vec::new() }
     }
 
     pub fn len(&self) -> usize {
@@ -197,7 +210,7 @@ impl Samples {
     }
 
     pub fn packed_map(&self, i: usize) -> &[u8] {
-        let n = packed_len(self.view);
+        let n = packed_len(self.spec);
         &self.maps[i * n..(i + 1) * n]
     }
 
@@ -228,7 +241,7 @@ impl Samples {
     /// Samples `range` as safetensors bytes.
     fn to_shard_bytes(&self, range: std::ops::Range<usize>) -> Result<Vec<u8>, String> {
         let n = range.len();
-        let m = packed_len(self.view);
+        let m = packed_len(self.spec);
         let maps = &self.maps[range.start * m..range.end * m];
         let vectors: Vec<u8> =
             self.vectors[range.start * 3..range.end * 3].iter().flat_map(|x| x.to_le_bytes()).collect();
@@ -242,12 +255,15 @@ impl Samples {
             ("actions", TensorView::new(Dtype::U8, vec![n], actions).map_err(e)?),
             ("origins", TensorView::new(Dtype::U32, vec![n, 4], &origins).map_err(e)?),
         ];
-        let info = Some(HashMap::from([(FORMAT.to_string(), format!("{{\"view\":{}}}", self.view))]));
+        let info = Some(HashMap::from([(
+            FORMAT.to_string(),
+            format!("{{\"view\":{},\"observation\":\"{}\"}}", self.spec.view, self.spec.kind),
+        )]));
         safetensors::serialize(views, &info).map_err(e)
     }
 
     /// Reads one shard, checking names, dtypes and shapes.
-    pub fn read_shard(path: &Path, view: usize) -> Result<Samples, DatasetError> {
+    pub fn read_shard(path: &Path, spec: ObservationSpec) -> Result<Samples, DatasetError> {
         let bytes = std::fs::read(path).map_err(IoError::at(path))?;
         let bad = |reason: String| DatasetError::Bad { path: path.to_owned(), reason };
         let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(format!("not a safetensors file ({e:?})")))?;
@@ -258,14 +274,14 @@ impl Samples {
             }
             Ok((t.shape().to_vec(), t.data()))
         };
-        let m = packed_len(view);
+        let m = packed_len(spec);
         let (ms, maps) = get("maps", Dtype::U8)?;
         let n = ms.first().copied().unwrap_or(0);
         let (vs, vectors) = get("vectors", Dtype::F32)?;
         let (as_, actions) = get("actions", Dtype::U8)?;
         let (os, origins) = get("origins", Dtype::U32)?;
         if ms != [n, m] || vs != [n, 3] || as_ != [n] || os != [n, 4] {
-            return Err(bad(format!("shapes {ms:?} {vs:?} {as_:?} {os:?} do not fit {n} samples of view {view}")));
+            return Err(bad(format!("shapes {ms:?} {vs:?} {as_:?} {os:?} do not fit {n} samples of the {spec}")));
         }
         if let Some(&a) = actions.iter().find(|&&a| a as usize >= Action::COUNT) {
             return Err(bad(format!("action {a} out of range")));
@@ -273,7 +289,7 @@ impl Samples {
         let f32s = |b: &[u8]| b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
         let u32s = |b: &[u8]| b.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
         Ok(Samples {
-            view,
+            spec,
             maps: maps.to_vec(),
             vectors: f32s(vectors),
             actions: actions.to_vec(),
@@ -298,13 +314,13 @@ pub fn encode_solution(
     // Agents not home at the end never finish: they record every step.
     let arrival: Vec<usize> = metrics.arrival.iter().map(|a| a.unwrap_or(usize::MAX)).collect();
     let n = instance.num_agents();
-    let view = encoder.view();
-    let mut batch = ObservationBatch::new(view);
+    let spec = encoder.spec();
+    let mut batch = ObservationBatch::new(spec);
     let mut positions: Vec<Cell> = instance.starts().to_vec();
     let mut next: Vec<Cell> = positions.clone();
     let mut finished = vec![false; n];
     let mut acting = Vec::with_capacity(n);
-    let mut map_t = vec![0f32; CHANNELS * view * view];
+    let mut map_t = vec![0f32; spec.map_len()];
     let mut vec_t = [0f32; GOAL_VECTOR];
     let horizon = solution.horizon();
     for t in 0..horizon {
@@ -320,8 +336,14 @@ pub fn encode_solution(
             break;
         }
         let drawn: &[bool] = if options.finished_as_obstacles { &finished } else { &[] };
-        let world = World { grid, positions: &positions, goals: instance.goals(), drawn_as_obstacles: drawn };
-        batch.clear(view);
+        let world = World {
+            grid,
+            positions: &positions,
+            goals: instance.goals(),
+            distances: instance.distances(),
+            drawn_as_obstacles: drawn,
+        };
+        batch.clear(spec);
         encoder.encode(&world, &acting, &mut batch);
         for (row, &a) in acting.iter().enumerate() {
             let action = Action::between(grid.coord(positions[a]), grid.coord(next[a])).expect("validated solution");
@@ -329,7 +351,7 @@ pub fn encode_solution(
             out.push(map, vector, action, [instance_index, a as u32, t as u32, 0]);
             if options.augment {
                 for (s, sym) in Symmetry::ALL.iter().enumerate().skip(1) {
-                    sym.observation(view, map, vector, &mut map_t, &mut vec_t);
+                    sym.observation(spec, map, vector, &mut map_t, &mut vec_t);
                     out.push(&map_t, &vec_t, sym.action(action), [instance_index, a as u32, t as u32, s as u32]);
                 }
             }
@@ -393,11 +415,13 @@ impl Manifest {
                 reason: format!("format {} v{}, expected {FORMAT} v{FORMAT_VERSION}", m.format, m.format_version),
             });
         }
+        m.options.spec().map_err(|e| DatasetError::Bad { path, reason: e.to_string() })?;
         Ok(m)
     }
 
-    pub fn view(&self) -> usize {
-        self.options.view
+    /// The samples' observation (checked when the manifest loads).
+    pub fn spec(&self) -> ObservationSpec {
+        ObservationSpec { kind: self.options.observation, view: self.options.view }
     }
 }
 
@@ -453,7 +477,7 @@ fn label_loaded(
     if !PlanMetrics::compute(&instance, &solution, None).all_arrived() {
         return Outcome::Invalid("not every agent reaches its goal".into());
     }
-    let mut samples = Samples::new(options.view);
+    let mut samples = Samples::new(encoder.spec());
     encode_solution(&instance, &solution, options, index, encoder, &mut samples);
     Outcome::Solved(samples, header)
 }
@@ -466,7 +490,7 @@ pub fn build(sources: &[Source], options: &DatasetOptions, out: &Path) -> Result
     if sources.is_empty() {
         return Err(DatasetError::NoInstances);
     }
-    check_view(options.view)?;
+    let spec = options.spec()?;
     let started = Instant::now();
     std::fs::create_dir_all(out).map_err(IoError::at(out))?;
     let threads = match options.threads {
@@ -479,7 +503,7 @@ pub fn build(sources: &[Source], options: &DatasetOptions, out: &Path) -> Result
     std::thread::scope(|scope| {
         for _ in 0..threads.min(sources.len()) {
             scope.spawn(|| {
-                let mut encoder = Encoder::new(options.view).expect("view checked");
+                let mut encoder = Encoder::new(spec).expect("view checked");
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     if i >= sources.len() {
@@ -492,7 +516,7 @@ pub fn build(sources: &[Source], options: &DatasetOptions, out: &Path) -> Result
         }
     });
     let results = results.into_inner().expect("workers done");
-    let mut all = Samples::new(options.view);
+    let mut all = Samples::new(spec);
     let mut records = Vec::with_capacity(sources.len());
     let (mut solved, mut unsolved, mut invalid) = (0, 0, 0);
     for (source, result) in sources.iter().zip(results) {
@@ -543,7 +567,7 @@ pub fn build(sources: &[Source], options: &DatasetOptions, out: &Path) -> Result
         format: FORMAT.into(),
         format_version: FORMAT_VERSION,
         options: options.clone(),
-        bytes_per_map: packed_len(options.view),
+        bytes_per_map: packed_len(spec),
         samples: all.len() as u64,
         action_counts,
         instances_total: sources.len(),
@@ -565,9 +589,9 @@ pub fn build(sources: &[Source], options: &DatasetOptions, out: &Path) -> Result
 /// Every sample of a dataset folder, in shard order.
 pub fn read_all(dir: &Path) -> Result<(Manifest, Samples), DatasetError> {
     let manifest = Manifest::load(dir)?;
-    let mut all = Samples::new(manifest.view());
+    let mut all = Samples::new(manifest.spec());
     for shard in &manifest.shards {
-        let s = Samples::read_shard(&dir.join(&shard.file), manifest.view())?;
+        let s = Samples::read_shard(&dir.join(&shard.file), manifest.spec())?;
         if s.len() as u64 != shard.samples {
             return Err(DatasetError::Bad {
                 path: dir.join(&shard.file),

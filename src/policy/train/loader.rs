@@ -3,7 +3,7 @@
 //! validation, and served as shuffled batches of f32 rows by a background
 //! thread, so unpacking overlaps the optimiser step.
 
-use crate::policy::observation::{CHANNELS, GOAL_VECTOR};
+use crate::policy::observation::{ObservationSpec, GOAL_VECTOR};
 use crate::policy::train::dataset::{packed_len, read_all, DatasetError, Manifest, Samples};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -36,8 +36,8 @@ impl Dataset {
         Ok(Dataset { manifest, samples })
     }
 
-    pub fn view(&self) -> usize {
-        self.samples.view
+    pub fn spec(&self) -> ObservationSpec {
+        self.samples.spec
     }
 
     pub fn len(&self) -> usize {
@@ -82,7 +82,7 @@ impl Dataset {
 #[derive(Clone, Debug, Default)]
 pub struct Batch {
     pub rows: usize,
-    /// `rows × 4 × V × V`.
+    /// `rows × C × V × V` (C: the observation's channels).
     pub maps: Vec<f32>,
     /// `rows × 3`.
     pub vectors: Vec<f32>,
@@ -92,9 +92,9 @@ pub struct Batch {
 
 /// Unpacks the samples `indices` into `batch`.
 pub fn fill_batch(data: &Dataset, indices: &[u32], table: &[[f32; 8]; 256], batch: &mut Batch) {
-    let view = data.view();
-    let per = CHANNELS * view * view;
-    let m = packed_len(view);
+    let spec = data.spec();
+    let per = spec.map_len();
+    let m = packed_len(spec);
     batch.rows = indices.len();
     batch.maps.clear();
     batch.maps.reserve(indices.len() * m * 8);
@@ -141,7 +141,7 @@ pub fn epoch_order(train: &[u32], seed: u64, epoch: usize) -> Vec<u32> {
 
 /// Unpacks one stored sample (tests and parity checks).
 pub fn unpack_sample(data: &Samples, i: usize) -> (Vec<f32>, Vec<f32>, u8) {
-    let per = CHANNELS * data.view * data.view;
+    let per = data.spec.map_len();
     let mut map = Vec::with_capacity(per + 8);
     let table = bit_table();
     for &b in data.packed_map(i) {

@@ -9,7 +9,7 @@ use crate::core::Action;
 use crate::core::IoError;
 use crate::policy::model_file::{ModelFile, ModelFileError, NetConfig};
 use crate::policy::network::{Network, Precision};
-use crate::policy::observation::{CHANNELS, GOAL_VECTOR};
+use crate::policy::observation::{ObservationKind, GOAL_VECTOR};
 use crate::policy::train::checkpoint::{values, write_atomically, Checkpoint, CheckpointError, TrainState};
 use crate::policy::train::config::{BestBy, ConfigError, LossKind, TrainConfig};
 use crate::policy::train::dataset::DatasetError;
@@ -135,7 +135,8 @@ impl Trainer {
 
     fn inputs(&self, batch: &Batch) -> Result<(Tensor, Tensor, Tensor), tch::TchError> {
         let (b, v) = (batch.rows as i64, self.net.view as i64);
-        let maps = Tensor::f_from_slice(&batch.maps)?.f_reshape([b, CHANNELS as i64, v, v])?;
+        let channels = self.net.observation.channels() as i64;
+        let maps = Tensor::f_from_slice(&batch.maps)?.f_reshape([b, channels, v, v])?;
         let vectors = Tensor::f_from_slice(&batch.vectors)?.f_reshape([b, GOAL_VECTOR as i64])?;
         let targets = Tensor::f_from_slice(&batch.actions)?.f_to_device(self.device)?;
         Ok((maps, vectors, targets))
@@ -270,7 +271,7 @@ pub fn run(
     }
     let device = crate::policy::torch::best_device();
     let data = Arc::new(Dataset::load(&opts.dataset)?);
-    let net = NetConfig { hidden: config.hidden, view: data.view() }.check()?;
+    let net = NetConfig { hidden: config.hidden, view: data.spec().view, observation: data.spec().kind }.check()?;
     let (train, valid) = data.split_by_map(config.validation_fraction, config.seed);
     if train.is_empty() {
         return Err(TrainError::EmptyTrainingSet(data.len()));
@@ -289,13 +290,15 @@ pub fn run(
         let mut ck = Checkpoint::load(&ck_path)?;
         if ck.state.net != net || ck.state.dataset_samples != data.len() as u64 {
             return Err(TrainError::Resume(format!(
-                "{} was trained with hidden {} view {} on {} samples; now hidden {} view {} on {} samples",
+                "{} was trained with hidden {} view {} ({} observation) on {} samples; now hidden {} view {} ({}) on {} samples",
                 ck_path.display(),
                 ck.state.net.hidden,
                 ck.state.net.view,
+                ck.state.net.observation,
                 ck.state.dataset_samples,
                 net.hidden,
                 net.view,
+                net.observation,
                 data.len()
             )));
         }
@@ -372,7 +375,13 @@ pub fn run(
         };
         let f = figure(&log, config.best_by);
         log.best = state.best.is_none_or(|(_, b)| f > b);
-        let model_id = format!("himap-h{}-v{}-s{}-e{:03}", net.hidden, net.view, config.seed, epoch + 1);
+        // The paper's observation keeps the ids of earlier models; another names itself.
+        let observation = match net.observation {
+            ObservationKind::Paper => String::new(),
+            other => format!("-{other}"),
+        };
+        let model_id =
+            format!("himap-h{}-v{}{observation}-s{}-e{:03}", net.hidden, net.view, config.seed, epoch + 1);
         let provenance = serde_json::json!({
             "kind": "trained",
             "dataset": opts.dataset,
@@ -434,7 +443,7 @@ pub fn benchmark(config: &TrainConfig, dataset: &Path, warmup: usize, timed: usi
     }
     let device = crate::policy::torch::best_device();
     let data = Arc::new(Dataset::load(dataset)?);
-    let net = NetConfig { hidden: config.hidden, view: data.view() }.check()?;
+    let net = NetConfig { hidden: config.hidden, view: data.spec().view, observation: data.spec().kind }.check()?;
     let mut trainer = Trainer::new(&ModelFile::random(net, config.seed, None)?, config.loss, config.precision, device);
     let (train, _) = data.split_by_map(0.0, config.seed);
     let mut order = Vec::new();
