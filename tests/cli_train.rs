@@ -124,3 +124,63 @@ fn pipeline_refuses_to_train_on_test_instances() {
     assert!(!dir.join("run/train").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Aggregation rounds: the pipeline rolls its model out on fresh instances,
+/// labels where it went wrong, trains on, records each round, resumes, and
+/// refuses rollout instances that are test instances.
+#[test]
+fn pipeline_aggregation_rounds_label_the_models_mistakes_and_resume() {
+    let dir = scratch("aggregate");
+    let test_set = dir.join("test");
+    ok(himap()
+        .args(["generate", "--size", "10", "--maps", "2", "--agents", "3", "--seed", "99", "--out"])
+        .arg(&test_set)
+        .output()
+        .unwrap());
+    let cfg = config(&dir, &test_set.join("agents-003"));
+    // A 2-epoch hidden-32 model makes mistakes on 12x12 maps with 6 agents.
+    let aggregate = "[dataset]\nview = 9\nobservation = \"cost-to-go\"\n\
+        [aggregate]\nrounds = 2\ncheck_every = 4\nrecord_steps = 4\nepochs = 1\nexpert_seconds = 2.0\n\
+        [[aggregate.maps]]\nsize = 12\nmaps = 4\nagents = [6]\nseed = 5\n";
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("[dataset]\nview = 9\n", aggregate);
+    std::fs::write(&cfg, text).unwrap();
+    ok(himap().arg("pipeline").arg("--config").arg(&cfg).arg("--quiet").output().unwrap());
+    let run = dir.join("run");
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("aggregate/manifest.json")).unwrap()).unwrap();
+    let rounds = manifest["rounds"].as_array().unwrap();
+    assert_eq!(rounds.len(), 2);
+    for (k, r) in rounds.iter().enumerate() {
+        assert_eq!(r["round"], k + 1);
+        assert_eq!(r["instances"], 4);
+        assert_eq!(r["rollouts"]["rollouts"], 4);
+        let labelled = r["rollouts"]["configurations"].as_u64().unwrap();
+        let samples = r["new_samples"].as_u64().unwrap();
+        assert!(labelled > 0 && samples > 0, "round {}: {r}", k + 1);
+        // At most record_steps samples per robot and labelled configuration.
+        assert!(samples <= labelled * 6 * 4, "round {}: {r}", k + 1);
+        assert!(r["validation"]["val_accuracy"].is_number(), "{r}");
+    }
+    // Round 2 started from round 1's model, and its ids say which round made them.
+    let second = &rounds[1]["rollouts"];
+    assert!(second["model_id"].as_str().unwrap().contains("-r1-"), "{second}");
+    let best = run.join("aggregate/round-02/train/best.safetensors");
+    let meta = himap::policy::ModelFile::load(&best).unwrap().meta;
+    assert!(meta.model_id.contains("-r2-"), "{}", meta.model_id);
+    assert_eq!(meta.observation, himap::policy::observation::ObservationKind::CostToGo);
+    // The evaluation used the last round's model.
+    let eval = std::fs::read_to_string(run.join("eval.json")).unwrap();
+    assert!(eval.contains("instances"), "{eval}");
+    let again = ok(himap().arg("pipeline").arg("--config").arg(&cfg).output().unwrap());
+    assert!(again.contains("round 1 already done") && again.contains("round 2 already done"), "{again}");
+    // A round whose fresh instances include a test instance is refused.
+    let leaky = dir.join("leaky.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace(
+        &format!("folders = [\"{}\"]", test_set.join("agents-003").display()),
+        &format!("folders = [\"{}\"]", run.join("aggregate/round-01/maps").display()),
+    );
+    std::fs::write(&leaky, text).unwrap();
+    let out = himap().arg("pipeline").arg("--config").arg(&leaky).arg("--quiet").output().unwrap();
+    assert!(!out.status.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}

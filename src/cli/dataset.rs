@@ -47,6 +47,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         observation: args.observation,
         finished_as_obstacles: !args.finished_as_agents,
         augment: args.augment,
+        record_steps: None,
         shard_samples: args.shard_samples,
         threads: args.threads,
         expert: args.expert,

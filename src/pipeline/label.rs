@@ -36,6 +36,11 @@ impl Expert {
         }
     }
 
+    /// The expert's plan for `instance`, or why there is none.
+    pub fn plan(&self, instance: &Instance) -> Result<Solution, String> {
+        self.solve(instance).0.map(|s| s.solution)
+    }
+
     fn solve(&self, instance: &Instance) -> (Result<Solved, String>, SearchStats) {
         match self {
             Expert::Eecbs(config) => {

@@ -9,7 +9,9 @@
 //!    same options and instances);
 //! 4. refuse to train if any training instance equals a test instance;
 //! 5. train (`--resume` semantics: a finished run is not repeated);
-//! 6. evaluate the best model on the benchmark folders (`eval.json`, redone
+//! 6. on-policy aggregation rounds (`[aggregate]`, [`aggregate`]): roll the
+//!    model out on fresh instances, label where it goes wrong, train on;
+//! 7. evaluate the last model on the benchmark folders (`eval.json`, redone
 //!    only when the model is newer).
 
 use crate::core::formats::folder::{list_instances, LoadError};
@@ -32,6 +34,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
+pub mod aggregate;
 pub mod label;
 
 /// The expert's solver, as a pipeline config names it.
@@ -108,6 +111,9 @@ pub struct PipelineConfig {
     pub train: TrainConfig,
     #[serde(default)]
     pub eval: EvalConfig,
+    /// On-policy aggregation rounds after the first training (none by default).
+    #[serde(default)]
+    pub aggregate: aggregate::AggregateConfig,
 }
 
 #[derive(Debug, Error)]
@@ -134,6 +140,8 @@ pub enum PipelineError {
     Json(#[from] serde_json::Error),
     #[error("refusing to train: test instance {0} is also a training instance")]
     Leak(PathBuf),
+    #[error("aggregation: {0}")]
+    Aggregate(String),
 }
 
 /// What the pipeline tells its caller as it goes.
@@ -209,27 +217,46 @@ pub fn run(
         m
     };
 
-    // 4. No training instance may be a test instance.
-    let train_ids: HashSet<&str> = manifest.instances.iter().map(|r| r.instance_id.as_str()).collect();
-    for folder in &config.eval.folders {
-        for files in list_instances(folder)? {
-            let instance = files.load(None)?;
-            if train_ids.contains(instance_fingerprint(&instance).as_str()) {
-                return Err(PipelineError::Leak(files.scen.clone()));
+    // 4. No training instance may be a test instance (the aggregation
+    // rounds' instances are checked against the same set).
+    let test_ids = test_fingerprints(&config.eval.folders)?;
+    if let Some(r) = manifest.instances.iter().find(|r| test_ids.contains(&r.instance_id)) {
+        return Err(PipelineError::Leak(r.scen.clone()));
+    }
+    let leak_check = |folders: &[PathBuf]| -> Result<(), PipelineError> {
+        for folder in folders {
+            for files in list_instances(folder)? {
+                if test_ids.contains(&instance_fingerprint(&files.load(None)?)) {
+                    return Err(PipelineError::Leak(files.scen.clone()));
+                }
             }
         }
-    }
+        Ok(())
+    };
 
     // 5. Training (resumes; a finished run is left as it is).
     let run_dir = out.join("train");
-    let opts = RunOptions { dataset: dataset.clone(), out: run_dir.clone(), resume: true, progress: show_bars };
+    let opts = RunOptions { dataset: dataset.clone(), extra_datasets: Vec::new(), model_tag: String::new(), out: run_dir.clone(), resume: true, progress: show_bars };
     drop(say); // it borrows `progress`, which the training callback needs
     let summary = train(&config.train, &opts, |log| progress(Progress::Epoch(log)))?;
     let mut say = |text: String| progress(Progress::Stage(text));
     say(format!("train: best epoch {:?} of {}", summary.best_epoch, summary.history.len()));
 
-    // 6. Evaluation.
-    let model = run_dir.join(BEST_MODEL);
+    // 6. Aggregation rounds, each training on from the last.
+    let context = aggregate::Context {
+        out: &out,
+        config: &config.aggregate,
+        train: &config.train,
+        dataset: &config.dataset,
+        base_dataset: &dataset,
+        base_model: &run_dir.join(BEST_MODEL),
+        suboptimality: config.expert.suboptimality,
+        precision: config.eval.precision,
+        leak_check: &leak_check,
+    };
+    let model = aggregate::run_rounds(&context, &mut say)?;
+
+    // 7. Evaluation.
     let eval_path = out.join("eval.json");
     let fresh = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
     if config.eval.folders.is_empty() {
@@ -243,6 +270,17 @@ pub fn run(
     let report = evaluate(&config.eval, &model)?;
     std::fs::write(&eval_path, serde_json::to_string_pretty(&report)?).map_err(IoError::at(&eval_path))?;
     Ok(Some(report))
+}
+
+/// The fingerprints of every instance in the benchmark folders.
+fn test_fingerprints(folders: &[PathBuf]) -> Result<HashSet<String>, PipelineError> {
+    let mut ids = HashSet::new();
+    for folder in folders {
+        for files in list_instances(folder)? {
+            ids.insert(instance_fingerprint(&files.load(None)?));
+        }
+    }
+    Ok(ids)
 }
 
 /// Solves every instance that has neither a solution nor an `unsolved.tsv` line.

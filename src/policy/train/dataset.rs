@@ -75,6 +75,10 @@ pub struct DatasetOptions {
     pub finished_as_obstacles: bool,
     /// Also store the 7 non-trivial symmetric images of every sample.
     pub augment: bool,
+    /// Only the first N steps of every expert plan (aggregation rounds record
+    /// the expert's answer near where the learner went wrong); None: all.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub record_steps: Option<usize>,
     /// Samples per shard file.
     pub shard_samples: usize,
     /// Worker threads (0: all cores).
@@ -91,6 +95,7 @@ impl Default for DatasetOptions {
             observation: ObservationKind::Paper,
             finished_as_obstacles: true,
             augment: false,
+            record_steps: None,
             shard_samples: 1 << 18,
             threads: 0,
             expert: String::from("unknown"),
@@ -231,6 +236,15 @@ impl Samples {
         self.origins.extend_from_slice(&origin);
     }
 
+    /// Appends one sample already bit-packed (merging datasets).
+    pub fn push_packed(&mut self, map: &[u8], vector: &[f32], action: u8, origin: [u32; 4]) {
+        debug_assert_eq!(map.len(), packed_len(self.spec));
+        self.maps.extend_from_slice(map);
+        self.vectors.extend_from_slice(vector);
+        self.actions.push(action);
+        self.origins.extend_from_slice(&origin);
+    }
+
     fn extend(&mut self, other: &Samples) {
         self.maps.extend_from_slice(&other.maps);
         self.vectors.extend_from_slice(&other.vectors);
@@ -322,7 +336,7 @@ pub fn encode_solution(
     let mut acting = Vec::with_capacity(n);
     let mut map_t = vec![0f32; spec.map_len()];
     let mut vec_t = [0f32; GOAL_VECTOR];
-    let horizon = solution.horizon();
+    let horizon = solution.horizon().min(options.record_steps.unwrap_or(usize::MAX));
     for t in 0..horizon {
         for a in 0..n {
             let at = |t| solution.position(a, t).and_then(|c| grid.cell(c)).expect("validated solution");

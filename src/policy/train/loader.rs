@@ -8,8 +8,9 @@ use crate::policy::train::dataset::{packed_len, read_all, DatasetError, Manifest
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::collections::BTreeSet;
-use std::path::Path;
+use std::collections::{BTreeSet, HashSet};
+use std::hash::{Hash, Hasher};
+use std::path::{Path, PathBuf};
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 
@@ -34,6 +35,44 @@ impl Dataset {
     pub fn load(dir: &Path) -> Result<Dataset, DatasetError> {
         let (manifest, samples) = read_all(dir)?;
         Ok(Dataset { manifest, samples })
+    }
+
+    /// `dir` and then the aggregated datasets `extra` (issue 15's rounds),
+    /// as one: an extra sample equal to one already loaded (same bits, goal
+    /// vector and action) is left out, so a configuration the expert has
+    /// already answered does not gain weight by being met again. The base
+    /// dataset is kept whole, its repeats included: they are the expert's
+    /// own distribution. Returns the dataset and the samples left out.
+    pub fn load_with(dir: &Path, extra: &[PathBuf]) -> Result<(Dataset, usize), DatasetError> {
+        let mut data = Dataset::load(dir)?;
+        if extra.is_empty() {
+            return Ok((data, 0));
+        }
+        let mut seen: HashSet<u64> = (0..data.len()).map(|i| sample_key(&data.samples, i)).collect();
+        let mut left_out = 0;
+        for more in extra {
+            let (manifest, samples) = read_all(more)?;
+            if manifest.spec() != data.spec() {
+                return Err(DatasetError::Bad {
+                    path: more.clone(),
+                    reason: format!("holds the {}, the base dataset the {}", manifest.spec(), data.spec()),
+                });
+            }
+            let offset = data.manifest.instances.len() as u32;
+            for i in 0..samples.len() {
+                if !seen.insert(sample_key(&samples, i)) {
+                    left_out += 1;
+                    continue;
+                }
+                let mut origin = samples.origin(i);
+                origin[0] += offset;
+                data.samples.push_packed(samples.packed_map(i), samples.vector(i), samples.actions[i], origin);
+            }
+            data.manifest.instances.extend(manifest.instances);
+            data.manifest.shards.extend(manifest.shards);
+        }
+        data.manifest.samples = data.len() as u64;
+        Ok((data, left_out))
     }
 
     pub fn spec(&self) -> ObservationSpec {
@@ -76,6 +115,18 @@ impl Dataset {
         }
         (train, valid)
     }
+}
+
+/// A 64-bit digest of sample `i`'s observation and action (dedup key; at a
+/// few million samples a collision is a one-in-10^6 chance of dropping one).
+fn sample_key(samples: &Samples, i: usize) -> u64 {
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    samples.packed_map(i).hash(&mut h);
+    for x in samples.vector(i) {
+        x.to_bits().hash(&mut h);
+    }
+    samples.actions[i].hash(&mut h);
+    h.finish()
 }
 
 /// One batch as the network takes it.

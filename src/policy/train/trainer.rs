@@ -218,7 +218,13 @@ impl Trainer {
 #[derive(Clone, Debug)]
 pub struct RunOptions {
     pub dataset: PathBuf,
+    /// Aggregated datasets trained on with `dataset`, their repeats of
+    /// samples already loaded left out ([`Dataset::load_with`]).
+    pub extra_datasets: Vec<PathBuf>,
     pub out: PathBuf,
+    /// Appended to the model ids (an aggregation round's `-r2`), so that
+    /// models of different rounds never share an id.
+    pub model_tag: String,
     /// Continue from `OUT/checkpoint.safetensors` if there is one.
     pub resume: bool,
     /// Draw a progress bar (samples/s) on stderr.
@@ -270,7 +276,8 @@ pub fn run(
         crate::policy::torch::set_threads(config.threads);
     }
     let device = crate::policy::torch::best_device();
-    let data = Arc::new(Dataset::load(&opts.dataset)?);
+    let (data, repeats_left_out) = Dataset::load_with(&opts.dataset, &opts.extra_datasets)?;
+    let data = Arc::new(data);
     let net = NetConfig { hidden: config.hidden, view: data.spec().view, observation: data.spec().kind }.check()?;
     let (train, valid) = data.split_by_map(config.validation_fraction, config.seed);
     if train.is_empty() {
@@ -380,11 +387,19 @@ pub fn run(
             ObservationKind::Paper => String::new(),
             other => format!("-{other}"),
         };
-        let model_id =
-            format!("himap-h{}-v{}{observation}-s{}-e{:03}", net.hidden, net.view, config.seed, epoch + 1);
+        let model_id = format!(
+            "himap-h{}-v{}{observation}-s{}{}-e{:03}",
+            net.hidden,
+            net.view,
+            config.seed,
+            opts.model_tag,
+            epoch + 1
+        );
         let provenance = serde_json::json!({
             "kind": "trained",
             "dataset": opts.dataset,
+            "aggregated_datasets": opts.extra_datasets,
+            "aggregated_repeats_left_out": repeats_left_out,
             "dataset_samples": data.len(),
             "expert": data.manifest.options.expert,
             "epoch": epoch + 1,

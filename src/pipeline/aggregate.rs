@@ -1,0 +1,553 @@
+//! On-policy data aggregation (the DAgger family): rounds after the first
+//! training that roll the current model out on fresh training-style
+//! instances, find where it goes wrong, ask the expert what to do there, and
+//! train on. A round, in `OUT/aggregate/round-NN/`, each step skipped when
+//! its output exists so an interrupted run resumes where it stopped:
+//!
+//! 1. `maps/`: fresh instances from the generator (the `[aggregate]` sets,
+//!    their seeds mixed with the round number; never the test sets, and the
+//!    leak check covers them);
+//! 2. `rollouts.json` + `configs/`: the model in paper mode on every instance;
+//!    every `check_every` steps the expert (EECBS w = 1.2 from the current
+//!    positions, LaCAM when EECBS runs out of time) solves from the current
+//!    configuration, and the window since the last check is judged
+//!    ([`Trigger`]). A triggered window stores two configurations with the
+//!    expert's plan from each, as instance files (`configs/NNNN.map/.scen`)
+//!    and solutions: the one where the window began (what the expert would
+//!    have done) and the one where it ended (how to recover);
+//! 3. `dataset/`: the first `record_steps` steps of each of those plans as
+//!    samples;
+//! 4. `train/`: training from the last round's best weights on the base
+//!    dataset and every round's so far, repeats of known samples left out;
+//! 5. `round.json`: what the round did (the manifest's record of it).
+//!
+//! `OUT/aggregate/manifest.json` lists every finished round.
+
+use crate::core::formats::folder::{solution_path, LoadError};
+use crate::core::formats::{map::write_map, scen::write_scen};
+use crate::core::generator::{mix_seed, scenario_for, write_set, SetSpec};
+use crate::core::{Cell, Coord, Instance, IoError, PlanMetrics, Solution};
+use crate::pipeline::label::Expert;
+use crate::pipeline::PipelineError;
+use crate::planner::{Episode, Mode, PlanSettings, PlannerOptions};
+use crate::policy::observation::ObservationBatch;
+use crate::policy::train::dataset::{build, sources, DatasetOptions, Manifest};
+use crate::policy::train::trainer::{run as train, EpochLog, RunOptions, BEST_MODEL};
+use crate::policy::train::TrainConfig;
+use crate::policy::{BatchPolicy, ModelFile, Precision, TorchPolicy};
+use crate::solvers::eecbs::EecbsConfig;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// `[aggregate]` of a pipeline config.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct AggregateConfig {
+    /// Rounds after the first training; 0 turns aggregation off.
+    pub rounds: usize,
+    /// The fresh instances of a round: these sets, each seed mixed with the
+    /// round number so every round meets new maps.
+    pub maps: Vec<SetSpec>,
+    /// Steps between two expert checks of a rollout.
+    pub check_every: usize,
+    /// A window whose rollout cost more than this share of the expert's own
+    /// progress over it is a cost jump (0.25: a quarter of the robot-steps wasted).
+    pub cost_jump: f64,
+    /// Steps of each expert plan recorded as samples.
+    pub record_steps: usize,
+    /// Seconds the expert has per configuration (EECBS), and again for LaCAM
+    /// when EECBS runs out of them.
+    pub expert_seconds: f64,
+    /// The most triggered windows labelled per rollout (a rollout that
+    /// wanders for 200 steps should not fill a round on its own).
+    pub max_windows_per_rollout: usize,
+    /// Training per round, from the last round's best weights.
+    pub epochs: usize,
+    pub learning_rate: f64,
+}
+
+impl Default for AggregateConfig {
+    fn default() -> Self {
+        AggregateConfig {
+            rounds: 0,
+            maps: Vec::new(),
+            check_every: 16,
+            cost_jump: 0.25,
+            record_steps: 16,
+            expert_seconds: 5.0,
+            max_windows_per_rollout: 6,
+            epochs: 2,
+            learning_rate: 3e-4,
+        }
+    }
+}
+
+impl AggregateConfig {
+    pub fn check(&self) -> Result<(), String> {
+        if self.rounds > 0 && self.maps.is_empty() {
+            return Err("[aggregate] rounds need [[aggregate.maps]] to roll out on".into());
+        }
+        if self.check_every == 0 || self.record_steps == 0 || self.epochs == 0 {
+            return Err("[aggregate] check_every, record_steps and epochs must be positive".into());
+        }
+        if !(self.cost_jump >= 0.0 && self.cost_jump.is_finite()) {
+            return Err(format!("[aggregate] cost_jump must be a share >= 0, got {}", self.cost_jump));
+        }
+        if !(self.expert_seconds > 0.0 && self.expert_seconds.is_finite()) {
+            return Err(format!("[aggregate] expert_seconds must be positive, got {}", self.expert_seconds));
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return Err(format!("[aggregate] learning_rate must be positive, got {}", self.learning_rate));
+        }
+        Ok(())
+    }
+}
+
+/// Why a window of a rollout was labelled.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Trigger {
+    /// The sum of distances to the goals grew over the window.
+    Regression,
+    /// It stayed where it was (and not every robot is home).
+    Stall,
+    /// The expert's cost from the end of the window exceeds its cost from
+    /// the start less its own progress by more than `cost_jump` of that progress.
+    CostJump,
+    /// The rollout hit its step limit with robots away from their goals.
+    ShortOfGoal,
+}
+
+/// Counts per trigger (a window may have several; each counts).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TriggerCounts {
+    pub regression: usize,
+    pub stall: usize,
+    pub cost_jump: usize,
+    pub short_of_goal: usize,
+}
+
+impl TriggerCounts {
+    fn add(&mut self, t: Trigger) {
+        match t {
+            Trigger::Regression => self.regression += 1,
+            Trigger::Stall => self.stall += 1,
+            Trigger::CostJump => self.cost_jump += 1,
+            Trigger::ShortOfGoal => self.short_of_goal += 1,
+        }
+    }
+
+    fn merge(&mut self, o: &TriggerCounts) {
+        self.regression += o.regression;
+        self.stall += o.stall;
+        self.cost_jump += o.cost_jump;
+        self.short_of_goal += o.short_of_goal;
+    }
+}
+
+/// What the rollouts of one round found (`rollouts.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RolloutReport {
+    pub model: PathBuf,
+    pub model_id: String,
+    pub rollouts: usize,
+    /// Rollouts that got every robot home within the step limit.
+    pub all_home: usize,
+    /// Robots home at the end, over robots.
+    pub robots_home_share: f64,
+    pub checks: usize,
+    /// Windows with at least one trigger.
+    pub windows_triggered: usize,
+    pub triggers: TriggerCounts,
+    /// Configurations written with an expert plan.
+    pub configurations: usize,
+    /// Checks where neither EECBS nor LaCAM found a plan in time.
+    pub expert_failures: usize,
+    pub seconds: f64,
+}
+
+/// `round.json`: one round as the manifest records it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RoundRecord {
+    pub round: usize,
+    pub instances: usize,
+    pub rollouts: RolloutReport,
+    /// Samples of this round's dataset (before repeats are left out in training).
+    pub new_samples: u64,
+    pub model: PathBuf,
+    pub best_epoch: Option<usize>,
+    /// The best epoch's log: validation loss and accuracy on held-out maps.
+    pub validation: Option<EpochLog>,
+    pub seconds: f64,
+}
+
+/// What the aggregation needs from the rest of the pipeline.
+pub struct Context<'a> {
+    pub out: &'a Path,
+    pub config: &'a AggregateConfig,
+    pub train: &'a TrainConfig,
+    pub dataset: &'a DatasetOptions,
+    /// The base dataset (stage 3).
+    pub base_dataset: &'a Path,
+    /// The model of the first training.
+    pub base_model: &'a Path,
+    pub suboptimality: f64,
+    pub precision: Precision,
+    /// Rejects an instance that is also a test instance.
+    pub leak_check: &'a dyn Fn(&[PathBuf]) -> Result<(), PipelineError>,
+}
+
+/// Runs every round not done yet; returns the model of the last round (the
+/// base model when there are none).
+pub fn run_rounds(ctx: &Context<'_>, say: &mut dyn FnMut(String)) -> Result<PathBuf, PipelineError> {
+    ctx.config.check().map_err(PipelineError::Aggregate)?;
+    let root = ctx.out.join("aggregate");
+    let mut model = ctx.base_model.to_path_buf();
+    let mut datasets = Vec::new();
+    let mut records = Vec::new();
+    for round in 1..=ctx.config.rounds {
+        let dir = root.join(format!("round-{round:02}"));
+        let record_path = dir.join("round.json");
+        let record = match read_json::<RoundRecord>(&record_path) {
+            Some(r) => {
+                say(format!("aggregate: round {round} already done"));
+                r
+            }
+            None => run_round(ctx, round, &dir, &model, &datasets, say)?,
+        };
+        write_json(&record_path, &record)?;
+        datasets.push(dir.join("dataset"));
+        model = record.model.clone();
+        records.push(record);
+    }
+    if !records.is_empty() {
+        write_json(&root.join("manifest.json"), &serde_json::json!({ "rounds": records }))?;
+    }
+    Ok(model)
+}
+
+fn run_round(
+    ctx: &Context<'_>,
+    round: usize,
+    dir: &Path,
+    model: &Path,
+    earlier: &[PathBuf],
+    say: &mut dyn FnMut(String),
+) -> Result<RoundRecord, PipelineError> {
+    let started = Instant::now();
+    // 1. Fresh instances.
+    let mut folders = Vec::new();
+    for set in &ctx.config.maps {
+        let set = SetSpec { seed: mix_seed(set.seed, 1000 + round as u64), ..set.clone() };
+        let root = dir.join("maps").join(format!("size{:03}-seed{}", set.size, set.seed));
+        folders.extend(set.agents.iter().map(|k| root.join(format!("agents-{k:03}"))));
+        let marker = root.join(".done");
+        let spec = serde_json::to_string(&set)?;
+        if std::fs::read_to_string(&marker).ok().as_deref() != Some(spec.as_str()) {
+            write_set(&set, &root)?;
+            std::fs::write(&marker, spec).map_err(IoError::at(&marker))?;
+        }
+    }
+    (ctx.leak_check)(&folders)?;
+    let instances: Vec<_> = folders
+        .iter()
+        .map(|f| crate::core::formats::folder::list_instances(f))
+        .collect::<Result<Vec<_>, LoadError>>()?
+        .into_iter()
+        .flatten()
+        .collect();
+
+    // 2. Rollouts and expert labels.
+    let report_path = dir.join("rollouts.json");
+    let configs = dir.join("configs");
+    let solutions = dir.join("solutions");
+    let report = match read_json::<RolloutReport>(&report_path) {
+        Some(r) => r,
+        None => {
+            let _ = std::fs::remove_dir_all(&configs);
+            let _ = std::fs::remove_dir_all(&solutions);
+            std::fs::create_dir_all(&configs).map_err(IoError::at(&configs))?;
+            let loaded = instances.iter().map(|f| f.load(None)).collect::<Result<Vec<_>, LoadError>>()?;
+            let r = roll_out(ctx, model, loaded, &configs, &solutions)?;
+            write_json(&report_path, &r)?;
+            r
+        }
+    };
+    say(format!(
+        "aggregate: round {round}: {} rollouts, {} all home, {} windows triggered ({:?}), {} configurations labelled, {:.0} s",
+        report.rollouts, report.all_home, report.windows_triggered, report.triggers, report.configurations, report.seconds
+    ));
+
+    // 3. The round's dataset.
+    let dataset = dir.join("dataset");
+    let options = DatasetOptions { record_steps: Some(ctx.config.record_steps), ..ctx.dataset.clone() };
+    let manifest = match Manifest::load(&dataset) {
+        Ok(m) if m.options == options => m,
+        _ => build(&sources(std::slice::from_ref(&configs), &solutions)?, &options, &dataset)?,
+    };
+    say(format!("aggregate: round {round}: {} new samples", manifest.samples));
+
+    // 4. Training on everything so far, from the last weights.
+    let train_dir = dir.join("train");
+    let config = TrainConfig {
+        epochs: ctx.config.epochs,
+        learning_rate: ctx.config.learning_rate,
+        lr_decay_every: ctx.config.epochs,
+        init_model: Some(model.to_path_buf()),
+        time_budget_minutes: None,
+        ..ctx.train.clone()
+    };
+    let mut extra = earlier.to_vec();
+    extra.push(dataset);
+    let opts = RunOptions {
+        dataset: ctx.base_dataset.to_path_buf(),
+        extra_datasets: extra,
+        out: train_dir.clone(),
+        model_tag: format!("-r{round}"),
+        resume: true,
+        progress: false,
+    };
+    let summary = train(&config, &opts, |log| {
+        say(format!(
+            "aggregate: round {round}: epoch {} val accuracy {:.4} loss {:.4} ({:.0} s)",
+            log.epoch,
+            log.val_accuracy.unwrap_or(f64::NAN),
+            log.val_loss.unwrap_or(f64::NAN),
+            log.seconds
+        ))
+    })?;
+    let validation = summary.best_epoch.and_then(|e| summary.history.get(e - 1).cloned());
+    Ok(RoundRecord {
+        round,
+        instances: instances.len(),
+        rollouts: report,
+        new_samples: manifest.samples,
+        model: train_dir.join(BEST_MODEL),
+        best_epoch: summary.best_epoch,
+        validation,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// One configuration and the expert's plan from it, found by a rollout.
+struct Labelled {
+    instance: Instance,
+    plan: Solution,
+}
+
+/// One rollout's findings.
+#[derive(Default)]
+struct Found {
+    labelled: Vec<Labelled>,
+    all_home: bool,
+    robots: usize,
+    home: usize,
+    checks: usize,
+    windows_triggered: usize,
+    triggers: TriggerCounts,
+    expert_failures: usize,
+}
+
+fn roll_out(
+    ctx: &Context<'_>,
+    model: &Path,
+    instances: Vec<Instance>,
+    configs: &Path,
+    solutions: &Path,
+) -> Result<RolloutReport, PipelineError> {
+    let started = Instant::now();
+    let file = ModelFile::load(model)?;
+    let options = PlanSettings::default().for_mode(Mode::Himap).expect("paper mode steps");
+    let seconds = Duration::from_secs_f64(ctx.config.expert_seconds);
+    let eecbs = Expert::Eecbs(EecbsConfig { suboptimality: ctx.suboptimality, time_limit: seconds, ..Default::default() });
+    let lacam = Expert::Lacam { time_limit: seconds };
+    let expert = |i: &Instance| eecbs.plan(i).or_else(|_| lacam.plan(i)).ok();
+    let threads = match ctx.train.threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    let (precision, config) = (ctx.precision, ctx.config);
+    let found: Vec<Result<Found, String>> = pool.install(|| {
+        instances
+            .into_par_iter()
+            .enumerate()
+            .map_init(
+                || {
+                    // One network per worker thread, one libtorch thread each.
+                    crate::policy::torch::set_threads(1);
+                    TorchPolicy::new(&file, precision)
+                },
+                |policy, (i, instance)| {
+                    rollout(Arc::new(instance), policy, &options, config, &expert, i as u64)
+                        .map_err(|e| e.to_string())
+                },
+            )
+            .collect()
+    });
+    let mut report = RolloutReport {
+        model: model.to_path_buf(),
+        model_id: file.meta.model_id.clone(),
+        ..RolloutReport::default()
+    };
+    let (mut robots, mut home) = (0, 0);
+    let mut written = 0usize;
+    for f in found {
+        let f = f.map_err(PipelineError::Aggregate)?;
+        report.rollouts += 1;
+        report.all_home += f.all_home as usize;
+        robots += f.robots;
+        home += f.home;
+        report.checks += f.checks;
+        report.windows_triggered += f.windows_triggered;
+        report.triggers.merge(&f.triggers);
+        report.expert_failures += f.expert_failures;
+        for l in f.labelled {
+            write_configuration(configs, solutions, &format!("{written:05}"), &l)?;
+            written += 1;
+        }
+    }
+    report.configurations = written;
+    report.robots_home_share = if robots > 0 { home as f64 / robots as f64 } else { 0.0 };
+    report.seconds = started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// A check of a rollout: where the robots were and the expert's plan from there.
+struct Check {
+    t: usize,
+    sum_of_distances: u64,
+    plan: Option<(Instance, Solution)>,
+}
+
+fn rollout(
+    instance: Arc<Instance>,
+    policy: &mut TorchPolicy,
+    options: &PlannerOptions,
+    config: &AggregateConfig,
+    expert: &(dyn Fn(&Instance) -> Option<Solution> + Sync),
+    seed: u64,
+) -> Result<Found, Box<dyn std::error::Error>> {
+    let spec = policy.spec();
+    let mut episode = Episode::new(instance.clone(), options.clone(), spec, seed)?;
+    let mut batch = ObservationBatch::new(spec);
+    let mut logits = Vec::new();
+    let mut found = Found { robots: instance.num_agents(), ..Found::default() };
+    let mut last: Option<Check> = None;
+    let mut windows = 0;
+    loop {
+        let t = episode.step();
+        let positions = episode.positions().to_vec();
+        let home = positions.iter().zip(instance.goals()).filter(|(p, g)| p == g).count();
+        let done = home == positions.len() || episode.is_done();
+        if t % config.check_every == 0 || done {
+            if home == positions.len() {
+                found.all_home = true;
+                found.home = home;
+                break;
+            }
+            found.checks += 1;
+            let sum_of_distances =
+                positions.iter().enumerate().map(|(a, &c)| instance.distances().get(a, c) as u64).sum();
+            let from_here = configuration(&instance, &positions);
+            let plan = from_here.and_then(|i| expert(&i).map(|p| (i, p)));
+            if plan.is_none() {
+                found.expert_failures += 1;
+            }
+            let check = Check { t, sum_of_distances, plan };
+            let triggers = judge(last.as_ref(), &check, episode.is_done(), config.cost_jump);
+            if !triggers.is_empty() && windows < config.max_windows_per_rollout {
+                windows += 1;
+                found.windows_triggered += 1;
+                triggers.iter().for_each(|&t| found.triggers.add(t));
+                if let Some((i, p)) = last.as_mut().and_then(|l| l.plan.take()) {
+                    found.labelled.push(Labelled { instance: i, plan: p });
+                }
+                if let Some((i, p)) = &check.plan {
+                    found.labelled.push(Labelled { instance: i.clone(), plan: p.clone() });
+                }
+            }
+            last = Some(check);
+            if done {
+                found.home = home;
+                break;
+            }
+        }
+        batch.clear(spec);
+        logits.clear();
+        if episode.observe(&mut batch) > 0 {
+            policy.logits(&batch, &mut logits)?;
+        }
+        episode.apply(&logits)?;
+    }
+    Ok(found)
+}
+
+/// The triggers of the window from `last` to `now` (only short-of-goal for
+/// the first check, which has no window behind it).
+fn judge(last: Option<&Check>, now: &Check, at_limit: bool, cost_jump: f64) -> Vec<Trigger> {
+    let mut out = Vec::new();
+    if at_limit {
+        out.push(Trigger::ShortOfGoal);
+    }
+    let Some(last) = last else { return out };
+    if now.sum_of_distances > last.sum_of_distances {
+        out.push(Trigger::Regression);
+    } else if now.sum_of_distances == last.sum_of_distances {
+        out.push(Trigger::Stall);
+    }
+    if let (Some((i0, p0)), Some((i1, p1))) = (&last.plan, &now.plan) {
+        let steps = now.t - last.t;
+        let m0 = PlanMetrics::compute(i0, p0, None);
+        let m1 = PlanMetrics::compute(i1, p1, None);
+        // What following the expert's plan for the window would have saved.
+        let progress: u64 = m0.arrival.iter().map(|a| a.unwrap_or(usize::MAX).min(steps) as u64).sum();
+        let expected = m0.sum_of_costs.saturating_sub(progress);
+        if progress > 0 && m1.sum_of_costs as f64 > expected as f64 + cost_jump * progress as f64 {
+            out.push(Trigger::CostJump);
+        }
+    }
+    out
+}
+
+/// The instance that starts from `positions` (None if one cannot reach its
+/// goal, which a valid rollout never produces).
+fn configuration(instance: &Instance, positions: &[Cell]) -> Option<Instance> {
+    let g = instance.grid();
+    let pairs: Vec<(Coord, Coord)> = positions.iter().zip(instance.goals()).map(|(&p, &q)| (g.coord(p), g.coord(q))).collect();
+    Instance::new(instance.shared_grid().clone(), &pairs).ok()
+}
+
+/// Writes one labelled configuration as `configs/NAME.map/.scen` and its
+/// plan where `sources` looks for it.
+fn write_configuration(configs: &Path, solutions: &Path, name: &str, l: &Labelled) -> Result<(), PipelineError> {
+    let g = l.instance.grid();
+    let pairs: Vec<(Coord, Coord)> =
+        l.instance.starts().iter().zip(l.instance.goals()).map(|(&s, &q)| (g.coord(s), g.coord(q))).collect();
+    let map = configs.join(format!("{name}.map"));
+    std::fs::write(&map, write_map(g)).map_err(IoError::at(&map))?;
+    let scen = configs.join(format!("{name}.scen"));
+    std::fs::write(&scen, write_scen(&scenario_for(g, &format!("{name}.map"), &pairs))).map_err(IoError::at(&scen))?;
+    let solution = solution_path(solutions, configs, name);
+    if let Some(parent) = solution.parent() {
+        std::fs::create_dir_all(parent).map_err(IoError::at(parent))?;
+    }
+    std::fs::write(&solution, format!("# solver=aggregation expert\n{}", l.plan.to_text()))
+        .map_err(IoError::at(&solution))?;
+    Ok(())
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Option<T> {
+    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), PipelineError> {
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(IoError::at(parent))?;
+    }
+    std::fs::write(path, serde_json::to_string_pretty(value)?).map_err(IoError::at(path))?;
+    Ok(())
+}
