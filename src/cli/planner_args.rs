@@ -39,8 +39,9 @@ pub struct PlanArgs {
     /// Rounds of space-utilisation guidance for the shield's PIBT (0: off).
     #[arg(long, default_value_t = ShieldOptions::default().guidance_passes)]
     pub guidance_passes: usize,
-    /// Shielded mode: order cells by distance − W·ln p (W ≥ 0); `sample` draws
-    /// them in proportion to the policy's probabilities instead.
+    /// Shielded mode: order cells by distance − W·ln p (W ≥ 0); `ties`: by
+    /// distance, the policy breaking ties only; `sample` draws them in
+    /// proportion to the policy's probabilities.
     #[arg(long, default_value_t = PolicyOrder::default(), value_parser = PolicyOrder::parse)]
     pub blend: PolicyOrder,
 }

@@ -346,7 +346,7 @@ impl Episode {
         let mut preference = PolicyPreference {
             probs: &shield.probs,
             greedy: self.options.greedy,
-            blend: shield.order.and_then(PolicyOrder::blend),
+            order: shield.order,
             rng: &mut self.rng,
             first_choice: &mut shield.first_choice,
             guidance: shield.guidance.as_ref(),

@@ -157,6 +157,10 @@ pub enum PolicyOrder {
     /// among near-equal cells and overrides the distance where it is
     /// confident (w ≥ 0).
     Blend(f32),
+    /// By distance to goal, the policy only breaking ties among equally short
+    /// cells (CS-PIBT's use of a learned policy): the policy never lengthens
+    /// a path, it chooses which shortest one.
+    Ties,
     /// Drawn without replacement in proportion to the probabilities (or
     /// sorted with `greedy`), distance only breaking ties.
     Sample,
@@ -166,22 +170,16 @@ impl PolicyOrder {
     /// The shipped blend weight.
     pub const DEFAULT_BLEND: f32 = 0.3;
 
-    /// `--blend`'s text: a weight ≥ 0, or `sample`.
+    /// `--blend`'s text: a weight ≥ 0, `ties` or `sample`.
     pub fn parse(text: &str) -> Result<PolicyOrder, String> {
-        if text == "sample" {
-            return Ok(PolicyOrder::Sample);
+        match text {
+            "sample" => return Ok(PolicyOrder::Sample),
+            "ties" => return Ok(PolicyOrder::Ties),
+            _ => {}
         }
         match text.parse::<f32>() {
             Ok(w) if w.is_finite() && w >= 0.0 => Ok(PolicyOrder::Blend(w)),
-            _ => Err(format!("expected a weight >= 0 or `sample`, got `{text}`")),
-        }
-    }
-
-    /// The blend weight (None: sampled).
-    pub fn blend(self) -> Option<f32> {
-        match self {
-            PolicyOrder::Blend(w) => Some(w),
-            PolicyOrder::Sample => None,
+            _ => Err(format!("expected a weight >= 0, `ties` or `sample`, got `{text}`")),
         }
     }
 }
@@ -196,6 +194,7 @@ impl std::fmt::Display for PolicyOrder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             PolicyOrder::Blend(w) => write!(f, "{w}"),
+            PolicyOrder::Ties => f.write_str("ties"),
             PolicyOrder::Sample => f.write_str("sample"),
         }
     }

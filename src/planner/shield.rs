@@ -17,6 +17,7 @@
 //! from the current configuration (see [`crate::planner::Episode`]).
 
 use crate::core::{Action, Cell, Instance};
+use crate::planner::options::PolicyOrder;
 use crate::solvers::guidance::Guidance;
 use crate::solvers::pibt::Preference;
 use rand::seq::SliceRandom;
@@ -123,7 +124,8 @@ pub struct PolicyPreference<'a> {
     /// Each agent's action probabilities, or None for the shortest-path order.
     pub probs: &'a [Option<[f32; Action::COUNT]>],
     pub greedy: bool,
-    pub blend: Option<f32>,
+    /// How the probabilities order the cells (None: PIBT alone, no rows).
+    pub order: Option<PolicyOrder>,
     pub rng: &'a mut ChaCha8Rng,
     /// Each agent's first choice, recorded as PIBT asks.
     pub first_choice: &'a mut [Option<Cell>],
@@ -143,14 +145,22 @@ impl Preference for PolicyPreference<'_> {
                 |c: Cell| Action::ALL.iter().find(|&&a| grid.step(from, a) == Some(c)).map_or(0.0, |a| p[a.index()]);
             let weights: Vec<f32> = candidates.iter().map(|&c| prob(c)).collect();
             let mut idx: Vec<usize> = (0..candidates.len()).collect();
-            if let Some(w) = self.blend {
-                // Zero probability (banned, or into a wall) costs +inf: last, by distance.
-                let cost = |i: usize| dist[candidates[i].index()] as f32 - w * weights[i].ln();
-                idx.sort_by(|&x, &y| cost(x).total_cmp(&cost(y)));
-            } else if self.greedy {
-                idx.sort_by(|&x, &y| weights[y].total_cmp(&weights[x]));
-            } else {
-                plackett_luce(&weights, &mut idx, &mut *self.rng);
+            match self.order {
+                Some(PolicyOrder::Blend(w)) => {
+                    // Zero probability (banned, or into a wall) costs +inf: last, by distance.
+                    let cost = |i: usize| dist[candidates[i].index()] as f32 - w * weights[i].ln();
+                    idx.sort_by(|&x, &y| cost(x).total_cmp(&cost(y)));
+                }
+                Some(PolicyOrder::Ties) => {
+                    // Already sorted by distance; a stable sort by (distance,
+                    // more probable first) keeps the distance order.
+                    let d = |i: usize| dist[candidates[i].index()];
+                    idx.sort_by(|&x, &y| d(x).cmp(&d(y)).then(weights[y].total_cmp(&weights[x])));
+                }
+                Some(PolicyOrder::Sample) | None if self.greedy => {
+                    idx.sort_by(|&x, &y| weights[y].total_cmp(&weights[x]));
+                }
+                Some(PolicyOrder::Sample) | None => plackett_luce(&weights, &mut idx, &mut *self.rng),
             }
             let ordered: Vec<Cell> = idx.iter().map(|&i| candidates[i]).collect();
             candidates.copy_from_slice(&ordered);
@@ -215,5 +225,50 @@ mod tests {
         }
         assert!((1250..1550).contains(&firsts[1]), "{firsts:?}");
         assert_eq!(firsts[1] + firsts[2], 2000);
+    }
+
+    /// An agent in the middle of an open 3x3 map, goal in the top-right
+    /// corner: up and right are equally short. The policy prefers left (a
+    /// longer way), then right.
+    fn order_with(order: PolicyOrder) -> Vec<Cell> {
+        let grid = std::sync::Arc::new(crate::core::Grid::new(3, 3, vec![true; 9]).unwrap());
+        let at = crate::core::Coord::new(1, 1);
+        let instance = Instance::new(grid, &[(at, crate::core::Coord::new(2, 0))]).unwrap();
+        let from = instance.starts()[0];
+        let mut p = [0.0f32; Action::COUNT];
+        p[Action::Left.index()] = 0.6;
+        p[Action::Right.index()] = 0.3;
+        p[Action::Up.index()] = 0.05;
+        p[Action::Down.index()] = 0.03;
+        p[Action::Stay.index()] = 0.02;
+        let probs = [Some(p)];
+        let mut first = [None];
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut pref = PolicyPreference {
+            probs: &probs,
+            greedy: false,
+            order: Some(order),
+            rng: &mut rng,
+            first_choice: &mut first,
+            guidance: None,
+        };
+        let mut candidates: Vec<Cell> = instance.grid().neighbors(from).chain([from]).collect();
+        crate::solvers::pibt::Preference::order(&mut pref, &instance, 0, from, &mut candidates);
+        candidates
+    }
+
+    #[test]
+    fn ties_order_keeps_the_distance_order_and_lets_the_policy_pick_among_equals() {
+        let g = crate::core::Grid::new(3, 3, vec![true; 9]).unwrap();
+        let cell = |x, y| g.cell(crate::core::Coord::new(x, y)).unwrap();
+        let (up, right, left, down, here) = (cell(1, 0), cell(2, 1), cell(0, 1), cell(1, 2), cell(1, 1));
+        let ties = order_with(PolicyOrder::Ties);
+        // Right and up are one step shorter; the policy prefers right.
+        assert_eq!(&ties[..2], &[right, up]);
+        // Staying is the middle distance; left and down are the longest,
+        // the policy ordering them too (left 0.6 before down 0.03).
+        assert_eq!(&ties[2..], &[here, left, down]);
+        // A heavy blend lets the policy's favourite (left) go first.
+        assert_eq!(order_with(PolicyOrder::Blend(10.0))[0], left);
     }
 }
