@@ -26,14 +26,17 @@ from torch import nn  # noqa: E402
 
 GOAL_EMBEDDING = 12
 ACTIONS = 5
+# Input channels per observation (the model file's `observation`): the paper's
+# four, and the cost-to-go variant's four more (one per move).
+CHANNELS = {"paper": 4, "cost-to-go": 8}
 
 
 class HimapNet(nn.Module):
-    def __init__(self, hidden=512):
+    def __init__(self, hidden=512, channels=4):
         super().__init__()
         r = hidden
         q, h = r // 4, r // 2
-        self.conv1a = nn.Conv2d(4, q, 3, padding=1)
+        self.conv1a = nn.Conv2d(channels, q, 3, padding=1)
         self.conv1b = nn.Conv2d(q, q, 3, padding=1)
         self.conv1c = nn.Conv2d(q, q, 3, padding=1)
         self.conv2a = nn.Conv2d(q, h, 3, padding=1)
@@ -88,14 +91,14 @@ def load_model(path):
     """A HimapNet with the file's weights, and the file's himap metadata."""
     tensors, meta = read_safetensors(path)
     info = json.loads(meta["himap"])
-    net = HimapNet(info["hidden"])
+    net = HimapNet(info["hidden"], CHANNELS[info.get("observation", "paper")])
     state = {k: torch.from_numpy(v) for k, v in tensors.items()}
     net.load_state_dict(state, strict=True)
     net.eval()
     return net, info
 
 
-def fixed_inputs(batch, view, seed):
+def fixed_inputs(batch, view, seed, channels=4):
     """Deterministic observations from a small LCG (no RNG library involved),
     so the Rust test can read them back from the fixture exactly."""
     state = seed & 0xFFFFFFFF
@@ -105,6 +108,6 @@ def fixed_inputs(batch, view, seed):
         state = (state * 1664525 + 1013904223) & 0xFFFFFFFF
         return state / 2**32
 
-    maps = [1.0 if nxt() < 0.3 else 0.0 for _ in range(batch * 4 * view * view)]
+    maps = [1.0 if nxt() < 0.3 else 0.0 for _ in range(batch * channels * view * view)]
     vec = [round(nxt() * 2 - 1, 4) for _ in range(batch * 3)]
     return maps, vec

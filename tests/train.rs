@@ -250,10 +250,20 @@ fn symmetries_form_the_group_of_the_square() {
 /// goal there has arrived for good) observes exactly the stored rows of step t.
 #[test]
 fn stored_observations_equal_the_planner_live_encoding() {
-    let root = temp("parity");
+    stored_observations_match_live(ObservationKind::Paper);
+}
+
+#[test]
+fn stored_cost_to_go_observations_equal_the_planner_live_encoding() {
+    stored_observations_match_live(ObservationKind::CostToGo);
+}
+
+fn stored_observations_match_live(kind: ObservationKind) {
+    let spec = ObservationSpec::new(kind, 11).unwrap();
+    let root = temp(&format!("parity-{kind}"));
     let folders = tiny_set(&root, 10, 2, &[6], 31);
     let solutions = root.join("solutions");
-    let opts = options(11, false);
+    let opts = DatasetOptions { observation: kind, ..options(11, false) };
     build(&sources(&folders, &solutions).unwrap(), &opts, &root.join("ds")).unwrap();
     let (manifest, stored) = read_all(&root.join("ds")).unwrap();
     let mut compared = 0;
@@ -272,8 +282,8 @@ fn stored_observations_equal_the_planner_live_encoding() {
             let pairs: Vec<_> =
                 (0..instance.num_agents()).map(|a| (g.coord(config[a]), g.coord(instance.goals()[a]))).collect();
             let at_t = Arc::new(Instance::new(instance.shared_grid().clone(), &pairs).unwrap());
-            let mut episode = Episode::new(at_t, PlannerOptions::default(), paper(11), 0).unwrap();
-            let mut batch = ObservationBatch::new(paper(11));
+            let mut episode = Episode::new(at_t, PlannerOptions::default(), spec, 0).unwrap();
+            let mut batch = ObservationBatch::new(spec);
             let rows = episode.observe(&mut batch);
             let acting = episode.acting_agents().to_vec();
             let stored_rows: Vec<usize> = (0..stored.len())
