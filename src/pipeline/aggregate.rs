@@ -159,8 +159,10 @@ pub struct RolloutReport {
     /// Robots home at the end, over robots.
     pub robots_home_share: f64,
     pub checks: usize,
-    /// Windows with at least one trigger.
+    /// Windows with at least one trigger, up to `max_windows_per_rollout`
+    /// per rollout (the ones labelled; later ones are not judged further).
     pub windows_triggered: usize,
+    /// The triggers of those windows.
     pub triggers: TriggerCounts,
     /// Configurations written with an expert plan.
     pub configurations: usize,

@@ -171,8 +171,11 @@ impl Preference for PolicyPreference<'_> {
     /// Agents without a policy row are ordered by distance alone, so PIBT may
     /// break their ties towards free cells (and away from robots parked on
     /// their goals), as it does in the `pibt` solver and in LaCAM.
+    /// With the `ties` order PIBT's own tie rules come first for every agent
+    /// (a parked robot, the guide path, a free cell): the policy then picks
+    /// among the cells those rules leave equal (the sort is stable).
     fn ties_by_occupancy(&self, agent: usize) -> bool {
-        self.probs[agent].is_none()
+        self.probs[agent].is_none() || self.order == Some(PolicyOrder::Ties)
     }
 
     /// Among equally short cells, the guide path's next one first.
