@@ -6,11 +6,13 @@
 //! `solvers` (search-based MAPF, core only) → `policy` (the only module that
 //! touches tch) → `planner` (episodes, techniques, the batched inference engine,
 //! evaluation) → `pipeline` (generate → label → dataset → train → evaluate) and
-//! `service` (HTTP/SSE fleet planning) → `cli` (thin shells).
+//! `service` (HTTP/SSE fleet planning) → `cli` (thin shells). `render` (SVG
+//! and animations of a plan) uses `core` only.
 pub mod cli;
 pub mod core;
 pub mod pipeline;
 pub mod planner;
 pub mod policy;
+pub mod render;
 pub mod service;
 pub mod solvers;

@@ -14,6 +14,7 @@ mod pipeline;
 mod plan;
 mod planner_args;
 mod plot;
+mod render;
 mod serve;
 mod torch_info;
 mod train;
@@ -42,6 +43,8 @@ enum Command {
     Validate(validate::Args),
     /// Plan one instance with a learned model and write the solution.
     Plan(plan::Args),
+    /// Draw a plan: an SVG of every path, or an animated PNG with --animate.
+    Render(render::Args),
     /// Run a model on MovingAI benchmark folders and report success, costs and throughput.
     Eval(eval::Args),
     /// Time the network's forward pass (side-by-side benchmark with scripts/bench_torch.py).
@@ -71,6 +74,7 @@ pub fn main() -> ExitCode {
         Command::Plan(args) => plan::run(args),
         Command::BenchNet(args) => bench_net::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Render(args) => render::run(args),
         Command::Serve(args) => serve::run(args),
     };
     match result {
