@@ -40,7 +40,11 @@ pub fn default_cell(width: u32, height: u32) -> u32 {
 }
 
 /// The frame size and count `options` give, or `TooLarge` past the limit.
-pub fn plan_size(instance: &Instance, solution: &Solution, options: &AnimationOptions) -> Result<AnimationReport, RenderError> {
+pub fn plan_size(
+    instance: &Instance,
+    solution: &Solution,
+    options: &AnimationOptions,
+) -> Result<AnimationReport, RenderError> {
     let grid = instance.grid();
     let cell = options.cell.unwrap_or_else(|| default_cell(grid.width(), grid.height()));
     if cell == 0 {

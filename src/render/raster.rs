@@ -88,7 +88,8 @@ impl Painter {
         for (a, (p, g)) in positions.iter().zip(&self.goals).enumerate() {
             let r = (0.42 * s).max(0.75);
             let on_goal = p == g;
-            let body = |dx: f64, dy: f64| if on_goal { dx.abs().max(dy.abs()) <= r } else { dx * dx + dy * dy <= r * r };
+            let body =
+                |dx: f64, dy: f64| if on_goal { dx.abs().max(dy.abs()) <= r } else { dx * dx + dy * dy <= r * r };
             img.fill_where(p.x as u32 * self.cell, p.y as u32 * self.cell, self.cell, palette::agent(a), body);
         }
         img

@@ -26,7 +26,10 @@ pub fn plan_svg(instance: &Instance, solution: &Solution) -> String {
     );
     let _ = writeln!(out, r#"<rect class="floor" width="{w}" height="{h}" fill="{}"/>"#, palette::FLOOR.hex());
     write_obstacles(&mut out, grid);
-    let _ = writeln!(out, r#"<g class="paths" fill="none" stroke-width="0.18" stroke-linejoin="round" stroke-linecap="round" shape-rendering="geometricPrecision">"#);
+    let _ = writeln!(
+        out,
+        r#"<g class="paths" fill="none" stroke-width="0.18" stroke-linejoin="round" stroke-linecap="round" shape-rendering="geometricPrecision">"#
+    );
     for (a, path) in solution.paths().iter().enumerate() {
         let points: Vec<String> = path_points(path).iter().map(|c| format!("{}.5,{}.5", c.x, c.y)).collect();
         let _ = writeln!(
@@ -41,7 +44,10 @@ pub fn plan_svg(instance: &Instance, solution: &Solution) -> String {
         format!(r#"<circle cx="{x}.5" cy="{y}.5" r="0.32" fill="{}"/>"#, c.hex())
     });
     write_markers(&mut out, "goals", grid, instance.goals(), |x, y, c| {
-        format!(r#"<rect x="{x}.2" y="{y}.2" width="0.6" height="0.6" fill="none" stroke="{}" stroke-width="0.12"/>"#, c.hex())
+        format!(
+            r#"<rect x="{x}.2" y="{y}.2" width="0.6" height="0.6" fill="none" stroke="{}" stroke-width="0.12"/>"#,
+            c.hex()
+        )
     });
     out.push_str("</svg>\n");
     out
@@ -80,7 +86,13 @@ fn write_obstacles(out: &mut String, grid: &Grid) {
     out.push_str("</g>\n");
 }
 
-fn write_markers(out: &mut String, class: &str, grid: &Grid, cells: &[Cell], element: impl Fn(i32, i32, Rgb) -> String) {
+fn write_markers(
+    out: &mut String,
+    class: &str,
+    grid: &Grid,
+    cells: &[Cell],
+    element: impl Fn(i32, i32, Rgb) -> String,
+) {
     let _ = writeln!(out, r#"<g class="{class}">"#);
     for (a, &cell) in cells.iter().enumerate() {
         let c = grid.coord(cell);
