@@ -15,6 +15,7 @@ pub mod engine;
 pub mod error;
 pub mod events;
 pub mod metrics;
+pub mod plan_view;
 pub mod request;
 pub mod routes;
 pub mod run;
@@ -25,6 +26,7 @@ pub mod startup;
 pub mod state;
 pub mod store;
 pub mod telemetry;
+pub mod viewer;
 
 pub use config::Settings;
 pub use startup::{Application, StartupError};

@@ -7,6 +7,7 @@
 //! disconnect stops a plan within one step.
 
 use crate::service::events::{PlanDocument, PlanEvent};
+use crate::service::plan_view::{PlanInstance, PlanListing};
 use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -17,6 +18,9 @@ use uuid::Uuid;
 /// One plan's record, shared by its runner and its watchers.
 pub struct PlanEntry {
     pub id: Uuid,
+    /// The map, starts and goals, for the viewer (the events carry positions only).
+    pub instance: PlanInstance,
+    created: Instant,
     events: Mutex<Vec<Arc<PlanEvent>>>,
     /// The number of events so far; followers wait on it.
     count: watch::Sender<usize>,
@@ -27,9 +31,11 @@ pub struct PlanEntry {
 }
 
 impl PlanEntry {
-    fn new(id: Uuid) -> PlanEntry {
+    fn new(id: Uuid, instance: PlanInstance) -> PlanEntry {
         PlanEntry {
             id,
+            instance,
+            created: Instant::now(),
             events: Mutex::new(Vec::new()),
             count: watch::channel(0).0,
             watchers: AtomicUsize::new(0),
@@ -86,6 +92,33 @@ impl PlanEntry {
     pub fn watch(self: &Arc<Self>) -> Watcher {
         self.watchers.fetch_add(1, Ordering::SeqCst);
         Watcher { entry: self.clone(), count: self.count.subscribe() }
+    }
+
+    /// The plan in one line: from its first and last events only, so listing
+    /// many long plans stays cheap.
+    pub fn listing(&self) -> PlanListing {
+        let events = lock(&self.events);
+        let (mode, agents) = match events.first().map(|e| e.as_ref()) {
+            Some(PlanEvent::Accepted(a)) => (a.mode.clone(), a.agent_ids.len()),
+            _ => (String::new(), self.instance.num_agents()),
+        };
+        let last_step = events.iter().rev().take(2).find_map(|e| match e.as_ref() {
+            PlanEvent::Step(s) => Some(s.step),
+            _ => None,
+        });
+        let state = match events.last().map(|e| e.as_ref()) {
+            Some(PlanEvent::Done(_)) => "done",
+            Some(PlanEvent::Error(_)) => "error",
+            _ => "running",
+        };
+        PlanListing {
+            plan_id: self.id,
+            state,
+            mode,
+            agents,
+            steps: last_step.unwrap_or(0),
+            age_seconds: self.created.elapsed().as_secs_f64(),
+        }
     }
 
     /// The plan so far, as one document.
@@ -146,9 +179,9 @@ impl PlanStore {
     }
 
     /// A new plan record.
-    pub fn create(&self) -> Arc<PlanEntry> {
+    pub fn create(&self, instance: PlanInstance) -> Arc<PlanEntry> {
         self.sweep();
-        let entry = Arc::new(PlanEntry::new(Uuid::new_v4()));
+        let entry = Arc::new(PlanEntry::new(Uuid::new_v4(), instance));
         lock(&self.plans).insert(entry.id, entry.clone());
         entry
     }
@@ -162,6 +195,14 @@ impl PlanStore {
     pub fn get(&self, id: &Uuid) -> Option<Arc<PlanEntry>> {
         self.sweep();
         lock(&self.plans).get(id).cloned()
+    }
+
+    /// Every plan still held (running, or finished within retention), newest first.
+    pub fn list(&self) -> Vec<Arc<PlanEntry>> {
+        self.sweep();
+        let mut all: Vec<Arc<PlanEntry>> = lock(&self.plans).values().cloned().collect();
+        all.sort_by_key(|e| std::cmp::Reverse(e.created));
+        all
     }
 
     /// Drops finished plans past their retention, and the oldest beyond the cap.

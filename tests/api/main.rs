@@ -14,3 +14,4 @@ mod plan;
 mod proto;
 mod search;
 mod shutdown;
+mod view;

@@ -4,24 +4,32 @@
 //! |---|---|
 //! | `POST /plan` | `plan.rs` |
 //! | `GET /plans/{id}` | `plans.rs` |
+//! | `GET /plans` | `plan_list.rs` |
+//! | `GET /plans/{id}/instance` | `instance.rs` |
+//! | `GET /`, `GET /plans/{id}/view`, `GET /viewer/{file}` | `view.rs` (the viewer page, no token: it holds no plan data) |
 //! | `GET /v1/model` | `model.rs` |
 //! | `GET /healthz`, `GET /readyz` | `health.rs` |
 //! | `GET /metrics` | `metrics.rs` |
 //!
 //! Middleware, outermost first: request id and span, request metrics, the
 //! error contract (every non-2xx is a `{code, message, field}` body), then
-//! bearer authentication on the API routes only.
+//! bearer authentication on the API routes only (every route that answers
+//! with plan data; the viewer's page and assets are the same for everyone).
 
 mod health;
+mod instance;
 mod metrics;
 mod model;
 mod plan;
+mod plan_list;
 mod plans;
+mod view;
 
 use crate::service::error::ApiError;
 use crate::service::state::AppState;
 use crate::service::telemetry;
-use axum::extract::{MatchedPath, Request, State};
+use axum::extract::rejection::PathRejection;
+use axum::extract::{MatchedPath, Path, Request, State};
 use axum::http::{header, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
@@ -29,14 +37,18 @@ use axum::routing::{get, post};
 use axum::Router;
 use std::sync::Arc;
 use std::time::Instant;
+use uuid::Uuid;
 
 /// The API routes, plus the ops routes when they have no listener of their own.
 pub fn api_router(state: Arc<AppState>, with_ops: bool) -> Router {
     let api = Router::new()
         .route("/plan", post(plan::post_plan))
+        .route("/plans", get(plan_list::list_plans))
         .route("/plans/{id}", get(plans::get_plan))
+        .route("/plans/{id}/instance", get(instance::get_instance))
         .route("/v1/model", get(model::get_model))
-        .route_layer(middleware::from_fn_with_state(state.clone(), authenticate));
+        .route_layer(middleware::from_fn_with_state(state.clone(), authenticate))
+        .merge(view_routes());
     let router = if with_ops { api.merge(ops_routes()) } else { api.merge(health_routes()) };
     finish(router, state)
 }
@@ -44,6 +56,14 @@ pub fn api_router(state: Arc<AppState>, with_ops: bool) -> Router {
 /// The ops listener: metrics and health.
 pub fn ops_router(state: Arc<AppState>) -> Router {
     finish(ops_routes(), state)
+}
+
+/// The viewer: one page for both its views, and its compiled-in assets.
+fn view_routes() -> Router<Arc<AppState>> {
+    Router::new()
+        .route("/", get(view::start_page))
+        .route("/plans/{id}/view", get(view::view_page))
+        .route("/viewer/{file}", get(view::asset))
 }
 
 fn health_routes() -> Router<Arc<AppState>> {
@@ -156,6 +176,15 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
         return false;
     }
     a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// A plan id from the path: a 404 naming `id` when it is not a uuid (a
+/// segment that is not UTF-8 once decoded cannot be one either).
+fn plan_id(id: Result<Path<String>, PathRejection>) -> Result<Uuid, ApiError> {
+    let Ok(Path(id)) = id else {
+        return Err(ApiError::not_found("the plan id is not a uuid").with_field("id"));
+    };
+    Uuid::parse_str(&id).map_err(|_| ApiError::not_found(format!("`{id}` is not a plan id")).with_field("id"))
 }
 
 /// True when the client asked for an event stream.

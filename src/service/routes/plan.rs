@@ -3,6 +3,7 @@
 //! with its event stream or, for JSON clients, the whole plan when it ends.
 
 use crate::service::error::ApiError;
+use crate::service::plan_view::PlanInstance;
 use crate::service::request::PlanRequest;
 use crate::service::run::{self, PlanJob};
 use crate::service::sse::{self, Resume};
@@ -55,7 +56,7 @@ async fn admit(
     let plan_run = state.source.start(&request).map_err(|e| {
         ("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "planner_unavailable", e.to_string()))
     })?;
-    let entry = state.store.create();
+    let entry = state.store.create(PlanInstance::of(&request));
     let watcher = entry.watch();
     let id = entry.id;
     let job = PlanJob { entry, request, run: plan_run, permit, model_id: state.source.model().model_id.clone() };

@@ -12,19 +12,15 @@ use axum::http::HeaderMap;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use std::sync::Arc;
-use uuid::Uuid;
 
 pub async fn get_plan(
     State(state): State<Arc<AppState>>,
     id: Result<Path<String>, PathRejection>,
     headers: HeaderMap,
 ) -> Response {
-    // A path segment that is not UTF-8 once decoded cannot be a plan id either.
-    let Ok(Path(id)) = id else {
-        return ApiError::not_found("the plan id is not a uuid").with_field("id").into_response();
-    };
-    let Ok(id) = Uuid::parse_str(&id) else {
-        return ApiError::not_found(format!("`{id}` is not a plan id")).with_field("id").into_response();
+    let id = match super::plan_id(id) {
+        Ok(id) => id,
+        Err(e) => return e.into_response(),
     };
     // The header is checked before the lookup: a bad request is a 400 whether or not the plan exists.
     let resume = match super::wants_sse(&headers).then(|| resume(&headers)).transpose() {
