@@ -33,6 +33,10 @@ pub const WINDOW: (u32, u32) = (1280, 800);
 
 /// Chromium, or None (with a message) outside CI when it is not installed.
 fn browser() -> Option<Browser> {
+    browser_sized(WINDOW)
+}
+
+fn browser_sized((width, height): (u32, u32)) -> Option<Browser> {
     let Some(chromium) = find_chromium() else {
         assert!(
             std::env::var_os("CI").is_none(),
@@ -41,7 +45,7 @@ fn browser() -> Option<Browser> {
         eprintln!("chromium not found (PATH or HIMAP_CHROMIUM): browser test skipped; scripts/setup.sh installs it");
         return None;
     };
-    Some(Browser::launch(&chromium, WINDOW.0, WINDOW.1).expect("headless Chromium starts"))
+    Some(Browser::launch(&chromium, width, height).expect("headless Chromium starts"))
 }
 
 pub fn repo(path: &str) -> PathBuf {
@@ -224,10 +228,15 @@ fn screenshots_of_the_start_page_a_running_plan_and_the_800_robot_warehouse() {
 /// Frames per second while the finished 800-robot warehouse plan plays (20
 /// steps/s, so every frame moves every robot), from requestAnimationFrame
 /// timestamps in the page; printed as JSON for BENCHMARKS.md.
+/// `HIMAP_WINDOW=WxH` sets the window (default 1280x800).
 #[test]
 #[ignore = "a measurement; needs ../shared/benchmarks"]
 fn frame_rate_of_the_800_robot_warehouse() {
-    let Some(browser) = browser() else { return };
+    let window = std::env::var("HIMAP_WINDOW")
+        .ok()
+        .and_then(|w| w.split_once('x').and_then(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?))))
+        .unwrap_or(WINDOW);
+    let Some(browser) = browser_sized(window) else { return };
     let Some((map, scen)) = warehouse_800() else { return };
     let rt = runtime();
     let app = spawn_for_warehouse(&rt);
@@ -239,6 +248,9 @@ fn frame_rate_of_the_800_robot_warehouse() {
     let r = page.eval(&format!("window.__viewer.measure({seconds}, 20)")).expect("measured");
     let layout = page.eval("window.__viewer.layout()").expect("layout");
     println!("frame rate, 800 robots on 170x84 at {} px a cell: {r}", layout["cell"]);
+    page.eval("window.__viewer.pause()").expect("paused");
+    let cost = page.eval("window.__viewer.drawCost(200)").expect("draw cost");
+    println!("one frame drawn and rasterised, back to back: {cost} ms");
     let fps = r["fps"].as_f64().expect("fps");
     assert!(fps >= 30.0, "{fps:.1} frames per second, under the 30 the issue asks for");
 }

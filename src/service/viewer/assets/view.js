@@ -16,6 +16,10 @@ export async function showPlan(planId, { accepted = null, stream = null } = {}) 
   $('where').textContent = `plan ${planId}`;
   const v = new Viewer(planId);
   window.__viewer = v.exposed();
+  // A page that could not load its plan (a missing token, say) retries once a token is typed.
+  window.addEventListener('himap-token', () => {
+    if (v.state === 'failed') location.reload();
+  });
   try {
     const instance = await (await api(`/plans/${planId}/instance`)).json();
     v.start(instance);
@@ -234,6 +238,21 @@ class Viewer {
     });
   }
 
+  // Draws `frames` frames back to back at successive play-head times, each
+  // read back one pixel so the canvas is really rasterised: milliseconds per
+  // frame without the display's 60 Hz pacing (the headroom behind `measure`).
+  drawCost(frames) {
+    const t = this.timeline;
+    const began = performance.now();
+    for (let k = 0; k < frames; k += 1) {
+      t.time = (k * 0.37) % Math.max(1, t.last);
+      this.renderer.draw(t);
+      this.renderer.ctx.getImageData(0, 0, 1, 1);
+    }
+    this.dirty = true;
+    return (performance.now() - began) / frames;
+  }
+
   exposed() {
     const v = this;
     return {
@@ -259,6 +278,7 @@ class Viewer {
         return { left: r.left, top: r.top, cell: v.renderer.cell, width: v.renderer.map.width, height: v.renderer.map.height };
       },
       measure: (seconds, speed = 20) => v.measure(seconds, speed),
+      drawCost: (frames) => v.drawCost(frames),
       pause() { v.timeline.playing = false; v.dirty = true; },
       seek(step) { v.timeline.playing = false; v.timeline.seek(step); v.dirty = true; },
     };
