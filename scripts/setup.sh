@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Installs everything himap needs on a fresh machine, builds it, and runs the
+# Installs everything himap needs on a fresh machine (libtorch in .venv, and
+# Debian's chromium for the viewer's browser test), builds it, and runs the
 # main job on the shipped default.
 #
 #   scripts/setup.sh          CPU-only libtorch (the PyTorch 2.15.0 wheel without
@@ -31,6 +32,26 @@ if [ "$(cat "$marker" 2>/dev/null)" != "$variant" ]; then
   fi
   echo "$variant" > "$marker"
   echo "   libtorch installed in ${SECONDS}s"
+fi
+
+# The viewer's browser test (tests/browser) drives Debian's headless Chromium.
+# A failed install does not stop set-up: that test then fails under CI (and
+# skips with a message elsewhere), naming this step.
+install_chromium() {
+  local as_root=()
+  [ "$(id -u)" -ne 0 ] && as_root=(sudo)
+  export DEBIAN_FRONTEND=noninteractive
+  "${as_root[@]}" apt-get install -y chromium >/dev/null 2>&1 \
+    || { "${as_root[@]}" apt-get update >/dev/null && "${as_root[@]}" apt-get install -y chromium >/dev/null; }
+}
+if ! command -v chromium >/dev/null 2>&1 && [ -z "${HIMAP_CHROMIUM:-}" ]; then
+  echo "== installing chromium (for the viewer's browser test)"
+  started=$SECONDS
+  if install_chromium; then
+    echo "   chromium installed in $((SECONDS - started))s"
+  else
+    echo "   WARNING: could not install chromium (apt-get, as root or with sudo); the browser test needs it" >&2
+  fi
 fi
 
 # .cargo/config.toml points LIBTORCH at .venv; build.rs embeds the rpath.

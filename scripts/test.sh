@@ -15,7 +15,9 @@ for arg in "$@"; do
   esac
 done
 
-if [ ! -f .venv/.himap-torch ] || [ ! -x target/release/himap ]; then
+# Chromium too: under CI the browser test fails without it rather than skip.
+if [ ! -f .venv/.himap-torch ] || [ ! -x target/release/himap ] \
+  || { ! command -v chromium >/dev/null 2>&1 && [ -z "${HIMAP_CHROMIUM:-}" ]; }; then
   scripts/setup.sh
 fi
 

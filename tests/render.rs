@@ -214,5 +214,5 @@ fn a_solution_with_more_agents_than_the_scenario_is_an_error() {
     let case = Case { solution: four, ..demo() };
     let out = case.render(&dir.join("plan.svg"), &[]);
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("4 agents but the scenario only 3"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("asked for 4 agents but the scenario has 3"));
 }

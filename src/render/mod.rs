@@ -24,8 +24,6 @@ pub enum RenderError {
     Io(#[from] IoError),
     #[error("{path}: {message}")]
     Solution { path: PathBuf, message: String },
-    #[error("the solution has {solution} agents but the scenario only {scenario}")]
-    AgentCount { solution: usize, scenario: usize },
     #[error("agent {agent} is at ({x},{y}) at step {step}, off the {width}x{height} map")]
     OffMap { agent: usize, step: usize, x: i32, y: i32, width: u32, height: u32 },
     #[error("the solution has an agent without a single position")]
@@ -94,11 +92,9 @@ pub fn render_files(job: &RenderJob) -> Result<RenderReport, RenderError> {
     Ok(report)
 }
 
+/// The scenario's first rows, one per agent of the solution (a scenario with
+/// fewer rows is the core's `NotEnoughAgents`, naming both counts).
 fn load_for(map: &Path, scen: &Path, solution: &Solution) -> Result<Instance, RenderError> {
-    let all = load_instance(map, scen, None)?;
-    if solution.num_agents() > all.num_agents() {
-        return Err(RenderError::AgentCount { solution: solution.num_agents(), scenario: all.num_agents() });
-    }
     Ok(load_instance(map, scen, Some(solution.num_agents()))?)
 }
 
