@@ -51,6 +51,7 @@ async fn the_page_and_its_files_are_served_from_the_binary_and_load_nothing_from
         assert!(!body.contains("http://") && !body.contains("https://"), "{file} names another origin");
         assert!(!body.contains("url("), "{file} loads a resource");
     }
+    // The page's example is the shipped one (the binary holds a copy under src/service/viewer/assets).
     let examples: Value = app.get("/viewer/examples.json").await.json().await.unwrap();
     assert_eq!(examples["examples"][0]["map"], std::fs::read_to_string(repo("examples/demo.map")).unwrap());
     assert_eq!(examples["examples"][0]["scen"], std::fs::read_to_string(repo("examples/demo.scen")).unwrap());

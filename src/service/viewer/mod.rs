@@ -49,14 +49,16 @@ pub const ASSETS: &[Asset] = &[
 /// The page of both views.
 pub const PAGE: &str = include_str!("assets/app.html");
 
-/// `examples.json`: the shipped example instance (`examples/demo.*`), which
-/// the start page offers as its first choice.
+/// `examples.json`: the shipped example instance, which the start page
+/// offers as its first choice. The files are copies of `examples/demo.*`
+/// under `assets/` because the image build copies `src/` but not
+/// `examples/`; `tests/api/view.rs` checks that the copies stay equal.
 static EXAMPLES: LazyLock<String> = LazyLock::new(|| {
     serde_json::json!({"examples": [{
         "name": "demo",
         "title": "examples/demo (8x6, 3 agents)",
-        "map": include_str!("../../../examples/demo.map"),
-        "scen": include_str!("../../../examples/demo.scen"),
+        "map": include_str!("assets/examples/demo.map"),
+        "scen": include_str!("assets/examples/demo.scen"),
     }]})
     .to_string()
 });
