@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Issue 15's benchmarks: the learned policy in every mode that uses it, against
 # PIBT with the same fallback. Each stage writes runs/policy/<stage>.{json,csv,txt};
-# name stages to run only those (default: all, about an hour on 2 cores).
+# name stages to run only those (default: order, dcc and large, about 40
+# minutes on 2 cores with AMX).
 #
 #   order   how the shield uses the policy (blend 0.3 / 1 / 3, ties, sample)
 #           against PIBT, on generated 40x40 maps (pockets, seed 4242, 30 per
 #           count at 32 and 64 agents): never the test set
 #   dcc     all 200 instances of every dcc-40x40 folder, step limit 256:
-#           paper mode (3 seeds) with MODEL and with PAPER_MODEL, shielded
-#           (3 seeds) and pibt (3 seeds)
+#           paper mode (3 seeds) with MODEL, shielded (3 seeds) and pibt (3 seeds)
+#   dcc-paper  paper mode (3 seeds) with PAPER_MODEL, the same folders
 #   large   generated 80x80 maps (pockets, seed 2026), 128 and 256 agents,
 #           step limit 386, the first LARGE_LIMIT (25) per count: shielded, pibt
 #
@@ -51,11 +52,12 @@ for stage in "${stages[@]}"; do
     dcc)
       "$bin" eval --model "$model" --mode himap --seeds 3 "${common[@]}" --json "$out/dcc-himap.json" \
         --csv "$out/dcc-himap.csv" --plot "$out/dcc-himap.svg" "${folders[@]}" | tee "$out/dcc-himap.txt"
-      "$bin" eval --model "$paper_model" --mode himap --seeds 3 "${common[@]}" --json "$out/dcc-himap-paper.json" \
-        --csv "$out/dcc-himap-paper.csv" "${folders[@]}" | tee "$out/dcc-himap-paper.txt"
       "$bin" eval --model "$model" --mode shielded,pibt --seeds 3 "${blend[@]}" "${common[@]}" \
         --json "$out/dcc-modes.json" --csv "$out/dcc-modes.csv" --plot "$out/dcc-modes.svg" "${folders[@]}" \
         | tee "$out/dcc-modes.txt" ;;
+    dcc-paper)
+      "$bin" eval --model "$paper_model" --mode himap --seeds 3 "${common[@]}" --json "$out/dcc-himap-paper.json" \
+        --csv "$out/dcc-himap-paper.csv" "${folders[@]}" | tee "$out/dcc-himap-paper.txt" ;;
     large)
       [ -d runs/bench80 ] || "$bin" generate --size 80 --density 0.3 --maps 50 --agents 128,256,512 \
         --seed 2026 --style pockets --out runs/bench80

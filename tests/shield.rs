@@ -64,7 +64,11 @@ fn run(ep: &mut Episode, policy: FakePolicy, seed: u64) {
 }
 
 fn shielded(shield: ShieldOptions, max_steps: usize) -> PlannerOptions {
-    let step = StepRule::Shielded { shield, order: PolicyOrder::default() };
+    shielded_with(shield, max_steps, PolicyOrder::default())
+}
+
+fn shielded_with(shield: ShieldOptions, max_steps: usize, order: PolicyOrder) -> PlannerOptions {
+    let step = StepRule::Shielded { shield, order };
     PlannerOptions { max_steps: Some(max_steps), step, ..Default::default() }
 }
 
@@ -101,7 +105,10 @@ fn the_fallback_fires_on_a_policy_deadlock_and_solves_it() {
     // Impatient agents would take the shortest-path order; this test wants the
     // policy's deadlock to stand, so patience exceeds the episode.
     let stuck = ShieldOptions { stall_window: 6, patience: 1000, fallback_seconds: 10.0, ..Default::default() };
-    let options = PlannerOptions { history: 0, ..shielded(stuck.clone(), 200) };
+    // A heavy blend lets the policy's "stay" win over a shorter cell (the
+    // default `ties` order would never let a policy hold an agent back).
+    let order = PolicyOrder::Blend(100.0);
+    let options = PlannerOptions { history: 0, ..shielded_with(stuck.clone(), 200, order) };
     let mut ep = Episode::new(inst.clone(), options.clone(), paper(9), 1).unwrap();
     run(&mut ep, FakePolicy::Stay, 1);
     let stats = ep.shield_stats().unwrap().clone();
@@ -111,7 +118,7 @@ fn the_fallback_fires_on_a_policy_deadlock_and_solves_it() {
     assert!(ep.metrics().all_arrived(), "LaCAM's plan brings everyone home");
 
     // Without the fallback the same deadlock keeps everyone where they are.
-    let off = PlannerOptions { history: 0, ..shielded(ShieldOptions { stall_window: 0, ..stuck }, 200) };
+    let off = PlannerOptions { history: 0, ..shielded_with(ShieldOptions { stall_window: 0, ..stuck }, 200, order) };
     let mut ep = Episode::new(inst.clone(), off, paper(9), 1).unwrap();
     run(&mut ep, FakePolicy::Stay, 1);
     assert_eq!(ep.shield_stats().unwrap().fallbacks, 0);

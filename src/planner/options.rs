@@ -167,9 +167,6 @@ pub enum PolicyOrder {
 }
 
 impl PolicyOrder {
-    /// The shipped blend weight.
-    pub const DEFAULT_BLEND: f32 = 0.3;
-
     /// `--blend`'s text: a weight ≥ 0, `ties` or `sample`.
     pub fn parse(text: &str) -> Result<PolicyOrder, String> {
         match text {
@@ -184,9 +181,11 @@ impl PolicyOrder {
     }
 }
 
+/// Ties: measured best of the five orders on generated 40×40 maps (BENCHMARKS.md,
+/// "The learned policy under the shield"): the only one cheaper than PIBT alone.
 impl Default for PolicyOrder {
     fn default() -> Self {
-        PolicyOrder::Blend(PolicyOrder::DEFAULT_BLEND)
+        PolicyOrder::Ties
     }
 }
 
