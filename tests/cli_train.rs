@@ -21,6 +21,17 @@ fn ok(out: Output) -> String {
     text
 }
 
+/// Two generated 10x10 instances with 3 agents in `dir/test`, the "test set".
+fn test_set(dir: &Path) -> PathBuf {
+    let test_set = dir.join("test");
+    ok(himap()
+        .args(["generate", "--size", "10", "--maps", "2", "--agents", "3", "--seed", "99", "--out"])
+        .arg(&test_set)
+        .output()
+        .unwrap());
+    test_set
+}
+
 fn config(dir: &Path, eval_folder: &Path) -> PathBuf {
     let text = format!(
         r#"out = "{out}"
@@ -57,12 +68,7 @@ first = 2
 #[test]
 fn pipeline_goes_from_nothing_to_an_evaluated_model_and_resumes() {
     let dir = scratch("pipeline");
-    let test_set = dir.join("test");
-    ok(himap()
-        .args(["generate", "--size", "10", "--maps", "2", "--agents", "3", "--seed", "99", "--out"])
-        .arg(&test_set)
-        .output()
-        .unwrap());
+    let test_set = test_set(&dir);
     let cfg = config(&dir, &test_set.join("agents-003"));
     ok(himap().arg("pipeline").arg("--config").arg(&cfg).arg("--quiet").output().unwrap());
     let run = dir.join("run");
@@ -131,12 +137,7 @@ fn pipeline_refuses_to_train_on_test_instances() {
 #[test]
 fn pipeline_aggregation_rounds_label_the_models_mistakes_and_resume() {
     let dir = scratch("aggregate");
-    let test_set = dir.join("test");
-    ok(himap()
-        .args(["generate", "--size", "10", "--maps", "2", "--agents", "3", "--seed", "99", "--out"])
-        .arg(&test_set)
-        .output()
-        .unwrap());
+    let test_set = test_set(&dir);
     let cfg = config(&dir, &test_set.join("agents-003"));
     // A 2-epoch hidden-32 model makes mistakes on 12x12 maps with 6 agents.
     let aggregate = "[dataset]\nview = 9\nobservation = \"cost-to-go\"\n\

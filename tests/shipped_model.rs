@@ -1,4 +1,4 @@
-//! The shipped model (models/himap-default.safetensors): it loads as the
+//! The shipped default model (models/himap-default.safetensors, cost-to-go observation): it loads as the
 //! default of every command, fits the size budget, plans the shipped example
 //! in every mode that uses it; and (slow, behind `scripts/test.sh --slow`) it
 //! keeps the success rates recorded when it shipped, within a stated margin.
@@ -26,6 +26,18 @@ fn the_shipped_model_loads_fits_the_budget_and_says_how_it_was_trained() {
     let file = shipped();
     assert_eq!(file.meta.provenance["kind"], "trained", "{:?}", file.meta.provenance);
     assert!(file.meta.provenance["expert"].as_str().unwrap_or("").contains("eecbs"));
+}
+
+/// The default model takes the cost-to-go observation; the paper model, kept
+/// for the paper mode as the paper defines it, takes the paper's.
+#[test]
+fn both_shipped_models_load_with_their_observations() {
+    use himap::policy::observation::ObservationKind;
+    assert_eq!(shipped().meta.observation, ObservationKind::CostToGo);
+    let paper = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/himap-paper.safetensors");
+    let file = ModelFile::load(&paper).unwrap_or_else(|e| panic!("{} must load: {e}", paper.display()));
+    assert_eq!(file.meta.observation, ObservationKind::Paper);
+    assert_eq!(file.meta.provenance["kind"], "trained");
 }
 
 #[test]
@@ -74,11 +86,12 @@ fn success(dir: &std::path::Path, folder: &str, first: usize, mode: Mode) -> (f6
     (rate / n, all / n)
 }
 
-/// Recorded at ship time (BENCHMARKS.md, "The shipped model"): mean success
-/// rate and all-agents success on the first 25 instances, seed 0, f32.
+/// Recorded at ship time (the cost-to-go model of issue 15, BENCHMARKS.md
+/// "The learned policy (issue 15)"): mean success rate and all-agents success
+/// on the first 25 instances, seed 0, f32.
 const RECORDED: [(&str, Mode, f64, f64); 4] = [
-    ("agents-032", Mode::Himap, 0.866, 0.08),
-    ("agents-064", Mode::Himap, 0.811, 0.04),
+    ("agents-032", Mode::Himap, 0.9625, 0.44),
+    ("agents-064", Mode::Himap, 0.8944, 0.04),
     ("agents-032", Mode::Shielded, 1.0, 1.0),
     ("agents-064", Mode::Shielded, 1.0, 1.0),
 ];

@@ -25,7 +25,7 @@
 
 use crate::core::formats::folder::{solution_path, LoadError};
 use crate::core::formats::{map::write_map, scen::write_scen};
-use crate::core::generator::{mix_seed, scenario_for, write_set, SetSpec};
+use crate::core::generator::{mix_seed, scenario_for, SetSpec};
 use crate::core::{Cell, Coord, Instance, IoError, PlanMetrics, Solution};
 use crate::pipeline::label::Expert;
 use crate::pipeline::PipelineError;
@@ -245,13 +245,7 @@ fn run_round(
     for set in &ctx.config.maps {
         let set = SetSpec { seed: mix_seed(set.seed, 1000 + round as u64), ..set.clone() };
         let root = dir.join("maps").join(format!("size{:03}-seed{}", set.size, set.seed));
-        folders.extend(set.agents.iter().map(|k| root.join(format!("agents-{k:03}"))));
-        let marker = root.join(".done");
-        let spec = serde_json::to_string(&set)?;
-        if std::fs::read_to_string(&marker).ok().as_deref() != Some(spec.as_str()) {
-            write_set(&set, &root)?;
-            std::fs::write(&marker, spec).map_err(IoError::at(&marker))?;
-        }
+        folders.extend(crate::pipeline::generate_once(&set, &root)?.1);
     }
     (ctx.leak_check)(&folders)?;
     let instances: Vec<_> = folders

@@ -169,16 +169,13 @@ pub fn run(
     let mut folders = Vec::new();
     for set in &config.maps {
         let root = out.join("maps").join(format!("size{:03}-seed{}", set.size, set.seed));
-        folders.extend(set.agents.iter().map(|k| root.join(format!("agents-{k:03}"))));
-        let marker = root.join(".done");
-        let spec = serde_json::to_string(set)?;
-        if std::fs::read_to_string(&marker).ok().as_deref() == Some(spec.as_str()) {
+        let started = Instant::now();
+        let (written, set_folders) = generate_once(set, &root)?;
+        folders.extend(set_folders);
+        if !written {
             say(format!("generate: {} already done", root.display()));
             continue;
         }
-        let started = Instant::now();
-        write_set(set, &root)?;
-        std::fs::write(&marker, spec).map_err(IoError::at(&marker))?;
         say(format!(
             "generate: {} maps of {}x{} in {:.1} s",
             set.maps,
@@ -270,6 +267,21 @@ pub fn run(
     let report = evaluate(&config.eval, &model)?;
     std::fs::write(&eval_path, serde_json::to_string_pretty(&report)?).map_err(IoError::at(&eval_path))?;
     Ok(Some(report))
+}
+
+/// Writes `set` under `root` unless a `.done` marker says it is there (the
+/// marker holds the set's spec, written after its last file). Returns whether
+/// it wrote, and the set's instance folders.
+pub(crate) fn generate_once(set: &SetSpec, root: &Path) -> Result<(bool, Vec<PathBuf>), PipelineError> {
+    let folders = set.agents.iter().map(|k| root.join(format!("agents-{k:03}"))).collect();
+    let marker = root.join(".done");
+    let spec = serde_json::to_string(set)?;
+    if std::fs::read_to_string(&marker).ok().as_deref() == Some(spec.as_str()) {
+        return Ok((false, folders));
+    }
+    write_set(set, root)?;
+    std::fs::write(&marker, spec).map_err(IoError::at(&marker))?;
+    Ok((true, folders))
 }
 
 /// The fingerprints of every instance in the benchmark folders.
