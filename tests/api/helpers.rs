@@ -385,3 +385,9 @@ pub async fn poll_until<F: std::future::Future<Output = f64>>(
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
+
+/// The `himap_plans_total` series of the server's default mode (a request
+/// without `options.mode`) and `outcome`.
+pub fn plans_total(outcome: &str) -> String {
+    format!("himap_plans_total{{mode=\"{}\",outcome=\"{outcome}\"}}", himap::planner::DEFAULT_MODE)
+}

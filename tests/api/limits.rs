@@ -43,7 +43,7 @@ async fn a_client_that_disconnects_cancels_its_plan() {
     let steps = app.metric("himap_agent_steps_total").await;
     tokio::time::sleep(Duration::from_millis(150)).await;
     assert_eq!(app.metric("himap_agent_steps_total").await, steps, "agent-steps stopped growing");
-    assert_eq!(app.metric("himap_plans_total{mode=\"pibt\",outcome=\"cancelled\"}").await, 1.0);
+    assert_eq!(app.metric(&plans_total("cancelled")).await, 1.0);
 }
 
 #[tokio::test]
@@ -60,7 +60,7 @@ async fn a_json_client_that_disconnects_cancels_its_plan_too() {
     ]);
     let r = client.post(app.url("/plan")).json(&blocked).send().await;
     assert!(r.is_err(), "timed out on the client side");
-    app.wait_for_metric("himap_plans_total{mode=\"pibt\",outcome=\"cancelled\"}", Duration::from_secs(2), |v| v == 1.0)
+    app.wait_for_metric(&plans_total("cancelled"), Duration::from_secs(2), |v| v == 1.0)
         .await;
     assert_eq!(app.metric("himap_live_plans").await, 0.0);
 }

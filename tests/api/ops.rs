@@ -11,7 +11,7 @@ async fn metrics_after_a_plan() {
     let doc: Value = app.post_json(&plan_body(4, 64)).await.json().await.unwrap();
     let steps = doc["summary"]["steps"].as_u64().unwrap();
     let text = app.metrics().await;
-    assert_eq!(metric_value(&text, "himap_plans_total{mode=\"pibt\",outcome=\"solved\"}"), 1.0);
+    assert_eq!(metric_value(&text, &plans_total("solved")), 1.0);
     assert_eq!(metric_value(&text, "himap_agent_steps_total"), (4 * steps) as f64);
     assert_eq!(metric_value(&text, "himap_live_plans"), 0.0);
     assert!(metric_value(&text, "process_resident_memory_bytes") > 1e6, "RSS is exported");

@@ -131,7 +131,7 @@ async fn a_step_the_validator_rejects_is_never_sent() {
     assert!(data(last)["message"].as_str().unwrap().contains("jumps"), "{}", last.data);
     // Steps 0 and 1 went out; the bad step 2 did not.
     assert_eq!(events.iter().filter(|e| e.event == "step").count(), 2);
-    assert_eq!(app.metric("himap_plans_total{mode=\"pibt\",outcome=\"failed\"}").await, 1.0);
+    assert_eq!(app.metric(&plans_total("failed")).await, 1.0);
 }
 
 #[tokio::test]

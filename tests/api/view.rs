@@ -136,7 +136,7 @@ async fn the_list_holds_running_and_finished_plans_newest_first() {
     assert_eq!(running["agents"], 2);
     assert_eq!(done["plan_id"], finished["plan_id"]);
     assert_eq!(done["state"], "done");
-    assert_eq!(done["mode"], "pibt");
+    assert_eq!(done["mode"], himap::planner::DEFAULT_MODE.as_str());
     assert_eq!(done["agents"], 3);
     assert_eq!(done["steps"], finished["summary"]["steps"]);
     assert!(done["age_seconds"].as_f64().unwrap() >= running["age_seconds"].as_f64().unwrap());
