@@ -54,9 +54,8 @@ fn batch(case: &Case) -> ObservationBatch {
 
 /// Every case of both fixtures.
 fn golden() -> Golden {
-    let read = |name: &str| -> Golden {
-        serde_json::from_str(&std::fs::read_to_string(fixture(name)).unwrap()).unwrap()
-    };
+    let read =
+        |name: &str| -> Golden { serde_json::from_str(&std::fs::read_to_string(fixture(name)).unwrap()).unwrap() };
     let mut all = read("golden-logits.json");
     all.cases.extend(read("golden-logits-cost-to-go.json").cases);
     assert!(all.cases.iter().any(|c| c.observation == ObservationKind::CostToGo));

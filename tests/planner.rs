@@ -141,7 +141,8 @@ fn same_seed_same_plan() {
     let inst = random_instance(5, 16, 12);
     let plan = |seed| {
         let mut ep =
-            Episode::new(inst.clone(), PlannerOptions { max_steps: Some(64), ..Default::default() }, paper(11), seed).unwrap();
+            Episode::new(inst.clone(), PlannerOptions { max_steps: Some(64), ..Default::default() }, paper(11), seed)
+                .unwrap();
         ep.run_with(&mut policy()).unwrap();
         ep.solution()
     };
@@ -330,7 +331,8 @@ fn an_async_caller_drives_an_episode_through_the_engine() {
         while !ep.is_done() {
             batch.clear(engine.spec());
             ep.observe(&mut batch);
-            let inferred = engine.infer(std::mem::replace(&mut batch, ObservationBatch::new(engine.spec()))).await.unwrap();
+            let inferred =
+                engine.infer(std::mem::replace(&mut batch, ObservationBatch::new(engine.spec()))).await.unwrap();
             let outcome = ep.apply(&inferred.logits).unwrap();
             batch = inferred.batch;
             steps = outcome.step;

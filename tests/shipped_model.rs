@@ -48,8 +48,13 @@ fn the_shipped_model_plans_the_example_in_both_learned_modes() {
     let file = shipped();
     let mut policy = TorchPolicy::new(&file, Precision::F32);
     for mode in [Mode::Shielded, Mode::Himap] {
-        let mut ep =
-            Episode::new(inst.clone(), PlanSettings::default().for_mode(mode).unwrap(), file.config().observation_spec(), 1).unwrap();
+        let mut ep = Episode::new(
+            inst.clone(),
+            PlanSettings::default().for_mode(mode).unwrap(),
+            file.config().observation_spec(),
+            1,
+        )
+        .unwrap();
         ep.run_with(&mut policy).unwrap();
         assert_eq!(validate(&inst, &ep.solution()), Ok(()), "{mode}");
         if mode == Mode::Shielded {

@@ -3,11 +3,11 @@
 //! live encoding, a tiny model overfitting a tiny dataset, and checkpoints that
 //! reload to identical outputs.
 
+use himap::core::distance::DistanceTable;
 use himap::core::formats::{map::write_map, scen::write_scen};
 use himap::core::generator::{generate_agents, generate_map, map_rng, scenario_for, scenario_rng, MapStyle};
 use himap::core::{Action, Cell, Instance, PlanMetrics, Solution};
 use himap::planner::{Episode, PlannerOptions};
-use himap::core::distance::DistanceTable;
 use himap::policy::observation::{Encoder, ObservationBatch, ObservationKind, ObservationSpec, World};
 use himap::policy::train::augment::Symmetry;
 use himap::policy::train::checkpoint::Checkpoint;
@@ -342,7 +342,14 @@ fn tiny_model_overfits_and_checkpoints_reload_identically() {
     let ds = root.join("ds");
     build(&sources(&folders, &root.join("solutions")).unwrap(), &options(9, false), &ds).unwrap();
     let out = root.join("run");
-    let opts = RunOptions { dataset: ds.clone(), extra_datasets: Vec::new(), model_tag: String::new(), out: out.clone(), resume: false, progress: false };
+    let opts = RunOptions {
+        dataset: ds.clone(),
+        extra_datasets: Vec::new(),
+        model_tag: String::new(),
+        out: out.clone(),
+        resume: false,
+        progress: false,
+    };
     let config = tiny_config(150);
     let summary = run(&config, &opts, |_| {}).unwrap();
     let last = summary.history.last().unwrap();
@@ -400,9 +407,23 @@ fn training_resumes_after_interruption() {
     let folders = tiny_set(&root, 8, 2, &[3], 43);
     let ds = root.join("ds");
     build(&sources(&folders, &root.join("solutions")).unwrap(), &options(9, false), &ds).unwrap();
-    let straight = RunOptions { dataset: ds.clone(), extra_datasets: Vec::new(), model_tag: String::new(), out: root.join("a"), resume: false, progress: false };
+    let straight = RunOptions {
+        dataset: ds.clone(),
+        extra_datasets: Vec::new(),
+        model_tag: String::new(),
+        out: root.join("a"),
+        resume: false,
+        progress: false,
+    };
     let a = run(&tiny_config(4), &straight, |_| {}).unwrap();
-    let split = RunOptions { dataset: ds.clone(), extra_datasets: Vec::new(), model_tag: String::new(), out: root.join("b"), resume: false, progress: false };
+    let split = RunOptions {
+        dataset: ds.clone(),
+        extra_datasets: Vec::new(),
+        model_tag: String::new(),
+        out: root.join("b"),
+        resume: false,
+        progress: false,
+    };
     run(&tiny_config(2), &split, |_| {}).unwrap();
     // Without --resume an existing run is never overwritten.
     assert!(run(&tiny_config(4), &split, |_| {}).is_err());
@@ -434,7 +455,19 @@ fn mse_loss_and_bf16_train_too() {
     for precision in [Precision::F32, Precision::Bf16] {
         let config = TrainConfig { loss: LossKind::Mse, precision, learning_rate: 3e-3, ..tiny_config(15) };
         let out = root.join(format!("{precision:?}"));
-        let s = run(&config, &RunOptions { dataset: ds.clone(), extra_datasets: Vec::new(), model_tag: String::new(), out, resume: false, progress: false }, |_| {}).unwrap();
+        let s = run(
+            &config,
+            &RunOptions {
+                dataset: ds.clone(),
+                extra_datasets: Vec::new(),
+                model_tag: String::new(),
+                out,
+                resume: false,
+                progress: false,
+            },
+            |_| {},
+        )
+        .unwrap();
         let (first, last) = (&s.history[0], s.history.last().unwrap());
         assert!(last.train_loss < first.train_loss, "{precision:?}: {} -> {}", first.train_loss, last.train_loss);
     }

@@ -42,7 +42,14 @@ pub fn run(args: Args) -> Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     let out = args.out.context("--out is required for training")?;
-    let opts = RunOptions { dataset: args.dataset, extra_datasets: Vec::new(), model_tag: String::new(), out: out.clone(), resume: args.resume, progress: !args.quiet };
+    let opts = RunOptions {
+        dataset: args.dataset,
+        extra_datasets: Vec::new(),
+        model_tag: String::new(),
+        out: out.clone(),
+        resume: args.resume,
+        progress: !args.quiet,
+    };
     let summary = train(&config, &opts, |log| {
         if let Ok(line) = serde_json::to_string(log) {
             println!("{line}");

@@ -358,7 +358,8 @@ fn roll_out(
     let file = ModelFile::load(model)?;
     let options = PlanSettings::default().for_mode(Mode::Himap).expect("paper mode steps");
     let seconds = Duration::from_secs_f64(ctx.config.expert_seconds);
-    let eecbs = Expert::Eecbs(EecbsConfig { suboptimality: ctx.suboptimality, time_limit: seconds, ..Default::default() });
+    let eecbs =
+        Expert::Eecbs(EecbsConfig { suboptimality: ctx.suboptimality, time_limit: seconds, ..Default::default() });
     let lacam = Expert::Lacam { time_limit: seconds };
     let expert = |i: &Instance| eecbs.plan(i).or_else(|_| lacam.plan(i)).ok();
     let threads = match ctx.train.threads {
@@ -378,17 +379,13 @@ fn roll_out(
                     TorchPolicy::new(&file, precision)
                 },
                 |policy, (i, instance)| {
-                    rollout(Arc::new(instance), policy, &options, config, &expert, i as u64)
-                        .map_err(|e| e.to_string())
+                    rollout(Arc::new(instance), policy, &options, config, &expert, i as u64).map_err(|e| e.to_string())
                 },
             )
             .collect()
     });
-    let mut report = RolloutReport {
-        model: model.to_path_buf(),
-        model_id: file.meta.model_id.clone(),
-        ..RolloutReport::default()
-    };
+    let mut report =
+        RolloutReport { model: model.to_path_buf(), model_id: file.meta.model_id.clone(), ..RolloutReport::default() };
     let (mut robots, mut home) = (0, 0);
     let mut written = 0usize;
     for f in found {
@@ -513,7 +510,8 @@ fn judge(last: Option<&Check>, now: &Check, at_limit: bool, cost_jump: f64) -> V
 /// goal, which a valid rollout never produces).
 fn configuration(instance: &Instance, positions: &[Cell]) -> Option<Instance> {
     let g = instance.grid();
-    let pairs: Vec<(Coord, Coord)> = positions.iter().zip(instance.goals()).map(|(&p, &q)| (g.coord(p), g.coord(q))).collect();
+    let pairs: Vec<(Coord, Coord)> =
+        positions.iter().zip(instance.goals()).map(|(&p, &q)| (g.coord(p), g.coord(q))).collect();
     Instance::new(instance.shared_grid().clone(), &pairs).ok()
 }
 

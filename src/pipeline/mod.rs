@@ -233,7 +233,14 @@ pub fn run(
 
     // 5. Training (resumes; a finished run is left as it is).
     let run_dir = out.join("train");
-    let opts = RunOptions { dataset: dataset.clone(), extra_datasets: Vec::new(), model_tag: String::new(), out: run_dir.clone(), resume: true, progress: show_bars };
+    let opts = RunOptions {
+        dataset: dataset.clone(),
+        extra_datasets: Vec::new(),
+        model_tag: String::new(),
+        out: run_dir.clone(),
+        resume: true,
+        progress: show_bars,
+    };
     drop(say); // it borrows `progress`, which the training callback needs
     let summary = train(&config.train, &opts, |log| progress(Progress::Epoch(log)))?;
     let mut say = |text: String| progress(Progress::Stage(text));

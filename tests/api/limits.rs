@@ -60,8 +60,7 @@ async fn a_json_client_that_disconnects_cancels_its_plan_too() {
     ]);
     let r = client.post(app.url("/plan")).json(&blocked).send().await;
     assert!(r.is_err(), "timed out on the client side");
-    app.wait_for_metric(&plans_total("cancelled"), Duration::from_secs(2), |v| v == 1.0)
-        .await;
+    app.wait_for_metric(&plans_total("cancelled"), Duration::from_secs(2), |v| v == 1.0).await;
     assert_eq!(app.metric("himap_live_plans").await, 0.0);
 }
 
