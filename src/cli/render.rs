@@ -33,7 +33,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
-    let animate = args.animate.then(|| AnimationOptions {
+    let animate = args.animate.then_some(AnimationOptions {
         cell: args.cell,
         frame_ms: args.frame_ms,
         max_megapixels: args.max_megapixels,

@@ -241,7 +241,6 @@ pub fn run(
         resume: true,
         progress: show_bars,
     };
-    drop(say); // it borrows `progress`, which the training callback needs
     let summary = train(&config.train, &opts, |log| progress(Progress::Epoch(log)))?;
     let mut say = |text: String| progress(Progress::Stage(text));
     say(format!("train: best epoch {:?} of {}", summary.best_epoch, summary.history.len()));
