@@ -196,7 +196,9 @@ pub struct Context<'a> {
     pub base_dataset: &'a Path,
     /// The model of the first training.
     pub base_model: &'a Path,
+    /// The expert's w (the pipeline's `[expert]`).
     pub suboptimality: f64,
+    /// Inference precision of the rollouts (the pipeline's `[eval]`).
     pub precision: Precision,
     /// Rejects an instance that is also a test instance.
     pub leak_check: &'a dyn Fn(&[PathBuf]) -> Result<(), PipelineError>,
