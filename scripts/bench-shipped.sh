@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The shipped model's benchmarks (BENCHMARKS.md, "The shipped model" and
+# The paper-observation model's benchmarks (BENCHMARKS.md, "The paper-observation model" and
 # "Modes"). Each stage writes runs/bench/<stage>.{json,csv,txt}; name stages to
 # run only those (default: all, several hours on 2 cores).
 #
@@ -20,8 +20,12 @@ dcc=../shared/benchmarks/dcc-40x40-d0.3
 folders=("$dcc"/agents-004 "$dcc"/agents-008 "$dcc"/agents-016 "$dcc"/agents-032 "$dcc"/agents-064)
 out=runs/bench
 mkdir -p "$out"
-# fp32: on CPUs without AMX bf16 is slower (BENCHMARKS.md, "The shipped model").
-common=(--precision f32 --threads "${THREADS:-2}" --quiet)
+# fp32: on CPUs without AMX bf16 is slower (BENCHMARKS.md, "The paper-observation model").
+# MODEL: the model under test (default: the paper-observation model these
+# sections measured; the cost-to-go default model has scripts/bench-policy.sh).
+# BLEND: the shield's order, 0.3 (the default when these sections were measured).
+common=(--model "${MODEL:-models/himap-paper.safetensors}" --blend "${BLEND:-0.3}" --precision f32
+  --threads "${THREADS:-2}" --quiet)
 stages=("$@")
 [ ${#stages[@]} -gt 0 ] || stages=(paper ablations large modes cost)
 for stage in "${stages[@]}"; do
