@@ -11,7 +11,7 @@
 #           paper mode (3 seeds) with MODEL, shielded (3 seeds) and pibt (3 seeds)
 #   dcc-paper  paper mode (3 seeds) with PAPER_MODEL, the same folders
 #   large   generated 80x80 maps (pockets, seed 2026), 128 and 256 agents,
-#           step limit 386, the first LARGE_LIMIT (25) per count: shielded, pibt
+#           step limit 386, the first LARGE_LIMIT (all 50) per count: shielded, pibt
 #
 # MODEL (default models/himap-default.safetensors) is the model under test;
 # PAPER_MODEL (models/himap-paper.safetensors) the paper-observation one;
@@ -61,7 +61,7 @@ for stage in "${stages[@]}"; do
     large)
       [ -d runs/bench80 ] || "$bin" generate --size 80 --density 0.3 --maps 50 --agents 128,256,512 \
         --seed 2026 --style pockets --out runs/bench80
-      "$bin" eval --model "$model" --mode shielded,pibt --limit "${LARGE_LIMIT:-25}" "${blend[@]}" "${common[@]}" \
+      "$bin" eval --model "$model" --mode shielded,pibt --limit "${LARGE_LIMIT:-50}" "${blend[@]}" "${common[@]}" \
         --json "$out/large.json" --csv "$out/large.csv" runs/bench80/agents-128 runs/bench80/agents-256 \
         | tee "$out/large.txt" ;;
     *) echo "unknown stage: $stage" >&2; exit 2 ;;
