@@ -57,7 +57,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         episode.run_to_end(policy.as_mut().map(|p| p as &mut dyn crate::policy::BatchPolicy))?;
         if let Some(s) = episode.shield_stats() {
             eprintln!(
-                "shield: {} fallback(s) to search, EECBS then LaCAM ({} without a plan), {} steps from fallback plans, {} agent-steps overridden",
+                "shield: {} fallback(s) to search, LaCAM then EECBS ({} without a plan), {} steps from fallback plans, {} agent-steps overridden",
                 s.fallbacks, s.fallback_failures, s.fallback_steps, s.overridden
             );
         }

@@ -392,7 +392,7 @@ impl Episode {
         self.shield.as_ref().is_some_and(|s| s.fallback_due)
     }
 
-    /// Plans from the current configuration to the goals (EECBS, then LaCAM)
+    /// Plans from the current configuration to the goals (LaCAM's first plan, then EECBS)
     /// and queues the plan for the next steps. Blocks for up to the shield's
     /// `fallback_seconds`, less if the search's stop flag is raised. Returns
     /// the search's error when no plan was found.

@@ -28,7 +28,7 @@ use serde::Serialize;
 /// What the shield did over an episode.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct ShieldStats {
-    /// Times the episode handed over to search (EECBS, then LaCAM), plan found or not.
+    /// Times the episode handed over to search (LaCAM's first plan, then EECBS), plan found or not.
     pub fallbacks: usize,
     /// Fallbacks that ran out of time without a plan.
     pub fallback_failures: usize,
