@@ -22,7 +22,15 @@ fn root() -> PathBuf {
 
 /// (name, map, scen): the shipped example and two generated 40×40 instances.
 fn instances(scratch: &Path) -> Vec<(String, PathBuf, PathBuf)> {
-    let spec = SetSpec { size: 40, maps: 1, density: 0.3, agents: vec![8, 32], seed: 13, style: MapStyle::Connected };
+    let spec = SetSpec {
+        size: 40,
+        maps: 1,
+        map: None,
+        density: 0.3,
+        agents: vec![8, 32],
+        seed: 13,
+        style: MapStyle::Connected,
+    };
     write_set(&spec, scratch).expect("the generator writes its set");
     let mut list = vec![("demo".to_string(), root().join("examples/demo.map"), root().join("examples/demo.scen"))];
     for k in &spec.agents {

@@ -41,19 +41,30 @@ pub enum GeneratorError {
     DensityNotReached { size: u32, density: f64, tolerance: f64, attempts: usize },
     #[error("cannot place {agents} agents with distinct starts and goals ({placed} placed)")]
     TooManyAgents { agents: usize, placed: usize },
-    #[error("map {map}: {source}")]
-    InSet { map: u32, source: Box<GeneratorError> },
+    /// Which map of a set failed, and why (the cause is in the message, not
+    /// in the error chain, so a printed chain says it once).
+    #[error("map {map}: {cause}")]
+    InSet { map: u32, cause: Box<GeneratorError> },
+    #[error("{path}: not a MovingAI map ({reason})")]
+    Map { path: std::path::PathBuf, reason: String },
     #[error(transparent)]
     Io(#[from] crate::core::IoError),
 }
 
 /// A seeded set of benchmark instances: `maps` maps, one scenario per map and
-/// agent count.
+/// agent count; or, with `map`, `maps` scenarios per agent count on that one
+/// map (a warehouse's own floor plan).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SetSpec {
+    /// Side of the generated maps (unused with `map`).
+    #[serde(default)]
     pub size: u32,
     pub maps: u32,
+    /// A MovingAI map file: every scenario of the set is drawn on it (starts
+    /// and goals in one component), and `size`, `density` and `style` are unused.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map: Option<std::path::PathBuf>,
     #[serde(default = "SetSpec::default_density")]
     pub density: f64,
     #[serde(default = "SetSpec::default_agents")]
@@ -73,6 +84,27 @@ impl SetSpec {
     fn default_style() -> MapStyle {
         MapStyle::Connected
     }
+
+    /// The set's folder name in a pipeline's output: its size or map, and its seed.
+    pub fn folder_name(&self) -> String {
+        match &self.map {
+            Some(path) => {
+                let stem = path.file_stem().map_or_else(|| "map".into(), |s| s.to_string_lossy().into_owned());
+                format!("map-{stem}-seed{}", self.seed)
+            }
+            None => format!("size{:03}-seed{}", self.size, self.seed),
+        }
+    }
+
+    /// The given map, read and parsed (None: maps are generated).
+    fn fixed_map(&self) -> Result<Option<Grid>, GeneratorError> {
+        let Some(path) = &self.map else { return Ok(None) };
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| GeneratorError::Io(crate::core::IoError { path: path.clone(), source }))?;
+        crate::core::formats::map::parse_map(&text)
+            .map(Some)
+            .map_err(|e| GeneratorError::Map { path: path.clone(), reason: e.to_string() })
+    }
 }
 
 /// Writes a set as benchmark folders, the layout of the shared test set:
@@ -83,10 +115,15 @@ pub fn write_set(spec: &SetSpec, out: &std::path::Path) -> Result<(), GeneratorE
     for &k in &spec.agents {
         std::fs::create_dir_all(folder(k)).map_err(io(folder(k)))?;
     }
+    let fixed = spec.fixed_map()?;
     for m in 0..spec.maps {
-        let in_set = |e: GeneratorError| GeneratorError::InSet { map: m, source: Box::new(e) };
-        let grid =
-            generate_map(spec.size, spec.density, spec.style, &mut map_rng(spec.seed, m as u64)).map_err(in_set)?;
+        let in_set = |e: GeneratorError| GeneratorError::InSet { map: m, cause: Box::new(e) };
+        let grid = match &fixed {
+            Some(grid) => grid.clone(),
+            None => {
+                generate_map(spec.size, spec.density, spec.style, &mut map_rng(spec.seed, m as u64)).map_err(in_set)?
+            }
+        };
         let name = format!("{m:03}");
         let map_text = crate::core::formats::map::write_map(&grid);
         for &k in &spec.agents {
@@ -241,6 +278,49 @@ mod tests {
         let c = generate_map(20, 0.3, MapStyle::Connected, &mut map_rng(7, 4)).unwrap();
         assert_eq!(a, b);
         assert_ne!(a, c);
+    }
+
+    /// A set on a given map: every folder holds that map, each scenario a
+    /// different draw on it, every goal reachable from its start.
+    #[test]
+    fn a_set_on_a_given_map_draws_every_scenario_on_it() {
+        let dir = std::env::temp_dir().join(format!("himap-generator-fixed-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        // Two components: a 5x3 room and an isolated cell (x = 6, y = 1).
+        let grid = Grid::new(7, 3, (0..21).map(|i| i % 7 < 5 || i == 13).collect()).unwrap();
+        let map = dir.join("floor.map");
+        std::fs::write(&map, crate::core::formats::map::write_map(&grid)).unwrap();
+        let spec = SetSpec {
+            size: 0,
+            maps: 3,
+            map: Some(map.clone()),
+            density: 0.3,
+            agents: vec![2, 6],
+            seed: 4,
+            style: MapStyle::Connected,
+        };
+        assert_eq!(spec.folder_name(), "map-floor-seed4");
+        let out = dir.join("set");
+        write_set(&spec, &out).unwrap();
+        let mut scenarios = std::collections::BTreeSet::new();
+        for k in [2usize, 6] {
+            let files = crate::core::formats::folder::list_instances(&out.join(format!("agents-{k:03}"))).unwrap();
+            assert_eq!(files.len(), 3);
+            for f in files {
+                let instance = f.load(None).unwrap();
+                assert_eq!(instance.grid(), &grid);
+                assert_eq!(instance.num_agents(), k);
+                scenarios.insert(std::fs::read_to_string(&f.scen).unwrap());
+            }
+        }
+        assert_eq!(scenarios.len(), 6, "every scenario is its own draw");
+        // 15 cells in the room: 16 agents cannot have distinct starts there.
+        let crowded = SetSpec { agents: vec![16], ..spec.clone() };
+        assert!(matches!(write_set(&crowded, &dir.join("crowded")), Err(GeneratorError::InSet { .. })));
+        let missing = SetSpec { map: Some(dir.join("nope.map")), ..spec };
+        assert!(matches!(write_set(&missing, &dir.join("missing")), Err(GeneratorError::Io(_))));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

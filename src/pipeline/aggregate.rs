@@ -246,7 +246,7 @@ fn run_round(
     let mut folders = Vec::new();
     for set in &ctx.config.maps {
         let set = SetSpec { seed: mix_seed(set.seed, 1000 + round as u64), ..set.clone() };
-        let root = dir.join("maps").join(format!("size{:03}-seed{}", set.size, set.seed));
+        let root = dir.join("maps").join(set.folder_name());
         folders.extend(crate::pipeline::generate_once(&set, &root)?.1);
     }
     (ctx.leak_check)(&folders)?;

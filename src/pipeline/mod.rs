@@ -168,7 +168,7 @@ pub fn run(
     // 1. Maps and scenarios.
     let mut folders = Vec::new();
     for set in &config.maps {
-        let root = out.join("maps").join(format!("size{:03}-seed{}", set.size, set.seed));
+        let root = out.join("maps").join(set.folder_name());
         let started = Instant::now();
         let (written, set_folders) = generate_once(set, &root)?;
         folders.extend(set_folders);
@@ -176,13 +176,11 @@ pub fn run(
             say(format!("generate: {} already done", root.display()));
             continue;
         }
-        say(format!(
-            "generate: {} maps of {}x{} in {:.1} s",
-            set.maps,
-            set.size,
-            set.size,
-            started.elapsed().as_secs_f64()
-        ));
+        let what = match &set.map {
+            Some(map) => format!("{} scenarios per count on {}", set.maps, map.display()),
+            None => format!("{} maps of {}x{}", set.maps, set.size, set.size),
+        };
+        say(format!("generate: {what} in {:.1} s", started.elapsed().as_secs_f64()));
     }
 
     // 2. Expert labels.
