@@ -162,6 +162,23 @@ fn pipeline_aggregation_rounds_label_the_models_mistakes_and_resume() {
         assert!(samples <= labelled * 6 * 4, "round {}: {r}", k + 1);
         assert!(r["validation"]["val_accuracy"].is_number(), "{r}");
     }
+    // Each labelled configuration is written once (a window's start is the
+    // last window's end: when both windows are labelled, it is one file).
+    for round in ["round-01", "round-02"] {
+        let configs = run.join("aggregate").join(round).join("configs");
+        let mut seen = std::collections::HashSet::new();
+        for entry in std::fs::read_dir(&configs).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "scen") {
+                // Starts and goals, without the per-file map name.
+                let text = std::fs::read_to_string(&path).unwrap();
+                let rows: Vec<String> =
+                    text.lines().skip(1).map(|l| l.split('\t').skip(4).collect::<Vec<_>>().join("\t")).collect();
+                assert!(seen.insert(rows), "{} repeats an earlier configuration", path.display());
+            }
+        }
+        assert!(!seen.is_empty(), "{round}: no configurations");
+    }
     // Round 2 started from round 1's model, and its ids say which round made them.
     let second = &rounds[1]["rollouts"];
     assert!(second["model_id"].as_str().unwrap().contains("-r1-"), "{second}");

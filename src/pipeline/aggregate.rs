@@ -29,12 +29,12 @@ use crate::core::generator::{mix_seed, scenario_for, SetSpec};
 use crate::core::{Cell, Coord, Instance, IoError, PlanMetrics, Solution};
 use crate::pipeline::label::Expert;
 use crate::pipeline::PipelineError;
-use crate::planner::{Episode, Mode, PlanSettings, PlannerOptions};
+use crate::planner::{Episode, EpisodeError, Mode, PlanSettings, PlannerOptions};
 use crate::policy::observation::ObservationBatch;
 use crate::policy::train::dataset::{build, sources, DatasetOptions, Manifest};
 use crate::policy::train::trainer::{run as train, EpochLog, RunOptions, BEST_MODEL};
 use crate::policy::train::TrainConfig;
-use crate::policy::{BatchPolicy, ModelFile, Precision, TorchPolicy};
+use crate::policy::{BatchPolicy, ModelFile, PolicyError, Precision, TorchPolicy};
 use crate::solvers::eecbs::EecbsConfig;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -220,9 +220,12 @@ pub fn run_rounds(ctx: &Context<'_>, say: &mut dyn FnMut(String)) -> Result<Path
                 say(format!("aggregate: round {round} already done"));
                 r
             }
-            None => run_round(ctx, round, &dir, &model, &datasets, say)?,
+            None => {
+                let r = run_round(ctx, round, &dir, &model, &datasets, say)?;
+                write_json(&record_path, &r)?;
+                r
+            }
         };
-        write_json(&record_path, &record)?;
         datasets.push(dir.join("dataset"));
         model = record.model.clone();
         records.push(record);
@@ -411,11 +414,30 @@ fn roll_out(
     Ok(report)
 }
 
-/// A check of a rollout: where the robots were and the expert's plan from there.
+/// A check of a rollout: the robots' sum of distances, and the expert's plan
+/// from where they were with what it costs (the plan is taken when it is
+/// labelled, the cost stays for judging the next window).
 struct Check {
     t: usize,
     sum_of_distances: u64,
+    cost: Option<PlanCost>,
     plan: Option<(Instance, Solution)>,
+}
+
+/// What judging a window needs of an expert plan.
+struct PlanCost {
+    sum_of_costs: u64,
+    /// Each agent's arrival step in the plan.
+    arrival: Vec<Option<usize>>,
+}
+
+/// Why a rollout could not go on (a bug, not a finding).
+#[derive(Debug, thiserror::Error)]
+enum RolloutError {
+    #[error(transparent)]
+    Episode(#[from] EpisodeError),
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
 }
 
 fn rollout(
@@ -425,7 +447,7 @@ fn rollout(
     config: &AggregateConfig,
     expert: &(dyn Fn(&Instance) -> Option<Solution> + Sync),
     seed: u64,
-) -> Result<Found, Box<dyn std::error::Error>> {
+) -> Result<Found, RolloutError> {
     let spec = policy.spec();
     let mut episode = Episode::new(instance.clone(), options.clone(), spec, seed)?;
     let mut batch = ObservationBatch::new(spec);
@@ -435,39 +457,39 @@ fn rollout(
     let mut windows = 0;
     loop {
         let t = episode.step();
-        let positions = episode.positions().to_vec();
-        let home = positions.iter().zip(instance.goals()).filter(|(p, g)| p == g).count();
-        let done = home == positions.len() || episode.is_done();
+        // The episode is done once every robot is home or at its step limit.
+        let done = episode.is_done();
         if t % config.check_every == 0 || done {
-            if home == positions.len() {
+            let positions = episode.positions();
+            found.home = positions.iter().zip(instance.goals()).filter(|(p, g)| p == g).count();
+            if found.home == positions.len() {
                 found.all_home = true;
-                found.home = home;
                 break;
             }
             found.checks += 1;
             let sum_of_distances =
                 positions.iter().enumerate().map(|(a, &c)| instance.distances().get(a, c) as u64).sum();
-            let from_here = configuration(&instance, &positions);
-            let plan = from_here.and_then(|i| expert(&i).map(|p| (i, p)));
+            let plan = configuration(&instance, positions).and_then(|i| expert(&i).map(|p| (i, p)));
             if plan.is_none() {
                 found.expert_failures += 1;
             }
-            let check = Check { t, sum_of_distances, plan };
-            let triggers = judge(last.as_ref(), &check, episode.is_done(), config.cost_jump);
+            let cost = plan.as_ref().map(|(i, p)| {
+                let m = PlanMetrics::compute(i, p, None);
+                PlanCost { sum_of_costs: m.sum_of_costs, arrival: m.arrival }
+            });
+            let mut check = Check { t, sum_of_distances, cost, plan };
+            let triggers = judge(last.as_ref(), &check, done, config.cost_jump);
             if !triggers.is_empty() && windows < config.max_windows_per_rollout {
                 windows += 1;
                 found.windows_triggered += 1;
                 triggers.iter().for_each(|&t| found.triggers.add(t));
-                if let Some((i, p)) = last.as_mut().and_then(|l| l.plan.take()) {
-                    found.labelled.push(Labelled { instance: i, plan: p });
-                }
-                if let Some((i, p)) = &check.plan {
-                    found.labelled.push(Labelled { instance: i.clone(), plan: p.clone() });
-                }
+                // Each end is labelled once: a window's start is the last
+                // window's end, already taken if that window was labelled.
+                let ends = [last.as_mut().and_then(|l| l.plan.take()), check.plan.take()];
+                found.labelled.extend(ends.into_iter().flatten().map(|(instance, plan)| Labelled { instance, plan }));
             }
             last = Some(check);
             if done {
-                found.home = home;
                 break;
             }
         }
@@ -494,14 +516,12 @@ fn judge(last: Option<&Check>, now: &Check, at_limit: bool, cost_jump: f64) -> V
     } else if now.sum_of_distances == last.sum_of_distances {
         out.push(Trigger::Stall);
     }
-    if let (Some((i0, p0)), Some((i1, p1))) = (&last.plan, &now.plan) {
+    if let (Some(c0), Some(c1)) = (&last.cost, &now.cost) {
         let steps = now.t - last.t;
-        let m0 = PlanMetrics::compute(i0, p0, None);
-        let m1 = PlanMetrics::compute(i1, p1, None);
         // What following the expert's plan for the window would have saved.
-        let progress: u64 = m0.arrival.iter().map(|a| a.unwrap_or(usize::MAX).min(steps) as u64).sum();
-        let expected = m0.sum_of_costs.saturating_sub(progress);
-        if progress > 0 && m1.sum_of_costs as f64 > expected as f64 + cost_jump * progress as f64 {
+        let progress: u64 = c0.arrival.iter().map(|a| a.unwrap_or(usize::MAX).min(steps) as u64).sum();
+        let expected = c0.sum_of_costs.saturating_sub(progress);
+        if progress > 0 && c1.sum_of_costs as f64 > expected as f64 + cost_jump * progress as f64 {
             out.push(Trigger::CostJump);
         }
     }
