@@ -4,6 +4,7 @@
 
 mod common;
 
+use common::paper;
 use himap::core::formats::folder::list_instances;
 use himap::core::formats::map::parse_map;
 use himap::core::generator::{generate_agents, generate_map, map_rng, MapStyle};
@@ -355,9 +356,4 @@ fn the_engine_is_shareable_and_episodes_are_sendable() {
     send_sync::<Engine>();
     send::<Episode>();
     send::<himap::planner::engine::Pending>();
-}
-
-/// The paper's observation at `view`.
-fn paper(view: usize) -> himap::policy::observation::ObservationSpec {
-    himap::policy::observation::ObservationSpec::paper(view).expect("an odd view of at least 3")
 }

@@ -7,6 +7,7 @@
 mod common;
 
 use common::grid;
+use common::paper;
 use himap::core::{validate, Action, Coord, Instance, PlanMetrics};
 use himap::planner::{solve_whole, Episode, Mode, PlanSettings, PlannerOptions, PolicyOrder, ShieldOptions, StepRule};
 use himap::solvers::{Budget, EecbsSolver, LacamSolver, PibtSolver, SolveError, Solver};
@@ -181,9 +182,4 @@ fn every_solver_behind_the_trait_gives_valid_plans_or_typed_failures() {
         assert_eq!(validate(&inst, &solution), Ok(()), "{mode}");
     }
     assert!(solve_whole(Mode::Shielded, &inst, 0, &Budget::seconds(1.0)).is_err(), "a stepped mode is not a solver");
-}
-
-/// The paper's observation at `view`.
-fn paper(view: usize) -> himap::policy::observation::ObservationSpec {
-    himap::policy::observation::ObservationSpec::paper(view).expect("an odd view of at least 3")
 }

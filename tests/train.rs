@@ -3,6 +3,9 @@
 //! live encoding, a tiny model overfitting a tiny dataset, and checkpoints that
 //! reload to identical outputs.
 
+mod common;
+
+use common::paper;
 use himap::core::distance::DistanceTable;
 use himap::core::formats::{map::write_map, scen::write_scen};
 use himap::core::generator::{generate_agents, generate_map, map_rng, scenario_for, scenario_rng, MapStyle};
@@ -472,9 +475,4 @@ fn mse_loss_and_bf16_train_too() {
         assert!(last.train_loss < first.train_loss, "{precision:?}: {} -> {}", first.train_loss, last.train_loss);
     }
     let _ = std::fs::remove_dir_all(&root);
-}
-
-/// The paper's observation at `view`.
-fn paper(view: usize) -> himap::policy::observation::ObservationSpec {
-    himap::policy::observation::ObservationSpec::paper(view).expect("an odd view of at least 3")
 }

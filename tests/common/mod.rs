@@ -64,3 +64,9 @@ pub fn dcc64_body(case: &str, mode: &str) -> serde_json::Value {
 pub fn hard_search_body() -> serde_json::Value {
     dcc64_body("002", "eecbs")
 }
+
+/// The paper's observation at `view`.
+#[allow(dead_code)]
+pub fn paper(view: usize) -> himap::policy::observation::ObservationSpec {
+    himap::policy::observation::ObservationSpec::paper(view).expect("an odd view of at least 3")
+}
