@@ -23,7 +23,7 @@
 //!
 //! `OUT/aggregate/manifest.json` lists every finished round.
 
-use crate::core::formats::folder::{solution_path, LoadError};
+use crate::core::formats::folder::{list_instances, solution_path};
 use crate::core::formats::{map::write_map, scen::write_scen};
 use crate::core::generator::{mix_seed, scenario_for, SetSpec};
 use crate::core::{Cell, Coord, Instance, IoError, PlanMetrics, Solution};
@@ -201,7 +201,8 @@ pub struct Context<'a> {
     /// Inference precision of the rollouts (the pipeline's `[eval]`).
     pub precision: Precision,
     /// Rejects an instance that is also a test instance.
-    pub leak_check: &'a dyn Fn(&[PathBuf]) -> Result<(), PipelineError>,
+    /// Whether an instance is also a test instance (the leak check).
+    pub is_test_instance: &'a dyn Fn(&Instance) -> bool,
 }
 
 /// Runs every round not done yet; returns the model of the last round (the
@@ -252,14 +253,17 @@ fn run_round(
         let root = dir.join("maps").join(set.folder_name());
         folders.extend(crate::pipeline::generate_once(&set, &root)?.1);
     }
-    (ctx.leak_check)(&folders)?;
-    let instances: Vec<_> = folders
-        .iter()
-        .map(|f| crate::core::formats::folder::list_instances(f))
-        .collect::<Result<Vec<_>, LoadError>>()?
-        .into_iter()
-        .flatten()
-        .collect();
+    let mut instances = Vec::new();
+    for folder in &folders {
+        for files in list_instances(folder)? {
+            let instance = files.load(None)?;
+            if (ctx.is_test_instance)(&instance) {
+                return Err(PipelineError::Leak(files.scen));
+            }
+            instances.push(instance);
+        }
+    }
+    let count = instances.len();
 
     // 2. Rollouts and expert labels.
     let report_path = dir.join("rollouts.json");
@@ -271,8 +275,7 @@ fn run_round(
             let _ = std::fs::remove_dir_all(&configs);
             let _ = std::fs::remove_dir_all(&solutions);
             std::fs::create_dir_all(&configs).map_err(IoError::at(&configs))?;
-            let loaded = instances.iter().map(|f| f.load(None)).collect::<Result<Vec<_>, LoadError>>()?;
-            let r = roll_out(ctx, model, loaded, &configs, &solutions)?;
+            let r = roll_out(ctx, model, instances, &configs, &solutions)?;
             write_json(&report_path, &r)?;
             r
         }
@@ -323,7 +326,7 @@ fn run_round(
     let validation = summary.best_epoch.and_then(|e| summary.history.get(e - 1).cloned());
     Ok(RoundRecord {
         round,
-        instances: instances.len(),
+        instances: count,
         rollouts: report,
         new_samples: manifest.samples,
         model: train_dir.join(BEST_MODEL),

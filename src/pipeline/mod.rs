@@ -218,16 +218,7 @@ pub fn run(
     if let Some(r) = manifest.instances.iter().find(|r| test_ids.contains(&r.instance_id)) {
         return Err(PipelineError::Leak(r.scen.clone()));
     }
-    let leak_check = |folders: &[PathBuf]| -> Result<(), PipelineError> {
-        for folder in folders {
-            for files in list_instances(folder)? {
-                if test_ids.contains(&instance_fingerprint(&files.load(None)?)) {
-                    return Err(PipelineError::Leak(files.scen.clone()));
-                }
-            }
-        }
-        Ok(())
-    };
+    let is_test_instance = |instance: &crate::core::Instance| test_ids.contains(&instance_fingerprint(instance));
 
     // 5. Training (resumes; a finished run is left as it is).
     let run_dir = out.join("train");
@@ -253,7 +244,7 @@ pub fn run(
         base_model: &run_dir.join(BEST_MODEL),
         suboptimality: config.expert.suboptimality,
         precision: config.eval.precision,
-        leak_check: &leak_check,
+        is_test_instance: &is_test_instance,
     };
     let model = aggregate::run_rounds(&context, &mut say)?;
 
