@@ -16,6 +16,7 @@ use himap::policy::train::augment::Symmetry;
 use himap::policy::train::checkpoint::Checkpoint;
 use himap::policy::train::dataset::{build, encode_solution, read_all, sources, DatasetOptions, Samples};
 use himap::policy::train::loader::{fill_batch, unpack_sample, Batch, Dataset};
+
 use himap::policy::train::trainer::{run, RunOptions, Trainer, BEST_MODEL, CHECKPOINT, LOG};
 use himap::policy::train::{LossKind, TrainConfig};
 use himap::policy::{BatchPolicy, ModelFile, Precision, TorchPolicy};
@@ -174,6 +175,33 @@ fn split_by_map_keeps_every_map_on_one_side() {
     assert!(tm.is_disjoint(&vm));
     // The same map in two agent-count folders is one map: 5 maps in all, 1 held out.
     assert_eq!((tm.len(), vm.len()), (4, 1));
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Aggregated data joins the base dataset without its repeats: the base
+/// again adds nothing, a dataset of other instances adds everything, and its
+/// samples keep pointing at their own instances.
+#[test]
+fn aggregated_datasets_join_without_repeats() {
+    let root = temp("load-with");
+    let base = tiny_set(&root.join("a"), 10, 2, &[4], 41);
+    let more = tiny_set(&root.join("b"), 10, 2, &[4], 42);
+    let opts = options(9, false);
+    build(&sources(&base, &root.join("a/solutions")).unwrap(), &opts, &root.join("ds-a")).unwrap();
+    build(&sources(&more, &root.join("b/solutions")).unwrap(), &opts, &root.join("ds-b")).unwrap();
+    let a = Dataset::load(&root.join("ds-a")).unwrap();
+    let b = Dataset::load(&root.join("ds-b")).unwrap();
+    let (same, left_out) = Dataset::load_with(&root.join("ds-a"), &[root.join("ds-a")]).unwrap();
+    assert_eq!((same.len(), left_out), (a.len(), a.len()));
+    let (joined, left_out) = Dataset::load_with(&root.join("ds-a"), &[root.join("ds-b")]).unwrap();
+    assert_eq!(left_out, 0, "other maps, other samples");
+    assert_eq!(joined.len(), a.len() + b.len());
+    assert_eq!(joined.manifest.instances.len(), a.manifest.instances.len() + b.manifest.instances.len());
+    for i in 0..b.len() {
+        let j = a.len() + i;
+        assert_eq!(joined.map_of(j), b.map_of(i));
+        assert_eq!(joined.samples.packed_map(j), b.samples.packed_map(i));
+    }
     let _ = std::fs::remove_dir_all(&root);
 }
 
