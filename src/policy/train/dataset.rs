@@ -29,8 +29,9 @@
 //! file), which are left out.
 
 use crate::core::formats::folder::{list_instances, InstanceFiles, LoadError};
-use crate::core::grid::{Action, Cell, Grid};
+use crate::core::grid::{Action, Cell};
 use crate::core::IoError;
+pub use crate::core::fingerprint::{instance_fingerprint, map_fingerprint};
 use crate::core::{validate, Instance, PlanMetrics, Solution};
 use crate::policy::observation::{
     Encoder, ObservationBatch, ObservationError, ObservationKind, ObservationSpec, World, GOAL_VECTOR,
@@ -127,50 +128,6 @@ pub fn sources(dirs: &[PathBuf], solutions: &Path) -> Result<Vec<Source>, Datase
         }
     }
     Ok(out)
-}
-
-/// FNV-1a, 64 bits: stable fingerprints for maps and instances.
-struct Fnv(u64);
-
-impl Fnv {
-    fn new() -> Fnv {
-        Fnv(0xcbf2_9ce4_8422_2325)
-    }
-    fn bytes(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.0 ^= b as u64;
-            self.0 = self.0.wrapping_mul(0x0100_0000_01b3);
-        }
-    }
-    fn hex(&self) -> String {
-        format!("{:016x}", self.0)
-    }
-}
-
-fn hash_grid(h: &mut Fnv, grid: &Grid) {
-    h.bytes(&grid.width().to_le_bytes());
-    h.bytes(&grid.height().to_le_bytes());
-    for i in 0..grid.num_cells() {
-        h.bytes(&[grid.is_passable(Cell(i as u32)) as u8]);
-    }
-}
-
-/// Identifies a map by its contents (the same map under two file names is one map).
-pub fn map_fingerprint(grid: &Grid) -> String {
-    let mut h = Fnv::new();
-    hash_grid(&mut h, grid);
-    h.hex()
-}
-
-/// Identifies an instance by its map and every agent's start and goal.
-pub fn instance_fingerprint(instance: &Instance) -> String {
-    let mut h = Fnv::new();
-    hash_grid(&mut h, instance.grid());
-    for (s, g) in instance.starts().iter().zip(instance.goals()) {
-        h.bytes(&s.0.to_le_bytes());
-        h.bytes(&g.0.to_le_bytes());
-    }
-    h.hex()
 }
 
 /// Bytes of one bit-packed observation map.
