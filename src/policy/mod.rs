@@ -12,7 +12,7 @@ pub mod torch;
 pub mod train;
 
 pub use inference::{BatchPolicy, PolicyError, PolicyFactory, TorchPolicy};
-pub use model_file::{ModelFile, ModelFileError, ModelMeta, NetConfig};
+pub use model_file::{MapBinding, ModelFile, ModelFileError, ModelMeta, NetConfig};
 pub use network::{Network, Precision};
 pub use observation::{Encoder, ObservationBatch, World};
 

@@ -143,6 +143,23 @@ pub struct ModelMeta {
     /// How the weights came to be: free JSON (`{"kind":"random-init","seed":0}`
     /// here; the trainer records its data and epochs).
     pub provenance: serde_json::Value,
+    /// The one map the weights were fine-tuned for (`himap finetune`); none
+    /// for a general model. The service prefers such a model for requests on
+    /// that map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map: Option<MapBinding>,
+}
+
+/// The map a fine-tuned model is for, named by its cells
+/// ([`crate::core::fingerprint::map_fingerprint`]), not by its file.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MapBinding {
+    pub fingerprint: String,
+    /// The map file it was fine-tuned on, as given (for people; matching uses
+    /// the fingerprint).
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
 }
 
 impl ModelMeta {
@@ -195,6 +212,7 @@ impl ModelFile {
             observation: config.observation,
             model_id,
             provenance: serde_json::json!({ "kind": "random-init", "seed": seed }),
+            map: None,
         };
         Ok(ModelFile { meta, tensors })
     }
