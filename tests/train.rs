@@ -35,6 +35,12 @@ fn temp(name: &str) -> PathBuf {
 /// `root/set/agents-NNN/`, each solved by LaCAM into `root/solutions` in the
 /// expert's layout. Returns the instance folders.
 fn tiny_set(root: &Path, size: u32, maps: u32, agents: &[usize], seed: u64) -> Vec<PathBuf> {
+    tiny_set_with(root, size, maps, agents, seed, false)
+}
+
+/// Like [`tiny_set`]; with `one_map`, every scenario is drawn on map 0 (a
+/// fine-tuning set: one floor, many scenarios).
+fn tiny_set_with(root: &Path, size: u32, maps: u32, agents: &[usize], seed: u64, one_map: bool) -> Vec<PathBuf> {
     let set = root.join("set");
     let mut folders = Vec::new();
     for &k in agents {
@@ -43,7 +49,8 @@ fn tiny_set(root: &Path, size: u32, maps: u32, agents: &[usize], seed: u64) -> V
         folders.push(dir);
     }
     for m in 0..maps {
-        let grid = generate_map(size, 0.2, MapStyle::Connected, &mut map_rng(seed, m as u64)).unwrap();
+        let map_index = if one_map { 0 } else { m as u64 };
+        let grid = generate_map(size, 0.2, MapStyle::Connected, &mut map_rng(seed, map_index)).unwrap();
         let name = format!("{m:03}");
         for &k in agents {
             let pairs = generate_agents(&grid, k, &mut scenario_rng(seed, m as u64, k as u64)).unwrap();
@@ -165,7 +172,7 @@ fn split_by_map_keeps_every_map_on_one_side() {
     let folders = tiny_set(&root, 8, 5, &[2, 3], 5);
     build(&sources(&folders, &root.join("solutions")).unwrap(), &options(9, false), &root.join("ds")).unwrap();
     let data = Dataset::load(&root.join("ds")).unwrap();
-    let (train, valid) = data.split_by_map(0.2, 3);
+    let (train, valid) = data.split_held_out(0.2, 3);
     assert_eq!(train.len() + valid.len(), data.len());
     assert!(!valid.is_empty() && !train.is_empty());
     let maps = |idx: &[u32]| {
@@ -175,6 +182,24 @@ fn split_by_map_keeps_every_map_on_one_side() {
     assert!(tm.is_disjoint(&vm));
     // The same map in two agent-count folders is one map: 5 maps in all, 1 held out.
     assert_eq!((tm.len(), vm.len()), (4, 1));
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_single_map_dataset_is_split_by_instance() {
+    let root = temp("split-one-map");
+    let folders = tiny_set_with(&root, 8, 10, &[2], 6, true);
+    build(&sources(&folders, &root.join("solutions")).unwrap(), &options(9, false), &root.join("ds")).unwrap();
+    let data = Dataset::load(&root.join("ds")).unwrap();
+    let (train, valid) = data.split_held_out(0.2, 3);
+    assert_eq!(train.len() + valid.len(), data.len());
+    assert!(!valid.is_empty() && !train.is_empty(), "one map must not put everything on one side");
+    let instances = |idx: &[u32]| {
+        idx.iter().map(|&i| data.samples.origin(i as usize)[0]).collect::<std::collections::BTreeSet<_>>()
+    };
+    let (ti, vi) = (instances(&train), instances(&valid));
+    assert!(ti.is_disjoint(&vi));
+    assert_eq!((ti.len(), vi.len()), (8, 2));
     let _ = std::fs::remove_dir_all(&root);
 }
 

@@ -1,6 +1,6 @@
 //! The training data in memory: a dataset folder loaded whole (bit-packed, so
-//! the paper's ≈1.3 M samples take ≈90 MB), split by map into training and
-//! validation, and served as shuffled batches of f32 rows by a background
+//! the paper's ≈1.3 M samples take ≈90 MB), split by map (by instance on a
+//! single map) into training and validation, and served as shuffled batches of f32 rows by a background
 //! thread, so unpacking overlaps the optimiser step.
 
 use crate::policy::observation::{ObservationSpec, GOAL_VECTOR};
@@ -92,22 +92,37 @@ impl Dataset {
         &self.manifest.instances[self.samples.origin(i)[0] as usize].map_id
     }
 
-    /// Splits the samples by map: a seeded shuffle of the distinct maps puts
-    /// `⌈fraction · maps⌉` of them (at least one when the fraction is positive
-    /// and there are two or more maps) in validation, so no map is in both.
-    /// Returns (training, validation) sample indices, each ascending.
-    pub fn split_by_map(&self, fraction: f64, seed: u64) -> (Vec<u32>, Vec<u32>) {
-        let maps: BTreeSet<&str> = self.manifest.instances.iter().map(|r| r.map_id.as_str()).collect();
-        let mut maps: Vec<&str> = maps.into_iter().collect();
-        maps.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
-        let mut k = (fraction.clamp(0.0, 1.0) * maps.len() as f64).ceil() as usize;
-        if fraction > 0.0 && maps.len() >= 2 {
-            k = k.clamp(1, maps.len() - 1);
+    /// Splits the samples into training and validation by map: a seeded
+    /// shuffle of the distinct maps puts `⌈fraction · maps⌉` of them (at
+    /// least one when the fraction is positive and there are two or more) in
+    /// validation, so no map is in both. A dataset on a single map (one
+    /// customer's floor, `himap finetune`) is split the same way by instance
+    /// instead, so no scenario is in both. Returns (training, validation)
+    /// sample indices, each ascending.
+    pub fn split_held_out(&self, fraction: f64, seed: u64) -> (Vec<u32>, Vec<u32>) {
+        let instances = &self.manifest.instances;
+        let maps: BTreeSet<&str> = instances.iter().map(|r| r.map_id.as_str()).collect();
+        // The unit held out, per instance of the manifest.
+        let unit_of: Vec<usize> = if maps.len() >= 2 {
+            let index: Vec<&str> = maps.iter().copied().collect();
+            instances.iter().map(|r| index.binary_search(&r.map_id.as_str()).unwrap_or(0)).collect()
+        } else {
+            (0..instances.len()).collect()
+        };
+        let units = unit_of.iter().copied().max().map_or(0, |m| m + 1);
+        let mut order: Vec<usize> = (0..units).collect();
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
+        let mut k = (fraction.clamp(0.0, 1.0) * units as f64).ceil() as usize;
+        if fraction > 0.0 && units >= 2 {
+            k = k.clamp(1, units - 1);
         }
-        let val: BTreeSet<&str> = maps[..k.min(maps.len())].iter().copied().collect();
+        let mut held_out = vec![false; units];
+        for &u in &order[..k.min(units)] {
+            held_out[u] = true;
+        }
         let (mut train, mut valid) = (Vec::new(), Vec::new());
         for i in 0..self.len() {
-            if val.contains(self.map_of(i)) {
+            if held_out[unit_of[self.samples.origin(i)[0] as usize]] {
                 valid.push(i as u32);
             } else {
                 train.push(i as u32);

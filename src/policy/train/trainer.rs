@@ -279,7 +279,7 @@ pub fn run(
     let (data, repeats_left_out) = Dataset::load_with(&opts.dataset, &opts.extra_datasets)?;
     let data = Arc::new(data);
     let net = NetConfig { hidden: config.hidden, view: data.spec().view, observation: data.spec().kind }.check()?;
-    let (train, valid) = data.split_by_map(config.validation_fraction, config.seed);
+    let (train, valid) = data.split_held_out(config.validation_fraction, config.seed);
     if train.is_empty() {
         return Err(TrainError::EmptyTrainingSet(data.len()));
     }
@@ -460,7 +460,7 @@ pub fn benchmark(config: &TrainConfig, dataset: &Path, warmup: usize, timed: usi
     let data = Arc::new(Dataset::load(dataset)?);
     let net = NetConfig { hidden: config.hidden, view: data.spec().view, observation: data.spec().kind }.check()?;
     let mut trainer = Trainer::new(&ModelFile::random(net, config.seed, None)?, config.loss, config.precision, device);
-    let (train, _) = data.split_by_map(0.0, config.seed);
+    let (train, _) = data.split_held_out(0.0, config.seed);
     let mut order = Vec::new();
     let need = (warmup + timed) * config.batch_size;
     let mut epoch = 0;
