@@ -8,6 +8,7 @@ mod bench_net;
 mod dataset;
 mod eval;
 mod expert;
+mod finetune;
 mod generate;
 mod init_model;
 mod pipeline;
@@ -37,6 +38,8 @@ enum Command {
     Train(train::Args),
     /// From nothing to a model: generate, label with the expert, build the dataset, train, evaluate.
     Pipeline(pipeline::Args),
+    /// A model for one map: scenarios on it, expert labels, fine-tuning within a time budget, evaluation against the base model and PIBT.
+    Finetune(finetune::Args),
     /// Generate random maps and scenarios (MovingAI format).
     Generate(generate::Args),
     /// Check a solution file against its instance and print its metrics.
@@ -67,6 +70,7 @@ pub fn main() -> ExitCode {
         Command::Dataset(args) => dataset::run(args),
         Command::Train(args) => train::run(args),
         Command::Pipeline(args) => pipeline::run(args),
+        Command::Finetune(args) => finetune::run(args),
         Command::Generate(args) => generate::run(args),
         Command::Validate(args) => validate::run(args),
         Command::TorchInfo(args) => torch_info::run(args),

@@ -97,7 +97,7 @@ impl SetSpec {
     }
 
     /// The given map, read and parsed (None: maps are generated).
-    fn fixed_map(&self) -> Result<Option<Grid>, GeneratorError> {
+    pub fn fixed_map(&self) -> Result<Option<Grid>, GeneratorError> {
         let Some(path) = &self.map else { return Ok(None) };
         let text = std::fs::read_to_string(path)
             .map_err(|source| GeneratorError::Io(crate::core::IoError { path: path.clone(), source }))?;

@@ -200,9 +200,12 @@ pub struct Context<'a> {
     pub suboptimality: f64,
     /// Inference precision of the rollouts (the pipeline's `[eval]`).
     pub precision: Precision,
-    /// Rejects an instance that is also a test instance.
     /// Whether an instance is also a test instance (the leak check).
     pub is_test_instance: &'a dyn Fn(&Instance) -> bool,
+    /// A wall-clock end (`himap finetune`'s budget): a round is not started
+    /// when the last one would not fit before it, and a round's training
+    /// stops its epochs there. None: every round runs in full.
+    pub deadline: Option<Instant>,
 }
 
 /// Runs every round not done yet; returns the model of the last round (the
@@ -222,6 +225,15 @@ pub fn run_rounds(ctx: &Context<'_>, say: &mut dyn FnMut(String)) -> Result<Path
                 r
             }
             None => {
+                let left = ctx.deadline.map(|d| d.saturating_duration_since(Instant::now()).as_secs_f64());
+                let last = records.last().map(|r: &RoundRecord| r.seconds);
+                if let Some(left) = left.filter(|&left| left <= 0.0 || last.is_some_and(|l| l > left)) {
+                    say(format!(
+                        "aggregate: {left:.0} s of the budget left, not enough for round {round}; stopping after {}",
+                        round - 1
+                    ));
+                    break;
+                }
                 let r = run_round(ctx, round, &dir, &model, &datasets, say)?;
                 write_json(&record_path, &r)?;
                 r
@@ -235,6 +247,15 @@ pub fn run_rounds(ctx: &Context<'_>, say: &mut dyn FnMut(String)) -> Result<Path
         write_json(&root.join("manifest.json"), &serde_json::json!({ "rounds": records }))?;
     }
     Ok(model)
+}
+
+/// The rounds recorded under `OUT/aggregate/`, in order, up to the first
+/// one missing.
+pub fn finished_rounds(out: &Path) -> Vec<RoundRecord> {
+    let root = out.join("aggregate");
+    (1..)
+        .map_while(|round| read_json::<RoundRecord>(&root.join(format!("round-{round:02}")).join("round.json")))
+        .collect()
 }
 
 fn run_round(
@@ -301,7 +322,7 @@ fn run_round(
         learning_rate: ctx.config.learning_rate,
         lr_decay_every: ctx.config.epochs,
         init_model: Some(model.to_path_buf()),
-        time_budget_minutes: None,
+        time_budget_minutes: ctx.deadline.map(|d| d.saturating_duration_since(Instant::now()).as_secs_f64() / 60.0),
         ..ctx.train.clone()
     };
     let mut extra = earlier.to_vec();
@@ -366,10 +387,9 @@ fn roll_out(
     let file = ModelFile::load(model)?;
     let options = PlanSettings::default().for_mode(Mode::Himap).expect("paper mode steps");
     let seconds = Duration::from_secs_f64(ctx.config.expert_seconds);
-    let eecbs =
-        Expert::Eecbs(EecbsConfig { suboptimality: ctx.suboptimality, time_limit: seconds, ..Default::default() });
-    let lacam = Expert::Lacam { time_limit: seconds };
-    let expert = |i: &Instance| eecbs.plan(i).or_else(|_| lacam.plan(i)).ok();
+    let eecbs = EecbsConfig { suboptimality: ctx.suboptimality, time_limit: seconds, ..Default::default() };
+    let expert = Expert::EecbsThenLacam { eecbs, lacam_time: seconds };
+    let expert = |i: &Instance| expert.plan(i).ok();
     let threads = match ctx.train.threads {
         0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
         n => n,
@@ -469,6 +489,15 @@ fn rollout(
                 found.all_home = true;
                 break;
             }
+            if windows == config.max_windows_per_rollout {
+                // Nothing more will be labelled: roll on to the end for the
+                // report, without asking the expert.
+                if done {
+                    break;
+                }
+                step_policy(&mut episode, policy, &mut batch, &mut logits)?;
+                continue;
+            }
             found.checks += 1;
             let sum_of_distances =
                 positions.iter().enumerate().map(|(a, &c)| instance.distances().get(a, c) as u64).sum();
@@ -496,14 +525,25 @@ fn rollout(
                 break;
             }
         }
-        batch.clear(spec);
-        logits.clear();
-        if episode.observe(&mut batch) > 0 {
-            policy.logits(&batch, &mut logits)?;
-        }
-        episode.apply(&logits)?;
+        step_policy(&mut episode, policy, &mut batch, &mut logits)?;
     }
     Ok(found)
+}
+
+/// The policy's answer for the episode's current step, applied.
+fn step_policy(
+    episode: &mut Episode,
+    policy: &mut TorchPolicy,
+    batch: &mut ObservationBatch,
+    logits: &mut Vec<f32>,
+) -> Result<(), RolloutError> {
+    batch.clear(policy.spec());
+    logits.clear();
+    if episode.observe(batch) > 0 {
+        policy.logits(batch, logits)?;
+    }
+    episode.apply(logits)?;
+    Ok(())
 }
 
 /// The triggers of the window from `last` to `now` (only short-of-goal for

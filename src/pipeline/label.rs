@@ -23,6 +23,12 @@ pub enum Expert {
     Lacam {
         time_limit: Duration,
     },
+    /// EECBS, and where it ends without a plan (time, memory), LaCAM with
+    /// its own `lacam_time`: dense instances still get a label, if a worse one.
+    EecbsThenLacam {
+        eecbs: EecbsConfig,
+        lacam_time: Duration,
+    },
 }
 
 impl Expert {
@@ -33,6 +39,11 @@ impl Expert {
                 format!("himap-eecbs w={} time_limit={}s", c.suboptimality, c.time_limit.as_secs_f64())
             }
             Expert::Lacam { time_limit } => format!("himap-lacam time_limit={}s", time_limit.as_secs_f64()),
+            Expert::EecbsThenLacam { eecbs, lacam_time } => format!(
+                "{}, then {}",
+                Expert::Eecbs(eecbs.clone()).label(),
+                Expert::Lacam { time_limit: *lacam_time }.label()
+            ),
         }
     }
 
@@ -57,6 +68,10 @@ impl Expert {
                     Err(e) => (Err(e.to_string()), e.stats().cloned().unwrap_or_default()),
                 }
             }
+            Expert::EecbsThenLacam { eecbs, lacam_time } => match Expert::Eecbs(eecbs.clone()).solve(instance) {
+                (Ok(solved), stats) => (Ok(solved), stats),
+                (Err(_), stats) => (Expert::Lacam { time_limit: *lacam_time }.solve(instance).0, stats),
+            },
             Expert::Lacam { time_limit } => {
                 let budget = Budget::until(Instant::now() + *time_limit);
                 let outcome = LacamSolver { seed: 0 }

@@ -35,6 +35,7 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 
 pub mod aggregate;
+pub mod finetune;
 pub mod label;
 
 /// The expert's solver, as a pipeline config names it.
@@ -43,6 +44,9 @@ pub mod label;
 pub enum ExpertSolver {
     Eecbs,
     Lacam,
+    /// EECBS, then LaCAM (with the same time limit) where EECBS finds no plan.
+    #[serde(rename = "eecbs-then-lacam")]
+    EecbsThenLacam,
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
@@ -72,6 +76,10 @@ impl ExpertConfig {
                 Expert::Eecbs(EecbsConfig { suboptimality: self.suboptimality, time_limit, ..Default::default() })
             }
             ExpertSolver::Lacam => Expert::Lacam { time_limit },
+            ExpertSolver::EecbsThenLacam => Expert::EecbsThenLacam {
+                eecbs: EecbsConfig { suboptimality: self.suboptimality, time_limit, ..Default::default() },
+                lacam_time: time_limit,
+            },
         }
     }
 
@@ -142,6 +150,8 @@ pub enum PipelineError {
     Leak(PathBuf),
     #[error("aggregation: {0}")]
     Aggregate(String),
+    #[error("finetune: {0}")]
+    Finetune(String),
 }
 
 /// What the pipeline tells its caller as it goes.
@@ -162,55 +172,8 @@ pub fn run(
     config.train = config.train.clone().check()?;
     config.dataset.expert = config.expert.label();
     let out = config.out.clone();
-    std::fs::create_dir_all(&out).map_err(IoError::at(&out))?;
     let mut say = |text: String| progress(Progress::Stage(text));
-
-    // 1. Maps and scenarios.
-    let mut folders = Vec::new();
-    for set in &config.maps {
-        let root = out.join("maps").join(set.folder_name());
-        let started = Instant::now();
-        let (written, set_folders) = generate_once(set, &root)?;
-        folders.extend(set_folders);
-        if !written {
-            say(format!("generate: {} already done", root.display()));
-            continue;
-        }
-        let what = match &set.map {
-            Some(map) => format!("{} scenarios per count on {}", set.maps, map.display()),
-            None => format!("{} maps of {}x{}", set.maps, set.size, set.size),
-        };
-        say(format!("generate: {what} in {:.1} s", started.elapsed().as_secs_f64()));
-    }
-
-    // 2. Expert labels.
-    let solutions = out.join("solutions");
-    label(&config.expert, &folders, &solutions, &mut say)?;
-
-    // 3. Dataset.
-    let dataset = out.join("dataset");
-    let found = sources(&folders, &solutions)?;
-    let current = Manifest::load(&dataset).ok();
-    let same = current.as_ref().is_some_and(|m| {
-        m.options == config.dataset
-            && m.instances.len() == found.len()
-            && m.instances
-                .iter()
-                .zip(&found)
-                .all(|(r, s)| r.scen == s.files.scen && (r.status == "unsolved") != s.solution.exists())
-    });
-    let manifest = if same {
-        say(format!("dataset: {} already built", dataset.display()));
-        current.expect("checked")
-    } else {
-        let _ = std::fs::remove_file(dataset.join(MANIFEST));
-        let m = build(&found, &config.dataset, &dataset)?;
-        say(format!(
-            "dataset: {} samples from {} instances in {:.1} s",
-            m.samples, m.instances_solved, m.build_seconds
-        ));
-        m
-    };
+    let Prepared { dataset, manifest } = prepare(&config, &mut say)?;
 
     // 4. No training instance may be a test instance (the aggregation
     // rounds' instances are checked against the same set).
@@ -245,6 +208,7 @@ pub fn run(
         suboptimality: config.expert.suboptimality,
         precision: config.eval.precision,
         is_test_instance: &is_test_instance,
+        deadline: None,
     };
     let model = aggregate::run_rounds(&context, &mut say)?;
 
@@ -264,6 +228,67 @@ pub fn run(
     Ok(Some(report))
 }
 
+/// What stages 1–3 leave: the dataset folder and its manifest.
+pub(crate) struct Prepared {
+    pub dataset: PathBuf,
+    pub manifest: Manifest,
+}
+
+/// Stages 1–3 (generate, label, build the dataset), each skipped when done.
+/// `config.dataset.expert` must already name the expert.
+pub(crate) fn prepare(config: &PipelineConfig, say: &mut dyn FnMut(String)) -> Result<Prepared, PipelineError> {
+    let out = &config.out;
+    std::fs::create_dir_all(out).map_err(IoError::at(out))?;
+
+    // 1. Maps and scenarios.
+    let mut folders = Vec::new();
+    for set in &config.maps {
+        let root = out.join("maps").join(set.folder_name());
+        let started = Instant::now();
+        let (written, set_folders) = generate_once(set, &root)?;
+        folders.extend(set_folders);
+        if !written {
+            say(format!("generate: {} already done", root.display()));
+            continue;
+        }
+        let what = match &set.map {
+            Some(map) => format!("{} scenarios per count on {}", set.maps, map.display()),
+            None => format!("{} maps of {}x{}", set.maps, set.size, set.size),
+        };
+        say(format!("generate: {what} in {:.1} s", started.elapsed().as_secs_f64()));
+    }
+
+    // 2. Expert labels.
+    let solutions = out.join("solutions");
+    label(&config.expert, &folders, &solutions, say)?;
+
+    // 3. Dataset.
+    let dataset = out.join("dataset");
+    let found = sources(&folders, &solutions)?;
+    let current = Manifest::load(&dataset).ok();
+    let same = current.as_ref().is_some_and(|m| {
+        m.options == config.dataset
+            && m.instances.len() == found.len()
+            && m.instances
+                .iter()
+                .zip(&found)
+                .all(|(r, s)| r.scen == s.files.scen && (r.status == "unsolved") != s.solution.exists())
+    });
+    let manifest = if same {
+        say(format!("dataset: {} already built", dataset.display()));
+        current.expect("checked")
+    } else {
+        let _ = std::fs::remove_file(dataset.join(MANIFEST));
+        let m = build(&found, &config.dataset, &dataset)?;
+        say(format!(
+            "dataset: {} samples from {} instances in {:.1} s",
+            m.samples, m.instances_solved, m.build_seconds
+        ));
+        m
+    };
+    Ok(Prepared { dataset, manifest })
+}
+
 /// Writes `set` under `root` unless a `.done` marker says it is there (the
 /// marker holds the set's spec, written after its last file). Returns whether
 /// it wrote, and the set's instance folders.
@@ -280,7 +305,7 @@ pub(crate) fn generate_once(set: &SetSpec, root: &Path) -> Result<(bool, Vec<Pat
 }
 
 /// The fingerprints of every instance in the benchmark folders.
-fn test_fingerprints(folders: &[PathBuf]) -> Result<HashSet<String>, PipelineError> {
+pub(crate) fn test_fingerprints(folders: &[PathBuf]) -> Result<HashSet<String>, PipelineError> {
     let mut ids = HashSet::new();
     for folder in folders {
         for files in list_instances(folder)? {

@@ -37,6 +37,19 @@ impl Precision {
         }
     }
 
+    /// The faster precision on this CPU, as measured (BENCHMARKS.md,
+    /// "Training throughput on an AMX machine"): bf16 where the CPU has AMX
+    /// bf16 tiles (1.4–2× faster than f32 for training), f32 elsewhere (bf16
+    /// emulated without them runs about 2× slower). Reads `/proc/cpuinfo`;
+    /// f32 where it cannot.
+    pub fn fastest_here() -> Precision {
+        let flags = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+        match flags.lines().filter(|l| l.starts_with("flags")).any(|l| l.split_whitespace().any(|f| f == "amx_bf16")) {
+            true => Precision::Bf16,
+            false => Precision::F32,
+        }
+    }
+
     fn kind(self) -> Kind {
         match self {
             Precision::F32 => Kind::Float,

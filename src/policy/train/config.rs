@@ -70,6 +70,9 @@ pub struct TrainConfig {
     /// not started when the time spent so far plus the mean epoch so far would
     /// exceed it. None: always run all `epochs`.
     pub time_budget_minutes: Option<f64>,
+    /// Stop when this many epochs in a row bring no better validation figure
+    /// (`best_by`); None: never (the paper's recipe runs every epoch).
+    pub patience: Option<usize>,
 }
 
 impl Default for TrainConfig {
@@ -92,6 +95,7 @@ impl Default for TrainConfig {
             max_batches_per_epoch: None,
             init_model: None,
             time_budget_minutes: None,
+            patience: None,
         }
     }
 }

@@ -28,10 +28,10 @@
 //! action, and the share of instances the expert failed to solve (no solution
 //! file), which are left out.
 
+pub use crate::core::fingerprint::{instance_fingerprint, map_fingerprint};
 use crate::core::formats::folder::{list_instances, InstanceFiles, LoadError};
 use crate::core::grid::{Action, Cell};
 use crate::core::IoError;
-pub use crate::core::fingerprint::{instance_fingerprint, map_fingerprint};
 use crate::core::{validate, Instance, PlanMetrics, Solution};
 use crate::policy::observation::{
     Encoder, ObservationBatch, ObservationError, ObservationKind, ObservationSpec, World, GOAL_VECTOR,

@@ -263,6 +263,15 @@ fn out_of_budget(config: &TrainConfig, history: &[EpochLog]) -> bool {
     spent + spent / history.len() as f64 > minutes * 60.0
 }
 
+/// True when `patience` epochs have passed since the best one (0-based
+/// `best`, `done` epochs finished) without a better validation figure.
+fn out_of_patience(config: &TrainConfig, done: usize, best: Option<(usize, f64)>) -> bool {
+    match (config.patience, best) {
+        (Some(patience), Some((best, _))) => done > best + patience,
+        _ => false,
+    }
+}
+
 /// Trains on a dataset folder as `config` says, writing into `opts.out`:
 /// `checkpoint.safetensors` (every epoch), `best.safetensors`,
 /// `epoch-NNN.safetensors` (with `keep_epoch_models`) and `train-log.jsonl`.
@@ -338,7 +347,7 @@ pub fn run(
         None => train.len(),
     };
     for epoch in state.epochs_done..config.epochs {
-        if out_of_budget(config, &state.history) {
+        if out_of_budget(config, &state.history) || out_of_patience(config, state.epochs_done, state.best) {
             break;
         }
         let started = Instant::now();
@@ -512,6 +521,17 @@ mod budget_tests {
             samples_per_s: 1.0,
             best: false,
         }
+    }
+
+    #[test]
+    fn training_stops_once_patience_epochs_bring_nothing_better() {
+        let config = TrainConfig { patience: Some(2), ..TrainConfig::default() };
+        // Best at epoch 0: epochs 1 and 2 were its two chances.
+        assert!(!out_of_patience(&config, 2, Some((0, 0.9))));
+        assert!(out_of_patience(&config, 3, Some((0, 0.9))));
+        assert!(!out_of_patience(&config, 3, Some((1, 0.9))));
+        assert!(!out_of_patience(&config, 0, None));
+        assert!(!out_of_patience(&TrainConfig::default(), 100, Some((0, 0.9))), "no patience: every epoch");
     }
 
     #[test]
