@@ -45,6 +45,8 @@ pub enum GeneratorError {
     /// in the error chain, so a printed chain says it once).
     #[error("map {map}: {cause}")]
     InSet { map: u32, cause: Box<GeneratorError> },
+    #[error("{path}: its largest free component has {cells} cells, too few for {agents} robots with distinct starts and goals")]
+    MapTooSmall { path: std::path::PathBuf, cells: usize, agents: usize },
     #[error("{path}: not a MovingAI map ({reason})")]
     Map { path: std::path::PathBuf, reason: String },
     #[error(transparent)]
@@ -100,7 +102,7 @@ impl SetSpec {
     pub fn fixed_map(&self) -> Result<Option<Grid>, GeneratorError> {
         let Some(path) = &self.map else { return Ok(None) };
         let text = std::fs::read_to_string(path)
-            .map_err(|source| GeneratorError::Io(crate::core::IoError { path: path.clone(), source }))?;
+            .map_err(|error| GeneratorError::Io(crate::core::IoError { path: path.clone(), error }))?;
         crate::core::formats::map::parse_map(&text)
             .map(Some)
             .map_err(|e| GeneratorError::Map { path: path.clone(), reason: e.to_string() })
@@ -110,12 +112,18 @@ impl SetSpec {
 /// Writes a set as benchmark folders, the layout of the shared test set:
 /// `out/agents-NNN/MMM.map` and `MMM.scen` for every map and agent count.
 pub fn write_set(spec: &SetSpec, out: &std::path::Path) -> Result<(), GeneratorError> {
-    let io = |path: std::path::PathBuf| move |source| GeneratorError::Io(crate::core::IoError { path, source });
+    let io = |path: std::path::PathBuf| move |error| GeneratorError::Io(crate::core::IoError { path, error });
     let folder = |k: usize| out.join(format!("agents-{k:03}"));
     for &k in &spec.agents {
         std::fs::create_dir_all(folder(k)).map_err(io(folder(k)))?;
     }
     let fixed = spec.fixed_map()?;
+    if let (Some(grid), Some(path), Some(&agents)) = (&fixed, &spec.map, spec.agents.iter().max()) {
+        let cells = grid.components().1.into_iter().max().unwrap_or(0);
+        if agents > cells {
+            return Err(GeneratorError::MapTooSmall { path: path.clone(), cells, agents });
+        }
+    }
     for m in 0..spec.maps {
         let in_set = |e: GeneratorError| GeneratorError::InSet { map: m, cause: Box::new(e) };
         let grid = match &fixed {
@@ -317,7 +325,8 @@ mod tests {
         assert_eq!(scenarios.len(), 6, "every scenario is its own draw");
         // 15 cells in the room: 16 agents cannot have distinct starts there.
         let crowded = SetSpec { agents: vec![16], ..spec.clone() };
-        assert!(matches!(write_set(&crowded, &dir.join("crowded")), Err(GeneratorError::InSet { .. })));
+        let err = write_set(&crowded, &dir.join("crowded"));
+        assert!(matches!(err, Err(GeneratorError::MapTooSmall { cells: 15, agents: 16, .. })), "{err:?}");
         let missing = SetSpec { map: Some(dir.join("nope.map")), ..spec };
         assert!(matches!(write_set(&missing, &dir.join("missing")), Err(GeneratorError::Io(_))));
         let _ = std::fs::remove_dir_all(&dir);

@@ -3,16 +3,18 @@
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
+/// Its message names the path and the reason; the reason is deliberately not
+/// also the error's `source()`, or a chain printer (`{:#}`) says it twice.
 #[derive(Debug, Error)]
-#[error("{path}: {source}")]
+#[error("{path}: {error}")]
 pub struct IoError {
     pub path: PathBuf,
-    pub source: std::io::Error,
+    pub error: std::io::Error,
 }
 
 impl IoError {
     /// For `map_err`: the error of an operation on `path`.
     pub fn at(path: &Path) -> impl FnOnce(std::io::Error) -> IoError + '_ {
-        move |source| IoError { path: path.to_owned(), source }
+        move |error| IoError { path: path.to_owned(), error }
     }
 }

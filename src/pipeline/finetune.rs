@@ -265,6 +265,15 @@ pub fn run(
     test_folders.extend(spec.exclude.iter().cloned());
     let test_ids = test_fingerprints(&test_folders)?;
     let Prepared { dataset, manifest } = prepare(&config, &mut say)?;
+    if manifest.instances_solved == 0 {
+        return Err(bad(format!(
+            "the expert solved none of the {} training scenarios within {} s each (the reasons are in {}); \
+             try fewer robots or more --expert-seconds",
+            manifest.instances.len(),
+            spec.expert_seconds,
+            config.out.join("solutions").join("unsolved.tsv").display()
+        )));
+    }
     if let Some(r) = manifest.instances.iter().find(|r| test_ids.contains(&r.instance_id)) {
         return Err(PipelineError::Leak(r.scen.clone()));
     }

@@ -251,12 +251,12 @@ impl ModelFile {
     pub fn save(&self, path: &Path) -> Result<(), ModelFileError> {
         let bytes = self.to_bytes()?;
         std::fs::write(path, bytes)
-            .map_err(|source| ModelFileError::Io(crate::core::IoError { path: path.to_owned(), source }))
+            .map_err(|error| ModelFileError::Io(crate::core::IoError { path: path.to_owned(), error }))
     }
 
     pub fn load(path: &Path) -> Result<ModelFile, ModelFileError> {
         let bytes = std::fs::read(path)
-            .map_err(|source| ModelFileError::Io(crate::core::IoError { path: path.to_owned(), source }))?;
+            .map_err(|error| ModelFileError::Io(crate::core::IoError { path: path.to_owned(), error }))?;
         ModelFile::from_bytes(&bytes, path)
     }
 

@@ -156,7 +156,7 @@ impl Settings {
             Some(path) => Some((
                 path.display().to_string(),
                 std::fs::read_to_string(path)
-                    .map_err(|source| ConfigError::Io(crate::core::IoError { path: path.into(), source }))?,
+                    .map_err(|error| ConfigError::Io(crate::core::IoError { path: path.into(), error }))?,
             )),
             None => None,
         };

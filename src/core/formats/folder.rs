@@ -29,17 +29,16 @@ pub enum LoadError {
 }
 
 fn read(path: &Path) -> Result<String, LoadError> {
-    std::fs::read_to_string(path)
-        .map_err(|source| LoadError::Io(crate::core::IoError { path: path.to_owned(), source }))
+    std::fs::read_to_string(path).map_err(|error| LoadError::Io(crate::core::IoError { path: path.to_owned(), error }))
 }
 
 /// Every `.scen` in a folder with its `.map` of the same stem, sorted by name.
 pub fn list_instances(dir: &Path) -> Result<Vec<InstanceFiles>, LoadError> {
-    let entries = std::fs::read_dir(dir)
-        .map_err(|source| LoadError::Io(crate::core::IoError { path: dir.to_owned(), source }))?;
+    let entries =
+        std::fs::read_dir(dir).map_err(|error| LoadError::Io(crate::core::IoError { path: dir.to_owned(), error }))?;
     let mut found = Vec::new();
     for entry in entries {
-        let path = entry.map_err(|source| LoadError::Io(crate::core::IoError { path: dir.to_owned(), source }))?.path();
+        let path = entry.map_err(|error| LoadError::Io(crate::core::IoError { path: dir.to_owned(), error }))?.path();
         if path.extension().and_then(|e| e.to_str()) != Some("scen") {
             continue;
         }

@@ -82,7 +82,7 @@ impl Checkpoint {
 
     pub fn load(path: &Path) -> Result<Checkpoint, CheckpointError> {
         let data = std::fs::read(path)
-            .map_err(|source| CheckpointError::Io(crate::core::IoError { path: path.to_owned(), source }))?;
+            .map_err(|error| CheckpointError::Io(crate::core::IoError { path: path.to_owned(), error }))?;
         let bad = |reason: String| CheckpointError::Bad { path: path.to_owned(), reason };
         let (_, header) = SafeTensors::read_metadata(&data).map_err(|e| bad(format!("{e:?}")))?;
         let st = SafeTensors::deserialize(&data).map_err(|e| bad(format!("{e:?}")))?;
@@ -109,8 +109,8 @@ impl Checkpoint {
 /// Writes `path` through a temporary file in the same folder and a rename.
 pub fn write_atomically(path: &Path, data: &[u8]) -> Result<(), CheckpointError> {
     let tmp = path.with_extension("tmp");
-    let io = |source| CheckpointError::Io(crate::core::IoError { path: path.to_owned(), source });
+    let io = |error| CheckpointError::Io(crate::core::IoError { path: path.to_owned(), error });
     std::fs::write(&tmp, data).map_err(io)?;
     std::fs::rename(&tmp, path)
-        .map_err(|source| CheckpointError::Io(crate::core::IoError { path: path.to_owned(), source }))
+        .map_err(|error| CheckpointError::Io(crate::core::IoError { path: path.to_owned(), error }))
 }

@@ -109,7 +109,7 @@ impl TrainConfig {
 
     pub fn load(path: &Path) -> Result<TrainConfig, ConfigError> {
         let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Io(crate::core::IoError { path: path.to_owned(), source }))?;
+            .map_err(|error| ConfigError::Io(crate::core::IoError { path: path.to_owned(), error }))?;
         TrainConfig::from_toml(&text, path)
     }
 
