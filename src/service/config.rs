@@ -31,6 +31,7 @@ pub enum ConfigError {
 pub struct Settings {
     pub server: ServerSettings,
     pub model: ModelSettings,
+    pub models: ExtraModels,
     pub workers: WorkerSettings,
     pub limits: Limits,
     pub plans: PlanStoreSettings,
@@ -54,6 +55,16 @@ pub struct ServerSettings {
 pub struct ModelSettings {
     pub path: PathBuf,
     pub precision: crate::policy::Precision,
+}
+
+/// Models beside the default (`[model] path`), for `options.model` and for
+/// requests on the map a fine-tuned model names (`service::models`).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtraModels {
+    /// Every `*.safetensors` in it, by file name; empty: none.
+    pub dir: PathBuf,
+    pub paths: Vec<PathBuf>,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -265,6 +276,34 @@ impl Settings {
     pub fn drain(&self) -> Duration {
         Duration::from_secs_f64(self.shutdown.drain_seconds)
     }
+
+    /// The model files to load: the default (`model.path`) first, then every
+    /// `*.safetensors` in `models.dir` by file name, then `models.paths` in
+    /// order. A file named twice (the default inside `models.dir`, say) is
+    /// loaded once, where it first appears: it is one model, not two with the
+    /// same id. Whether each file is a model is for the loader to say.
+    pub fn model_files(&self) -> Result<Vec<PathBuf>, ConfigError> {
+        let mut files = vec![self.model.path.clone()];
+        let dir = &self.models.dir;
+        if !dir.as_os_str().is_empty() {
+            let io = |source| ConfigError::Io(crate::core::IoError { path: dir.clone(), source });
+            let mut found = Vec::new();
+            for entry in std::fs::read_dir(dir).map_err(io)? {
+                let path = entry.map_err(io)?.path();
+                if path.extension().is_some_and(|e| e == "safetensors") && path.is_file() {
+                    found.push(path);
+                }
+            }
+            found.sort_by(|a, b| a.file_name().cmp(&b.file_name()));
+            files.extend(found);
+        }
+        files.extend(self.models.paths.iter().cloned());
+        // Compared as canonical paths where the file exists; a missing one
+        // stays as written, for the loader's error to name.
+        let mut seen = std::collections::HashSet::new();
+        files.retain(|p| seen.insert(std::fs::canonicalize(p).unwrap_or_else(|_| p.clone())));
+        Ok(files)
+    }
 }
 
 fn parse_addr(key: &'static str, s: &str) -> Result<SocketAddr, ConfigError> {
@@ -320,6 +359,10 @@ fn set_from_env(base: &mut toml::Table, var: &str, section: &str, key: &str, raw
         toml::Value::Boolean(_) => {
             toml::Value::Boolean(raw.trim().parse().map_err(|_| err(format!("`{raw}` is not true or false")))?)
         }
+        // The only lists are lists of paths (`models.paths`): comma-separated.
+        toml::Value::Array(_) => toml::Value::Array(
+            raw.split(',').map(str::trim).filter(|s| !s.is_empty()).map(|s| toml::Value::String(s.into())).collect(),
+        ),
         _ => return Err(err("this key cannot be set from the environment".into())),
     };
     *slot = value;
@@ -390,5 +433,43 @@ mod tests {
         assert!(Settings::layered(None, env(&[("HIMAP_LIMITS__MAX_AGENTS", "many")])).is_err());
         assert!(Settings::layered(None, env(&[("HIMAP_SERVER__LISTEN", "nowhere")])).is_err());
         assert!(Settings::layered(None, env(&[("HIMAP_LIMITS__MAX_LIVE_PLANS", "0")])).is_err());
+    }
+
+    #[test]
+    fn extra_models_come_from_a_file_or_the_environment() {
+        let s = Settings::defaults();
+        assert!(s.models.dir.as_os_str().is_empty() && s.models.paths.is_empty());
+        let file = "[models]\ndir = \"/models\"\npaths = [\"a.safetensors\"]\n";
+        let s = Settings::layered(Some(("f", file)), env(&[])).unwrap();
+        assert_eq!(s.models.dir, Path::new("/models"));
+        assert_eq!(s.models.paths, [PathBuf::from("a.safetensors")]);
+        let s = Settings::layered(
+            Some(("f", file)),
+            env(&[("HIMAP_MODELS__DIR", "/other"), ("HIMAP_MODELS__PATHS", "x.safetensors, /m/y.safetensors,")]),
+        )
+        .unwrap();
+        assert_eq!(s.models.dir, Path::new("/other"));
+        assert_eq!(s.models.paths, [PathBuf::from("x.safetensors"), PathBuf::from("/m/y.safetensors")]);
+        let s = Settings::layered(Some(("f", file)), env(&[("HIMAP_MODELS__PATHS", "")])).unwrap();
+        assert!(s.models.paths.is_empty());
+    }
+
+    #[test]
+    fn model_files_are_the_default_then_the_dir_by_name_then_the_paths_each_once() {
+        let dir = std::env::temp_dir().join(format!("himap-config-models-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("nested.safetensors")).unwrap();
+        for name in ["b.safetensors", "a.safetensors", "notes.txt", "c.safetensors.part"] {
+            std::fs::write(dir.join(name), b"").unwrap();
+        }
+        let mut s = Settings::defaults();
+        s.model.path = dir.join("b.safetensors");
+        s.models.dir = dir.clone();
+        s.models.paths = vec![dir.join("missing.safetensors"), dir.join("./a.safetensors")];
+        let files = s.model_files().unwrap();
+        assert_eq!(files, [dir.join("b.safetensors"), dir.join("a.safetensors"), dir.join("missing.safetensors")]);
+        s.models.dir = dir.join("no-such-dir");
+        let e = s.model_files().unwrap_err();
+        assert!(e.to_string().contains("no-such-dir"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
