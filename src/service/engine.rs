@@ -1,16 +1,21 @@
-//! The production plan source: the planner's batched inference engine
+//! The production plan source: one batched inference engine per model
 //! (`planner::Engine`, inference threads owning their model, fed by one
-//! channel) and one `planner::Episode` per plan. This is the only service file
-//! that knows the planner's API; everything else sees `source::PlanSource`.
+//! channel) and one `planner::Episode` per plan, stepped on the engine of the
+//! model the service chose for it. This is the only service file that knows
+//! the planner's API; everything else sees `source::PlanSource`.
 
 use crate::core::grid::Cell;
-use crate::planner::{solve_whole, Engine, EngineConfig, EngineStats, Episode, Mode, SearchControl};
+use crate::planner::{solve_whole, Engine, EngineConfig, Episode, Mode, SearchControl};
 use crate::policy::observation::{ObservationBatch, ObservationSpec};
-use crate::policy::{ModelFile, TorchPolicy};
+use crate::policy::{ModelFile, Precision, TorchPolicy};
 use crate::service::config::Settings;
+use crate::service::models::ModelSetError;
 use crate::service::request::PlanRequest;
-use crate::service::source::{BatchStats, BoxFuture, ModelInfo, PlanRun, PlanSource, SearchReport, SourceError};
+use crate::service::source::{
+    BatchStats, BoxFuture, ModelInfo, ModelSet, PlanRun, PlanSource, SearchReport, SourceError,
+};
 use crate::solvers::{Budget, StopFlag};
+use std::path::Path;
 use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::Arc;
 use thiserror::Error;
@@ -18,17 +23,27 @@ use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
 #[derive(Debug, Error)]
 pub enum EngineLoadError {
+    #[error("the model files: {0}")]
+    Files(#[from] crate::service::config::ConfigError),
     #[error("model file: {0}")]
     Model(#[from] crate::policy::ModelFileError),
-    #[error("inference workers: {0}")]
-    Engine(#[from] crate::planner::EngineError),
+    #[error(transparent)]
+    Models(#[from] ModelSetError),
+    #[error("inference workers of model `{model_id}`: {source}")]
+    Engine { model_id: String, source: crate::planner::EngineError },
 }
 
 pub struct EngineSource {
-    engine: Arc<Engine>,
-    model: ModelInfo,
-    spec: ObservationSpec,
+    models: ModelSet,
+    /// One per model, in `models.all()` order.
+    engines: Vec<ModelEngine>,
+    /// Shared by every model's plans: `limits.max_searches` bounds the process.
     searches: SearchPool,
+}
+
+struct ModelEngine {
+    engine: Arc<Engine>,
+    spec: ObservationSpec,
 }
 
 /// The bounded pool for CPU-bound searches: at most `limits.max_searches` on
@@ -65,15 +80,15 @@ impl SearchPool {
         .map_err(|e| SourceError::Failed(format!("search thread: {e}")))
     }
 }
+
 impl EngineSource {
-    /// Loads and checks the model file, then starts the inference threads and
-    /// waits until each has built its network. Blocking: call it before serving
-    /// (or from `spawn_blocking`).
+    /// Loads and checks every model file (`Settings::model_files`: the default
+    /// first) and the set they make, then starts each model's inference
+    /// threads and waits until each has built its network. Every file is
+    /// checked before any thread starts, so a bad extra model ends start-up
+    /// at once. Blocking: call it before serving (or from `spawn_blocking`).
     pub fn load(settings: &Settings) -> Result<EngineSource, EngineLoadError> {
         let precision = settings.model.precision;
-        let file = ModelFile::load(&settings.model.path)?;
-        let meta = file.meta.clone();
-        let parameters = file.parameter_count();
         let w = &settings.workers;
         let config = EngineConfig {
             workers: w.inference_threads,
@@ -83,19 +98,19 @@ impl EngineSource {
             // One step in flight per live plan: the queue never needs more.
             queue_capacity: settings.limits.max_live_plans.max(1),
         };
-        let engine = Engine::start(TorchPolicy::factory(file, precision), config.clone())?;
-        let mut metadata = serde_json::to_value(&meta).unwrap_or(serde_json::Value::Null);
-        if let Some(obj) = metadata.as_object_mut() {
-            obj.insert("parameters".into(), parameters.into());
-            obj.insert("precision".into(), precision.as_str().into());
-            obj.insert("path".into(), settings.model.path.display().to_string().into());
-            obj.insert("engine".into(), serde_json::to_value(&config).unwrap_or_default());
+        let paths = settings.model_files()?;
+        let files = paths.iter().map(|p| ModelFile::load(p)).collect::<Result<Vec<_>, _>>()?;
+        let models =
+            ModelSet::new(files.iter().zip(&paths).map(|(f, p)| model_info(f, p, precision, &config)).collect())?;
+        let mut engines = Vec::with_capacity(files.len());
+        for (file, info) in files.into_iter().zip(models.all()) {
+            let engine = Engine::start(TorchPolicy::factory(file, precision), config.clone())
+                .map_err(|source| EngineLoadError::Engine { model_id: info.model_id.clone(), source })?;
+            engines.push(ModelEngine { spec: engine.spec(), engine: Arc::new(engine) });
         }
-        let spec = engine.spec();
         Ok(EngineSource {
-            engine: Arc::new(engine),
-            model: ModelInfo { model_id: meta.model_id, metadata },
-            spec,
+            models,
+            engines,
             searches: SearchPool {
                 slots: Arc::new(Semaphore::new(settings.limits.max_searches)),
                 running: Arc::new(AtomicI64::new(0)),
@@ -106,14 +121,27 @@ impl EngineSource {
         })
     }
 
-    pub fn stats(&self) -> EngineStats {
-        self.engine.stats()
+    fn engine(&self, model_id: &str) -> Option<&ModelEngine> {
+        self.models.position(model_id).and_then(|i| self.engines.get(i))
     }
 }
 
+/// What `GET /v1/models` shows of a loaded file: its metadata, plus how this
+/// server runs it.
+fn model_info(file: &ModelFile, path: &Path, precision: Precision, config: &EngineConfig) -> ModelInfo {
+    let mut metadata = serde_json::to_value(&file.meta).unwrap_or(serde_json::Value::Null);
+    if let Some(obj) = metadata.as_object_mut() {
+        obj.insert("parameters".into(), file.parameter_count().into());
+        obj.insert("precision".into(), precision.as_str().into());
+        obj.insert("path".into(), path.display().to_string().into());
+        obj.insert("engine".into(), serde_json::to_value(config).unwrap_or_default());
+    }
+    ModelInfo::from_meta(&file.meta, Some(path), metadata)
+}
+
 impl PlanSource for EngineSource {
-    fn model(&self) -> &ModelInfo {
-        &self.model
+    fn models(&self) -> &ModelSet {
+        &self.models
     }
 
     fn ready(&self) -> bool {
@@ -122,7 +150,10 @@ impl PlanSource for EngineSource {
         true
     }
 
-    fn start(&self, request: &PlanRequest) -> Result<Box<dyn PlanRun>, SourceError> {
+    fn start(&self, request: &PlanRequest, model: &ModelInfo) -> Result<Box<dyn PlanRun>, SourceError> {
+        let chosen = self
+            .engine(&model.model_id)
+            .ok_or_else(|| SourceError::Failed(format!("model `{}` is not loaded", model.model_id)))?;
         let instance = Arc::new(request.instance.clone());
         let mode = request.options.mode;
         let stop = StopFlag::new();
@@ -139,7 +170,7 @@ impl PlanSource for EngineSource {
         }
         let settings = request.options.settings(self.searches.fallback_seconds);
         let options = settings.for_mode(mode).ok_or_else(|| SourceError::Failed(format!("{mode} is not stepped")))?;
-        let mut episode = Episode::new(instance, options, self.spec, request.options.seed)
+        let mut episode = Episode::new(instance, options, chosen.spec, request.options.seed)
             .map_err(|e| SourceError::Failed(e.to_string()))?;
         episode.set_search_control(SearchControl {
             stop: stop.clone(),
@@ -147,17 +178,17 @@ impl PlanSource for EngineSource {
             deferred: true,
         });
         Ok(Box::new(EngineRun {
-            engine: self.engine.clone(),
+            engine: chosen.engine.clone(),
             episode: Some(episode),
-            batch: Some(ObservationBatch::new(self.spec)),
+            batch: Some(ObservationBatch::new(chosen.spec)),
             pool: self.searches.clone(),
             stop,
             reports: Vec::new(),
         }))
     }
 
-    fn batch_stats(&self) -> Option<BatchStats> {
-        let s = self.engine.stats();
+    fn batch_stats(&self, model_id: &str) -> Option<BatchStats> {
+        let s = self.engine(model_id)?.engine.stats();
         let bounds = crate::planner::engine::BATCH_BUCKETS
             .iter()
             .take(crate::planner::engine::BATCH_BUCKETS.len() - 1)

@@ -44,7 +44,7 @@ fn exp_buckets(start: f64, factor: f64, n: usize) -> Vec<f64> {
 impl Metrics {
     /// `source` is read at every scrape for the inference batch sizes.
     pub fn new(source: Arc<dyn PlanSource>) -> Metrics {
-        let model_id = source.model().model_id.clone();
+        let model_id = source.models().default_model().model_id.clone();
         let registry = Registry::new();
         let plans = IntCounterVec::new(
             Opts::new("himap_plans_total", "Plans finished, by mode and outcome"),
@@ -170,7 +170,7 @@ impl Collector for BatchSizeCollector {
     }
 
     fn collect(&self) -> Vec<proto::MetricFamily> {
-        let stats = self.source.batch_stats().unwrap_or_default();
+        let stats = self.source.batch_stats(&self.source.models().default_model().model_id).unwrap_or_default();
         let mut buckets = Vec::with_capacity(stats.bounds.len());
         let mut cumulative = 0;
         for (i, &bound) in stats.bounds.iter().enumerate() {

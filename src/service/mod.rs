@@ -1,10 +1,12 @@
 //! The fleet-planning service: HTTP + SSE over the planner.
 //!
 //! Data flows through these files in this order:
-//! `config` (layered settings) → `startup` (listeners, shared state) →
+//! `config` (layered settings) → `startup` (listeners, shared state; the
+//! models a source holds are a `models::ModelSet`) →
 //! `routes/*` (one file per endpoint; `telemetry` gives each request an id and
 //! a span) → `request` (validated newtypes; errors through `error`, the one
-//! `{code, message, field}` body) → `routes/plan` takes a live-plan permit
+//! `{code, message, field}` body) → `routes/plan` picks the plan's model
+//! (`models::ModelSet::select`) and takes a live-plan permit
 //! (the `Semaphore` in `startup`) → `run` drives the plan through a
 //! `source::PlanSource`, checking every step with the core validator, into
 //! `store` (events by plan id, followers, retention) → `sse` writes events to
@@ -15,6 +17,7 @@ pub mod engine;
 pub mod error;
 pub mod events;
 pub mod metrics;
+pub mod models;
 pub mod plan_view;
 pub mod request;
 pub mod routes;

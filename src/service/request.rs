@@ -59,6 +59,8 @@ pub struct OptionsBody {
     pub finished_as_obstacles: Option<bool>,
     /// `shielded`, `himap`, `pibt`, `lacam` or `eecbs` (default: the server's).
     pub mode: Option<String>,
+    /// A model id (default: the model for the request's map, else the server's default).
+    pub model: Option<String>,
 }
 
 /// Planner options after defaults and limits.
@@ -71,6 +73,9 @@ pub struct PlanOptions {
     pub seed: u64,
     pub prevent_revisit: bool,
     pub finished_as_obstacles: bool,
+    /// The model asked for by id, checked against the server's models when
+    /// the plan's model is picked (`service::models::ModelSet::select`).
+    pub model: Option<String>,
 }
 
 impl PlanOptions {
@@ -174,8 +179,8 @@ const AGENTS: &str = "an array of agents";
 const AGENT: &str = "an agent, an object with `start`, `goal` and optionally `id`";
 const POSITION: &str = "a position, an object with integers `x` and `y`";
 const OPTIONS: &str = "planner options, an object";
-const OPTION_KEYS: [&str; 7] =
-    ["step_limit", "tau", "history", "seed", "prevent_revisit", "finished_as_obstacles", "mode"];
+const OPTION_KEYS: [&str; 8] =
+    ["step_limit", "tau", "history", "seed", "prevent_revisit", "finished_as_obstacles", "mode", "model"];
 
 fn body(value: &Json) -> Result<PlanBody, ApiError> {
     let o = json::object(value, &At::root(), BODY, &["map", "agents", "options"])?;
@@ -237,6 +242,7 @@ fn options_body(value: &Json, at: &At) -> Result<OptionsBody, ApiError> {
         prevent_revisit: boolean("prevent_revisit")?,
         finished_as_obstacles: boolean("finished_as_obstacles")?,
         mode: o.optional("mode").map(|(v, at)| json::string(v, &at).map(str::to_owned)).transpose()?,
+        model: o.optional("model").map(|(v, at)| json::string(v, &at).map(str::to_owned)).transpose()?,
     })
 }
 
@@ -313,6 +319,7 @@ fn parse_options(o: OptionsBody, limits: &Limits, d: &PlanDefaults, seed: u64) -
         seed: o.seed.unwrap_or(seed),
         prevent_revisit: o.prevent_revisit.unwrap_or(d.prevent_revisit),
         finished_as_obstacles: o.finished_as_obstacles.unwrap_or(d.finished_as_obstacles),
+        model: o.model,
     })
 }
 
@@ -557,6 +564,15 @@ mod tests {
             let cast = tau as f32;
             assert!(cast.is_normal() && cast > 0.0, "{good}");
         }
+    }
+
+    #[test]
+    fn options_model_is_an_id_kept_for_the_model_choice() {
+        let with =
+            |model: &str| format!(r#"{{"map": {ROWS}, "agents": [{GOOD_AGENT}], "options": {{"model": {model}}}}}"#);
+        assert_eq!(parse(&with(r#""tuned-1""#)).unwrap().options.model.as_deref(), Some("tuned-1"));
+        assert_eq!(parse(&with("null")).unwrap().options.model, None);
+        assert_eq!(code_and_field(&with("7")), ("invalid_body".into(), Some("options.model".into())));
     }
 
     #[test]

@@ -9,19 +9,13 @@
 
 use crate::core::grid::Cell;
 use crate::service::request::PlanRequest;
-use serde::Serialize;
 use std::future::Future;
 use std::pin::Pin;
 use thiserror::Error;
 
-pub type BoxFuture<'a, T> = Pin<Box<dyn Future<Output = T> + Send + 'a>>;
+pub use crate::service::models::{ModelInfo, ModelSet};
 
-/// What `GET /v1/model` shows: the model id and the metadata file as written.
-#[derive(Clone, Debug, Serialize)]
-pub struct ModelInfo {
-    pub model_id: String,
-    pub metadata: serde_json::Value,
-}
+pub type BoxFuture<'a, T> = Pin<Box<dyn Future<Output = T> + Send + 'a>>;
 
 #[derive(Debug, Error)]
 pub enum SourceError {
@@ -86,16 +80,19 @@ pub struct BatchStats {
 
 /// A planner the service can run plans on.
 pub trait PlanSource: Send + Sync + 'static {
-    fn model(&self) -> &ModelInfo;
+    /// The models it plans with, the default first. The service picks one per
+    /// plan ([`ModelSet::select`]) before it calls [`PlanSource::start`].
+    fn models(&self) -> &ModelSet;
 
-    /// True while the source can take plans (model loaded, workers alive).
+    /// True while the source can take plans (models loaded, workers alive).
     fn ready(&self) -> bool;
 
-    /// Starts one plan; the run yields the configurations after step 1, 2, ...
-    fn start(&self, request: &PlanRequest) -> Result<Box<dyn PlanRun>, SourceError>;
+    /// Starts one plan on `model` (one of [`PlanSource::models`]); the run
+    /// yields the configurations after step 1, 2, ...
+    fn start(&self, request: &PlanRequest, model: &ModelInfo) -> Result<Box<dyn PlanRun>, SourceError>;
 
-    /// Forward-pass sizes, for a source that batches inference.
-    fn batch_stats(&self) -> Option<BatchStats> {
+    /// Forward-pass sizes of one model's inference, for a source that batches it.
+    fn batch_stats(&self, _model_id: &str) -> Option<BatchStats> {
         None
     }
 

@@ -37,7 +37,7 @@ pub struct Application {
 }
 
 impl Application {
-    /// Loads the model and starts the planner's inference workers (the
+    /// Loads the models and starts the planner's inference workers (the
     /// production source), then binds the listeners.
     pub async fn build(settings: Settings) -> Result<Application, StartupError> {
         let for_load = settings.clone();
@@ -45,7 +45,15 @@ impl Application {
             .await
             .map_err(|e| StartupError::Model(e.to_string()))?
             .map_err(|e| StartupError::Model(e.to_string()))?;
-        tracing::info!(model_id = %source.model().model_id, path = %settings.model.path.display(), "model loaded");
+        for m in source.models().all() {
+            tracing::info!(
+                model_id = %m.model_id,
+                path = %m.path.as_deref().unwrap_or(std::path::Path::new("")).display(),
+                default = m.default,
+                map = m.map.as_ref().map(|b| b.name.as_str()),
+                "model loaded"
+            );
+        }
         Application::build_with_source(settings, Arc::new(source)).await
     }
 
@@ -97,7 +105,8 @@ impl Application {
         tracing::info!(
             addr = %self.api_addr,
             ops_addr = ?self.ops_addr,
-            model_id = %state.source.model().model_id,
+            model_id = %state.source.models().default_model().model_id,
+            models = state.source.models().all().len(),
             max_live_plans = state.settings.limits.max_live_plans,
             "listening"
         );

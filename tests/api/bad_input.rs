@@ -232,10 +232,10 @@ async fn a_huge_movingai_header_is_a_422() {
 }
 
 /// A planner that will not start: its 503 says when to come back, like every 503.
-struct Unstartable(himap::service::source::ModelInfo);
+struct Unstartable(himap::service::source::ModelSet);
 
 impl himap::service::source::PlanSource for Unstartable {
-    fn model(&self) -> &himap::service::source::ModelInfo {
+    fn models(&self) -> &himap::service::source::ModelSet {
         &self.0
     }
 
@@ -246,6 +246,7 @@ impl himap::service::source::PlanSource for Unstartable {
     fn start(
         &self,
         _: &himap::service::request::PlanRequest,
+        _: &himap::service::source::ModelInfo,
     ) -> Result<Box<dyn himap::service::source::PlanRun>, himap::service::source::SourceError> {
         Err(himap::service::source::SourceError::Unavailable("test: no workers".into()))
     }
@@ -253,8 +254,8 @@ impl himap::service::source::PlanSource for Unstartable {
 
 #[tokio::test]
 async fn every_503_carries_retry_after() {
-    let model = himap::service::source::ModelInfo { model_id: "none".into(), metadata: json!({}) };
-    let app = spawn_app(test_settings(), std::sync::Arc::new(Unstartable(model))).await;
+    let models = himap::service::source::ModelSet::single(test_model("none"));
+    let app = spawn_app(test_settings(), std::sync::Arc::new(Unstartable(models))).await;
     let r = app.post_json(&plan_body(2, 10)).await;
     assert_eq!(r.headers().get("retry-after").map(|v| v.to_str().unwrap().to_owned()), Some("1".into()));
     expect_error(&app, r, 503, "planner_unavailable", None).await;

@@ -8,7 +8,7 @@ use eventsource_stream::{Event, Eventsource};
 use futures_util::{Stream, StreamExt};
 use himap::core::grid::{Cell, Coord};
 use himap::service::request::PlanRequest;
-use himap::service::source::{BoxFuture, ModelInfo, PlanRun, PlanSource, SourceError};
+use himap::service::source::{BoxFuture, ModelInfo, ModelSet, PlanRun, PlanSource, SourceError};
 use himap::service::{Application, Settings};
 use serde_json::{json, Value};
 use std::net::SocketAddr;
@@ -20,33 +20,40 @@ use tokio::sync::oneshot;
 /// Test-only planner: each agent steps down its distance table into a cell that
 /// is free now and not yet claimed this step (so it never collides), else waits.
 pub struct GreedySource {
-    pub model: ModelInfo,
+    pub models: ModelSet,
     /// Sleep per step, to keep plans alive long enough to observe them.
     pub step_delay: Duration,
     /// Make agent 0 jump two cells at step 2 (to test the server's own check).
     pub faulty: bool,
 }
 
+/// The greedy source's one model id.
+pub const GREEDY_MODEL: &str = "test-greedy";
+
+/// A model entry for a test source that runs no network: the shape of a
+/// random-init file's metadata under `model_id`, with no file.
+pub fn test_model(model_id: &str) -> ModelInfo {
+    let config = himap::policy::NetConfig::paper(32, 11);
+    let meta = himap::policy::ModelFile::random(config, 0, Some(model_id.into())).expect("random model").meta;
+    ModelInfo::from_meta(&meta, None, json!({"kind": "test-only source"}))
+}
+
 impl GreedySource {
     pub fn new(step_delay: Duration) -> GreedySource {
-        GreedySource {
-            model: ModelInfo { model_id: "test-greedy".into(), metadata: json!({"kind": "test-only greedy source"}) },
-            step_delay,
-            faulty: false,
-        }
+        GreedySource { models: ModelSet::single(test_model(GREEDY_MODEL)), step_delay, faulty: false }
     }
 }
 
 impl PlanSource for GreedySource {
-    fn model(&self) -> &ModelInfo {
-        &self.model
+    fn models(&self) -> &ModelSet {
+        &self.models
     }
 
     fn ready(&self) -> bool {
         true
     }
 
-    fn start(&self, request: &PlanRequest) -> Result<Box<dyn PlanRun>, SourceError> {
+    fn start(&self, request: &PlanRequest, _: &ModelInfo) -> Result<Box<dyn PlanRun>, SourceError> {
         Ok(Box::new(GreedyRun {
             instance: request.instance.clone(),
             current: request.instance.starts().to_vec(),

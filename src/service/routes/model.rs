@@ -1,4 +1,4 @@
-//! `GET /v1/model`: the loaded model's id and metadata.
+//! `GET /v1/model`: the default model's id and metadata.
 
 use crate::service::source::ModelInfo;
 use crate::service::state::AppState;
@@ -7,5 +7,5 @@ use axum::Json;
 use std::sync::Arc;
 
 pub async fn get_model(State(state): State<Arc<AppState>>) -> Json<ModelInfo> {
-    Json(state.source.model().clone())
+    Json(state.source.models().default_model().clone())
 }

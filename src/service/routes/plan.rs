@@ -1,6 +1,7 @@
-//! `POST /plan`: read the body (bounded), validate it, take a live-plan permit
-//! (503 with Retry-After at once when none is free), start the plan, and answer
-//! with its event stream or, for JSON clients, the whole plan when it ends.
+//! `POST /plan`: read the body (bounded), validate it, pick its model (422 for
+//! an unknown `options.model`), take a live-plan permit (503 with Retry-After
+//! at once when none is free), start the plan, and answer with its event
+//! stream or, for JSON clients, the whole plan when it ends.
 
 use crate::service::error::ApiError;
 use crate::service::plan_view::PlanInstance;
@@ -47,19 +48,25 @@ async fn admit(
     let seed = rand::random::<u32>() as u64;
     let request = PlanRequest::parse(&bytes, &state.settings.limits, &state.settings.defaults, seed)
         .map_err(|e| ("invalid", e))?;
+    // Before any metric is labelled with the model: an unknown id never is.
+    let model = state
+        .source
+        .models()
+        .select(request.options.model.as_deref(), request.instance.grid())
+        .map_err(|e| ("invalid", e.into()))?;
     // The bound on live plans: a permit or an immediate 503, never a queue.
     let permit = state
         .live
         .clone()
         .try_acquire_owned()
         .map_err(|_| ("overloaded", ApiError::overloaded(state.settings.limits.retry_after_seconds)))?;
-    let plan_run = state.source.start(&request).map_err(|e| {
+    let plan_run = state.source.start(&request, model).map_err(|e| {
         ("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "planner_unavailable", e.to_string()))
     })?;
     let entry = state.store.create(PlanInstance::of(&request));
     let watcher = entry.watch();
     let id = entry.id;
-    let job = PlanJob { entry, request, run: plan_run, permit, model_id: state.source.model().model_id.clone() };
+    let job = PlanJob { entry, request, run: plan_run, permit, model_id: model.model_id.clone() };
     run::spawn(state.clone(), job, request_id);
 
     let location = HeaderValue::from_str(&format!("/plans/{id}")).ok();
