@@ -201,8 +201,16 @@ async fn run(o: &Opts, model: &std::path::Path, batching: bool, bodies: Arc<Vec<
     result.peak_rss_mib = peak_rss_mib();
     let metrics =
         client.get(format!("http://{addr}/metrics")).send().await.expect("metrics").text().await.unwrap_or_default();
-    let value = |name: &str| {
-        metrics.lines().find_map(|l| l.strip_prefix(name).and_then(|r| r.trim().parse::<f64>().ok())).unwrap_or(0.0)
+    // Summed over the models' series (`name{model_id="…"} value`): one server may hold several.
+    let value = |name: &str| -> f64 {
+        metrics
+            .lines()
+            .filter_map(|l| {
+                let rest = l.strip_prefix(name)?;
+                let rest = if rest.starts_with('{') { &rest[rest.find('}')? + 1..] } else { rest };
+                rest.starts_with(' ').then(|| rest.trim().parse::<f64>().ok()).flatten()
+            })
+            .sum()
     };
     result.mean_batch = value("himap_inference_batch_size_sum") / value("himap_inference_batch_size_count").max(1.0);
     // Every agent-step the server computed, finished plans or not.

@@ -1,20 +1,24 @@
 //! The service's Prometheus metrics, all `himap_`-prefixed, in one registry
 //! owned by the application (not the global one, so tests can run several
 //! servers in one process).
+//!
+//! The series a plan records carry its `model_id`, and so does each model's
+//! inference batch-size histogram. Model ids come from the configuration (a
+//! request naming an unknown one is refused before it is planned), so the
+//! label's values are bounded by the models loaded.
 
 use crate::service::source::PlanSource;
 use prometheus::core::{Collector, Desc};
 use prometheus::proto;
 use prometheus::{
-    Encoder, Histogram, HistogramOpts, HistogramVec, IntCounter, IntCounterVec, IntGauge, IntGaugeVec, Opts, Registry,
-    TextEncoder,
+    Encoder, HistogramOpts, HistogramVec, IntCounterVec, IntGauge, IntGaugeVec, Opts, Registry, TextEncoder,
 };
 use std::sync::Arc;
 
 pub struct Metrics {
     registry: Registry,
-    /// Finished plans by mode and outcome: solved, step_limit, no_plan, cancelled,
-    /// deadline_exceeded, shutting_down, failed.
+    /// Finished plans by model, mode and outcome: solved, step_limit, no_plan,
+    /// cancelled, deadline_exceeded, shutting_down, failed.
     pub plans: IntCounterVec,
     /// Searches by kind (`whole`, `fallback`) and result (`found`, `timeout`,
     /// `stopped`, `memory`, `unsolvable`, `failed`, `postponed`).
@@ -26,13 +30,14 @@ pub struct Metrics {
     /// refused to start the plan), unauthorized (401).
     pub rejected: IntCounterVec,
     pub live_plans: IntGauge,
-    pub plan_duration: Histogram,
-    pub time_to_first_step: Histogram,
-    pub step_duration: Histogram,
-    pub agent_steps: IntCounter,
+    /// This and the next four: by model.
+    pub plan_duration: HistogramVec,
+    pub time_to_first_step: HistogramVec,
+    pub step_duration: HistogramVec,
+    pub agent_steps: IntCounterVec,
     /// Per finished plan, agents arrived / agents.
-    pub success_ratio: Histogram,
-    /// Always 1, labelled with the crate version and the model id.
+    pub success_ratio: HistogramVec,
+    /// Always 1, one series per loaded model, labelled with the crate version and the model id.
     pub build_info: IntGaugeVec,
     pub http_requests: HistogramVec,
 }
@@ -44,11 +49,11 @@ fn exp_buckets(start: f64, factor: f64, n: usize) -> Vec<f64> {
 impl Metrics {
     /// `source` is read at every scrape for the inference batch sizes.
     pub fn new(source: Arc<dyn PlanSource>) -> Metrics {
-        let model_id = source.models().default_model().model_id.clone();
+        let model_ids: Vec<String> = source.models().all().iter().map(|m| m.model_id.clone()).collect();
         let registry = Registry::new();
         let plans = IntCounterVec::new(
-            Opts::new("himap_plans_total", "Plans finished, by mode and outcome"),
-            &["mode", "outcome"],
+            Opts::new("himap_plans_total", "Plans finished, by model, mode and outcome"),
+            &["model_id", "mode", "outcome"],
         )
         .expect("metric");
         let searches = IntCounterVec::new(
@@ -68,32 +73,38 @@ impl Metrics {
         )
         .expect("metric");
         let live_plans = IntGauge::new("himap_live_plans", "Plans running now").expect("metric");
-        let plan_duration = Histogram::with_opts(
-            HistogramOpts::new("himap_plan_duration_seconds", "Wall time of a plan, from acceptance to its last event")
-                .buckets(exp_buckets(0.01, 2.0, 14)),
-        )
-        .expect("metric");
-        let time_to_first_step = Histogram::with_opts(
-            HistogramOpts::new("himap_plan_time_to_first_step_seconds", "From acceptance to the first computed step")
-                .buckets(exp_buckets(0.001, 2.0, 14)),
-        )
-        .expect("metric");
-        let step_duration = Histogram::with_opts(
-            HistogramOpts::new("himap_step_duration_seconds", "Latency of one plan step (inference and resolution)")
-                .buckets(exp_buckets(0.0005, 2.0, 14)),
-        )
-        .expect("metric");
+        let by_model = |name: &str, help: &str, buckets: Vec<f64>| {
+            HistogramVec::new(HistogramOpts::new(name, help).buckets(buckets), &["model_id"]).expect("metric")
+        };
+        let plan_duration = by_model(
+            "himap_plan_duration_seconds",
+            "Wall time of a plan, from acceptance to its last event, by model",
+            exp_buckets(0.01, 2.0, 14),
+        );
+        let time_to_first_step = by_model(
+            "himap_plan_time_to_first_step_seconds",
+            "From acceptance to the first computed step, by model",
+            exp_buckets(0.001, 2.0, 14),
+        );
+        let step_duration = by_model(
+            "himap_step_duration_seconds",
+            "Latency of one plan step (inference and resolution), by model",
+            exp_buckets(0.0005, 2.0, 14),
+        );
         let batch_size = BatchSizeCollector::new(source.clone());
         let gauges = ScrapeGauges::new(source);
-        let agent_steps =
-            IntCounter::new("himap_agent_steps_total", "Agent-steps planned (agents x steps sent)").expect("metric");
-        let success_ratio = Histogram::with_opts(
-            HistogramOpts::new("himap_plan_success_ratio", "Per finished plan: agents arrived / agents")
-                .buckets(vec![0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99, 1.0]),
+        let agent_steps = IntCounterVec::new(
+            Opts::new("himap_agent_steps_total", "Agent-steps planned (agents x steps sent), by model"),
+            &["model_id"],
         )
         .expect("metric");
+        let success_ratio = by_model(
+            "himap_plan_success_ratio",
+            "Per finished plan: agents arrived / agents, by model",
+            vec![0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99, 1.0],
+        );
         let build_info = IntGaugeVec::new(
-            Opts::new("himap_build_info", "Always 1; labels name the build and the loaded model"),
+            Opts::new("himap_build_info", "Always 1; labels name the build and a loaded model (one series each)"),
             &["version", "model_id"],
         )
         .expect("metric");
@@ -103,7 +114,9 @@ impl Metrics {
             &["route", "status"],
         )
         .expect("metric");
-        build_info.with_label_values(&[env!("CARGO_PKG_VERSION"), &model_id]).set(1);
+        for model_id in &model_ids {
+            build_info.with_label_values(&[env!("CARGO_PKG_VERSION"), model_id]).set(1);
+        }
         for c in [
             Box::new(plans.clone()) as Box<dyn prometheus::core::Collector>,
             Box::new(searches.clone()),
@@ -147,19 +160,22 @@ impl Metrics {
     }
 }
 
-/// `himap_inference_batch_size`: the engine's own forward-pass histogram,
-/// read at scrape time (the engine counts every pass; nothing is sampled).
+/// `himap_inference_batch_size{model_id}`: each model's engine's own
+/// forward-pass histogram, read at scrape time (the engine counts every pass;
+/// nothing is sampled). A model without one (a source that does no
+/// inference) shows an empty histogram.
 struct BatchSizeCollector {
     source: Arc<dyn PlanSource>,
     desc: Desc,
 }
 
 const BATCH_NAME: &str = "himap_inference_batch_size";
-const BATCH_HELP: &str = "Agent observations per inference forward pass (across plans when batching is on)";
+const BATCH_HELP: &str = "Agent observations per inference forward pass (across plans when batching is on), by model";
 
 impl BatchSizeCollector {
     fn new(source: Arc<dyn PlanSource>) -> BatchSizeCollector {
-        let desc = Desc::new(BATCH_NAME.into(), BATCH_HELP.into(), vec![], Default::default()).expect("metric");
+        let desc = Desc::new(BATCH_NAME.into(), BATCH_HELP.into(), vec!["model_id".into()], Default::default())
+            .expect("metric");
         BatchSizeCollector { source, desc }
     }
 }
@@ -170,27 +186,40 @@ impl Collector for BatchSizeCollector {
     }
 
     fn collect(&self) -> Vec<proto::MetricFamily> {
-        let stats = self.source.batch_stats(&self.source.models().default_model().model_id).unwrap_or_default();
-        let mut buckets = Vec::with_capacity(stats.bounds.len());
-        let mut cumulative = 0;
-        for (i, &bound) in stats.bounds.iter().enumerate() {
-            cumulative += stats.counts.get(i).copied().unwrap_or(0);
-            let mut b = proto::Bucket::default();
-            b.set_upper_bound(bound);
-            b.set_cumulative_count(cumulative);
-            buckets.push(b);
-        }
-        let mut h = proto::Histogram::default();
-        h.set_sample_count(stats.count);
-        h.set_sample_sum(stats.sum);
-        h.set_bucket(buckets);
-        let mut m = proto::Metric::default();
-        m.set_histogram(h);
+        let metrics = self
+            .source
+            .models()
+            .all()
+            .iter()
+            .map(|model| {
+                let stats = self.source.batch_stats(&model.model_id).unwrap_or_default();
+                let mut buckets = Vec::with_capacity(stats.bounds.len());
+                let mut cumulative = 0;
+                for (i, &bound) in stats.bounds.iter().enumerate() {
+                    cumulative += stats.counts.get(i).copied().unwrap_or(0);
+                    let mut b = proto::Bucket::default();
+                    b.set_upper_bound(bound);
+                    b.set_cumulative_count(cumulative);
+                    buckets.push(b);
+                }
+                let mut h = proto::Histogram::default();
+                h.set_sample_count(stats.count);
+                h.set_sample_sum(stats.sum);
+                h.set_bucket(buckets);
+                let mut label = proto::LabelPair::default();
+                label.set_name("model_id".into());
+                label.set_value(model.model_id.clone());
+                let mut m = proto::Metric::default();
+                m.set_label(vec![label]);
+                m.set_histogram(h);
+                m
+            })
+            .collect();
         let mut family = proto::MetricFamily::default();
         family.set_name(BATCH_NAME.into());
         family.set_help(BATCH_HELP.into());
         family.set_field_type(proto::MetricType::HISTOGRAM);
-        family.set_metric(vec![m]);
+        family.set_metric(metrics);
         vec![family]
     }
 }

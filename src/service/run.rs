@@ -63,12 +63,17 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
     let PlanJob { entry, request, mut run, permit, model_id } = job;
     let started = Instant::now();
     let metrics = &state.metrics;
+    // The plan's series, labelled once with its model (chosen from the loaded ones).
+    let by_model = [model_id.as_str()];
+    let step_duration = metrics.step_duration.with_label_values(&by_model);
+    let agent_steps = metrics.agent_steps.with_label_values(&by_model);
     metrics.live_plans.inc();
     let instance = &request.instance;
     let grid = instance.grid();
     let opts = &request.options;
     tracing::info!(
         mode = opts.mode.as_str(),
+        model_id = %model_id,
         agents = instance.num_agents(),
         step_limit = opts.step_limit,
         seed = opts.seed,
@@ -144,10 +149,10 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
                 break Err((Outcome::Failed, format!("the planner produced an invalid step: {v}")));
             }
             if t == 1 {
-                metrics.time_to_first_step.observe(started.elapsed().as_secs_f64());
+                metrics.time_to_first_step.with_label_values(&by_model).observe(started.elapsed().as_secs_f64());
             }
-            metrics.step_duration.observe(step_started.elapsed().as_secs_f64());
-            metrics.agent_steps.inc_by(next.len() as u64);
+            step_duration.observe(step_started.elapsed().as_secs_f64());
+            agent_steps.inc_by(next.len() as u64);
             current = next;
             let ev = step_event(t, &current);
             configs.push(ev.positions.clone());
@@ -183,10 +188,10 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
                         arrival_step: a.map(|v| v as u32),
                     })
                     .collect(),
-                model_id,
+                model_id: model_id.clone(),
                 seed: opts.seed,
             };
-            metrics.success_ratio.observe(summary.success_rate);
+            metrics.success_ratio.with_label_values(&by_model).observe(summary.success_rate);
             tracing::info!(
                 outcome = outcome.label(),
                 steps = summary.steps,
@@ -204,8 +209,8 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
             outcome
         }
     };
-    metrics.plans.with_label_values(&[opts.mode.as_str(), label.label()]).inc();
-    metrics.plan_duration.observe(wall);
+    metrics.plans.with_label_values(&[model_id.as_str(), opts.mode.as_str(), label.label()]).inc();
+    metrics.plan_duration.with_label_values(&by_model).observe(wall);
     metrics.live_plans.dec();
     state.store.finished(entry.id);
     drop(permit);

@@ -73,8 +73,9 @@ async fn the_real_engine_streams_a_validator_clean_plan() {
     assert_eq!(summary["sum_of_costs"], m.sum_of_costs);
     assert_eq!(summary["success_rate"], m.success_rate());
     let text = app.metrics().await;
-    assert!(metric_value(&text, "himap_inference_batch_size_count") >= (configs.len() - 1) as f64);
-    assert!(metric_value(&text, "himap_inference_batch_size_sum") > 0.0);
+    let batch = |name| metric_value(&text, &of_model(name, &model().1));
+    assert!(batch("himap_inference_batch_size_count") >= (configs.len() - 1) as f64);
+    assert!(batch("himap_inference_batch_size_sum") > 0.0);
 }
 
 #[tokio::test]
@@ -97,8 +98,8 @@ async fn concurrent_plans_share_the_engine_and_the_same_seed_gives_the_same_plan
         assert_eq!(d["steps"], docs[0]["steps"], "seed 3 each time: the same plan");
     }
     assert_eq!(
-        app.metric("himap_plans_total{mode=\"himap\",outcome=\"solved\"}").await
-            + app.metric("himap_plans_total{mode=\"himap\",outcome=\"step_limit\"}").await,
+        app.metric(&plans_series(&model().1, "himap", "solved")).await
+            + app.metric(&plans_series(&model().1, "himap", "step_limit")).await,
         4.0
     );
 }

@@ -393,8 +393,18 @@ pub async fn poll_until<F: std::future::Future<Output = f64>>(
     }
 }
 
-/// The `himap_plans_total` series of the server's default mode (a request
-/// without `options.mode`) and `outcome`.
+/// One `himap_plans_total` series, its labels in the exposition's order (by name).
+pub fn plans_series(model_id: &str, mode: &str, outcome: &str) -> String {
+    format!("himap_plans_total{{mode=\"{mode}\",model_id=\"{model_id}\",outcome=\"{outcome}\"}}")
+}
+
+/// The `himap_plans_total` series of the greedy source's model, the server's
+/// default mode (a request without `options.mode`) and `outcome`.
 pub fn plans_total(outcome: &str) -> String {
-    format!("himap_plans_total{{mode=\"{}\",outcome=\"{outcome}\"}}", himap::planner::DEFAULT_MODE)
+    plans_series(GREEDY_MODEL, himap::planner::DEFAULT_MODE.as_str(), outcome)
+}
+
+/// A series of one model: `name{model_id="…"}`.
+pub fn of_model(name: &str, model_id: &str) -> String {
+    format!("{name}{{model_id=\"{model_id}\"}}")
 }

@@ -12,17 +12,17 @@ async fn metrics_after_a_plan() {
     let steps = doc["summary"]["steps"].as_u64().unwrap();
     let text = app.metrics().await;
     assert_eq!(metric_value(&text, &plans_total("solved")), 1.0);
-    assert_eq!(metric_value(&text, "himap_agent_steps_total"), (4 * steps) as f64);
+    assert_eq!(metric_value(&text, &of_model("himap_agent_steps_total", GREEDY_MODEL)), (4 * steps) as f64);
     assert_eq!(metric_value(&text, "himap_live_plans"), 0.0);
     assert!(metric_value(&text, "process_resident_memory_bytes") > 1e6, "RSS is exported");
     assert_eq!(metric_value(&text, "himap_searches_running"), 0.0);
-    assert_eq!(metric_value(&text, "himap_plan_duration_seconds_count"), 1.0);
-    assert_eq!(metric_value(&text, "himap_plan_time_to_first_step_seconds_count"), 1.0);
-    assert_eq!(metric_value(&text, "himap_step_duration_seconds_count"), steps as f64);
+    assert_eq!(metric_value(&text, &of_model("himap_plan_duration_seconds_count", GREEDY_MODEL)), 1.0);
+    assert_eq!(metric_value(&text, &of_model("himap_plan_time_to_first_step_seconds_count", GREEDY_MODEL)), 1.0);
+    assert_eq!(metric_value(&text, &of_model("himap_step_duration_seconds_count", GREEDY_MODEL)), steps as f64);
     // The greedy test source does no inference: the histogram is there, empty.
     assert!(text.contains("# TYPE himap_inference_batch_size histogram"), "{text}");
-    assert_eq!(metric_value(&text, "himap_inference_batch_size_count"), 0.0);
-    assert_eq!(metric_value(&text, "himap_plan_success_ratio_sum"), 1.0);
+    assert!(text.contains(&format!("{} 0", of_model("himap_inference_batch_size_count", GREEDY_MODEL))), "{text}");
+    assert_eq!(metric_value(&text, &of_model("himap_plan_success_ratio_sum", GREEDY_MODEL)), 1.0);
     assert!(
         text.contains(&format!(
             "himap_build_info{{model_id=\"test-greedy\",version=\"{}\"}} 1",

@@ -61,7 +61,7 @@ fn a_search_stops_within_a_second_of_its_client_leaving() {
             "memory handed back within a second: {before} -> {during} -> {after} bytes"
         );
         assert!(left.elapsed() < Duration::from_millis(1600), "stopped after {stopped_after:?}");
-        assert_eq!(server.metric("himap_plans_total{mode=\"eecbs\",outcome=\"cancelled\"}").await, 1.0);
+        assert_eq!(server.metric(&plans_series(&model().1, "eecbs", "cancelled")).await, 1.0);
     });
 }
 
