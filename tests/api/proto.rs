@@ -33,7 +33,7 @@ async fn the_servers_json_and_sse_output_decodes_into_the_schema() {
     let app = spawn_greedy(|_| {}, Duration::ZERO).await;
     let mut body = plan_body(3, 30);
     body["options"] = json!({"step_limit": 30, "tau": 2.0, "history": 5, "seed": 11, "prevent_revisit": true,
-        "finished_as_obstacles": true, "mode": "himap"});
+        "finished_as_obstacles": true, "mode": "himap", "model": GREEDY_MODEL});
     let request = decode(&pool, "PlanRequest", &body);
     assert_eq!(request.descriptor().name(), "PlanRequest");
 
@@ -60,6 +60,7 @@ async fn the_servers_json_and_sse_output_decodes_into_the_schema() {
     let id = headers["x-plan-id"].to_str().unwrap();
     decode(&pool, "PlanDocument", &app.get(&format!("/plans/{id}")).await.json::<Value>().await.unwrap());
     decode(&pool, "ModelInfo", &app.get("/v1/model").await.json::<Value>().await.unwrap());
+    decode(&pool, "ModelList", &app.get("/v1/models").await.json::<Value>().await.unwrap());
     let mut bad = plan_body(1, 10);
     bad["agents"][0]["goal"] = xy(3, 5);
     let err: Value = app.post_json(&bad).await.json().await.unwrap();

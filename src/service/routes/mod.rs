@@ -7,7 +7,7 @@
 //! | `GET /plans` | `plan_list.rs` |
 //! | `GET /plans/{id}/instance` | `instance.rs` |
 //! | `GET /`, `GET /plans/{id}/view`, `GET /viewer/{file}` | `view.rs` (the viewer page, no token: it holds no plan data) |
-//! | `GET /v1/model` | `model.rs` |
+//! | `GET /v1/model`, `GET /v1/models` | `model.rs` |
 //! | `GET /healthz`, `GET /readyz` | `health.rs` |
 //! | `GET /metrics` | `metrics.rs` |
 //!
@@ -47,6 +47,7 @@ pub fn api_router(state: Arc<AppState>, with_ops: bool) -> Router {
         .route("/plans/{id}", get(plans::get_plan))
         .route("/plans/{id}/instance", get(instance::get_instance))
         .route("/v1/model", get(model::get_model))
+        .route("/v1/models", get(model::list_models))
         .route_layer(middleware::from_fn_with_state(state.clone(), authenticate))
         .merge(view_routes());
     let router = if with_ops { api.merge(ops_routes()) } else { api.merge(health_routes()) };
