@@ -9,6 +9,7 @@ mod engine;
 mod fuzz;
 mod helpers;
 mod limits;
+mod models;
 mod ops;
 mod plan;
 mod proto;
