@@ -12,6 +12,8 @@
 #
 # The image carries the shipped model (models/himap-default.safetensors, the
 # server's default model.path); mount another over it or set HIMAP_MODEL__PATH.
+# Extra (fine-tuned) models: mount a folder and set HIMAP_MODELS__DIR to it, as
+# deploy/compose and deploy/k8s do with /models.
 
 ARG RUST_VERSION=1.95
 ARG TORCH_VERSION=2.15.0

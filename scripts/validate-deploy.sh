@@ -20,7 +20,7 @@ fi
 k8s_version=${K8S_VERSION:-1.33.0}
 echo "== kubernetes-validate --strict (Kubernetes $k8s_version)"
 "$venv/bin/kubernetes-validate" --strict -k "$k8s_version" \
-  deploy/k8s/configmap.yaml deploy/k8s/deployment.yaml deploy/k8s/service.yaml \
+  deploy/k8s/configmap.yaml deploy/k8s/models-pvc.yaml deploy/k8s/deployment.yaml deploy/k8s/service.yaml \
   deploy/k8s/hpa.yaml deploy/k8s/pdb.yaml deploy/k8s/expert-job.yaml
 echo "== docker compose config"
 "$venv/bin/docker-compose" -f deploy/compose/docker-compose.yml config --quiet && echo "compose file valid"

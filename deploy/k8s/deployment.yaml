@@ -55,6 +55,10 @@ spec:
               value: "0.0.0.0:9090"
             - name: HIMAP_LOG__FORMAT
               value: json
+            # Extra models (fine-tuned ones) beside the image's default: every
+            # *.safetensors on the himap-models volume (models-pvc.yaml).
+            - name: HIMAP_MODELS__DIR
+              value: /models
             - name: HIMAP_SERVER__AUTH_TOKEN
               valueFrom:
                 secretKeyRef:
@@ -64,6 +68,9 @@ spec:
           volumeMounts:
             - name: config
               mountPath: /etc/himap
+              readOnly: true
+            - name: models
+              mountPath: /models
               readOnly: true
           # Model loading happens before the listeners open.
           startupProbe:
@@ -92,6 +99,8 @@ spec:
             preStop:
               exec:
                 command: ["sleep", "5"]
+          # Sized for the default model; each extra model has its own inference
+          # threads and weights, so raise memory (and CPU) with their number.
           resources:
             requests:
               cpu: "2"
@@ -107,3 +116,7 @@ spec:
         - name: config
           configMap:
             name: himap-config
+        - name: models
+          persistentVolumeClaim:
+            claimName: himap-models
+            readOnly: true

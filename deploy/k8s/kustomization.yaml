@@ -2,6 +2,7 @@ apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 resources:
   - configmap.yaml
+  - models-pvc.yaml
   - deployment.yaml
   - service.yaml
   - hpa.yaml
