@@ -286,7 +286,7 @@ impl Settings {
         let mut files = vec![self.model.path.clone()];
         let dir = &self.models.dir;
         if !dir.as_os_str().is_empty() {
-            let io = |source| ConfigError::Io(crate::core::IoError { path: dir.clone(), source });
+            let io = |error| ConfigError::Io(crate::core::IoError { path: dir.clone(), error });
             let mut found = Vec::new();
             for entry in std::fs::read_dir(dir).map_err(io)? {
                 let path = entry.map_err(io)?.path();
