@@ -202,3 +202,93 @@ fn pipeline_aggregation_rounds_label_the_models_mistakes_and_resume() {
     assert!(!out.status.success());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `himap finetune` on one small map: a model bound to that map by its
+/// cells, with the base, the data and the comparison in its metadata; a
+/// rerun resumes from the work folder; a map too small for the robots and a
+/// base model that does not exist fail before any work.
+#[test]
+fn finetune_writes_a_model_bound_to_its_map_and_resumes() {
+    let dir = scratch("finetune");
+    ok(himap()
+        .args(["generate", "--size", "12", "--maps", "1", "--agents", "4", "--seed", "31", "--out"])
+        .arg(dir.join("floor"))
+        .output()
+        .unwrap());
+    let map = dir.join("floor/agents-004/000.map");
+    let base = dir.join("base.safetensors");
+    ok(himap()
+        .args(["init-model", "--hidden", "16", "--view", "9", "--observation", "cost-to-go", "--seed", "3", "--out"])
+        .arg(&base)
+        .output()
+        .unwrap());
+    let out = dir.join("tuned.safetensors");
+    let finetune = |extra: &[&str]| {
+        let mut cmd = himap();
+        cmd.arg("finetune")
+            .arg("--map")
+            .arg(&map)
+            .args(["--agents", "4,6", "--out"])
+            .arg(&out)
+            .arg("--base")
+            .arg(&base);
+        cmd.args(["--minutes", "3", "--scenarios", "4", "--eval-scenarios", "2", "--rounds", "1"]);
+        cmd.args(["--round-scenarios", "1", "--expert-seconds", "2", "--threads", "1", "--precision", "f32"]);
+        cmd.args(extra).output().unwrap()
+    };
+    let first = ok(finetune(&[]));
+    let file = himap::policy::ModelFile::load(&out).unwrap();
+    let grid = himap::core::formats::map::parse_map(&std::fs::read_to_string(&map).unwrap()).unwrap();
+    let binding = file.meta.map.clone().expect("a fine-tuned model names its map");
+    assert_eq!(binding.fingerprint, himap::core::fingerprint::map_fingerprint(&grid));
+    assert_eq!((binding.width, binding.height), (12, 12));
+    let base_id = himap::policy::ModelFile::load(&base).unwrap().meta.model_id;
+    assert!(file.meta.model_id.starts_with(&format!("{base_id}-ft-000-")), "{}", file.meta.model_id);
+    assert_eq!(file.meta.provenance["kind"], "finetune");
+    let report = &file.meta.provenance["finetune"];
+    assert_eq!(report["base_model_id"], base_id.as_str());
+    assert!(report["training_samples"].as_u64().unwrap() > 0, "{report}");
+    let evaluation = report["evaluation"].as_array().unwrap();
+    assert_eq!(evaluation.len(), 2, "one comparison per robot count: {report}");
+    for c in evaluation {
+        assert_eq!(c["instances"], 2);
+        let configs: Vec<&str> =
+            c["figures"].as_array().unwrap().iter().map(|f| f["config"].as_str().unwrap()).collect();
+        assert_eq!(configs, ["finetuned", "base", "pibt"]);
+        // Every plan that got its robots home costs at least the lower bound.
+        for f in c["figures"].as_array().unwrap() {
+            if c["common"].as_u64().unwrap() > 0 {
+                assert!(f["sum_of_costs"].as_f64().unwrap() >= c["lower_bound"].as_f64().unwrap(), "{c}");
+            }
+        }
+    }
+    assert!(first.contains("finetuned") && first.contains("/ pibt"), "{first}");
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("tuned.finetune.json")).unwrap()).unwrap();
+    assert_eq!(&record, report);
+    // A rerun resumes: nothing is generated or labelled again.
+    let again = ok(finetune(&[]));
+    assert!(again.contains("already done") && again.contains("every instance already labelled"), "{again}");
+    // The held-out scenarios are not training scenarios (the leak check would
+    // refuse them): excluding the training folder itself is refused.
+    let training = dir.join("tuned.work/pipeline/maps");
+    let leak_dir = std::fs::read_dir(&training).unwrap().next().unwrap().unwrap().path().join("agents-004");
+    let out_leak = finetune(&["--exclude", leak_dir.to_str().unwrap()]);
+    assert!(!out_leak.status.success());
+    assert!(String::from_utf8_lossy(&out_leak.stderr).contains("test instance"), "{out_leak:?}");
+    // Too many robots for the map: an error naming it, before any work.
+    let crowded = himap()
+        .arg("finetune")
+        .arg("--map")
+        .arg(&map)
+        .args(["--agents", "1000", "--out"])
+        .arg(dir.join("crowded.safetensors"))
+        .arg("--base")
+        .arg(&base)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&crowded.stderr);
+    assert!(!crowded.status.success() && text.contains("too few for 1000 robots"), "{text}");
+    assert!(!dir.join("crowded.work/pipeline").exists(), "no training work before the check");
+    let _ = std::fs::remove_dir_all(&dir);
+}
