@@ -34,9 +34,9 @@ def main():
             runs[name] = {(int(r["agents"]), r["instance"]): r for r in csv.DictReader(f)}
     names = list(runs)
     counts = sorted({k for rs in runs.values() for (k, _) in rs})
-    print(f"| agents | instances | both solved | " + " | ".join(f"{n}: home / SoC / SoC÷pibt / makespan" for n in names)
+    print(f"| agents | instances | all solved | " + " | ".join(f"{n}: home / SoC / SoC÷pibt / makespan" for n in names)
           + " | LaCAM3 first: home / SoC / makespan | lower bound |")
-    print("|---" * (4 + len(names)) + "|")
+    print("|---" * (5 + len(names)) + "|")
     for k in counts:
         keys = sorted(key for key in runs[names[0]] if key[0] == k)
         home = {n: sum(runs[n].get(key, {}).get("all_arrived") == "true" for key in keys) for n in names}
