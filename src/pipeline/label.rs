@@ -59,6 +59,7 @@ impl Expert {
                 match eecbs::solve_within(instance, config, &budget) {
                     Ok(s) => {
                         let solved = Solved {
+                            solver: self.label(),
                             solution: s.to_solution(instance.grid()),
                             lower_bound: Some(s.lower_bound),
                             root_lower_bound: Some(s.root_lower_bound),
@@ -76,7 +77,7 @@ impl Expert {
                 let budget = Budget::until(Instant::now() + *time_limit);
                 let outcome = LacamSolver { seed: 0 }
                     .solve(instance, &budget)
-                    .map(|solution| Solved { solution, lower_bound: None, root_lower_bound: None })
+                    .map(|solution| Solved { solver: self.label(), solution, lower_bound: None, root_lower_bound: None })
                     .map_err(|e| e.to_string());
                 (outcome, SearchStats::default())
             }
@@ -85,6 +86,8 @@ impl Expert {
 }
 
 struct Solved {
+    /// Which solver found it (for [`Expert::EecbsThenLacam`], the one of the two that did).
+    solver: String,
     solution: Solution,
     lower_bound: Option<u64>,
     root_lower_bound: Option<u64>,
@@ -192,17 +195,17 @@ pub fn label_one(task: &LabelTask, expert: &Expert, agents: Option<usize>) -> La
     let (solved, stats) = expert.solve(&instance);
     row.seconds = started.elapsed().as_secs_f64();
     row.stats = stats;
-    row.outcome = solved.and_then(|s| write_solution(&instance, &s, expert, &task.solution));
+    row.outcome = solved.and_then(|s| write_solution(&instance, &s, &task.solution));
     row
 }
 
-fn write_solution(instance: &Instance, solved: &Solved, expert: &Expert, out: &Path) -> Result<Bounds, String> {
+fn write_solution(instance: &Instance, solved: &Solved, out: &Path) -> Result<Bounds, String> {
     let solution = &solved.solution;
     validate(instance, solution).map_err(|v| format!("the expert produced an invalid plan (a solver bug): {v}"))?;
     let metrics = PlanMetrics::compute(instance, solution, None);
     let bound = solved.lower_bound.map_or(String::new(), |b| format!(" lower_bound={b}"));
     let text =
-        format!("# solver={}{bound} sum_of_costs={}\n{}", expert.label(), metrics.sum_of_costs, solution.to_text());
+        format!("# solver={}{bound} sum_of_costs={}\n{}", solved.solver, metrics.sum_of_costs, solution.to_text());
     let write = || -> std::io::Result<()> {
         if let Some(parent) = out.parent() {
             std::fs::create_dir_all(parent)?;
