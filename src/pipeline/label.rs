@@ -77,7 +77,12 @@ impl Expert {
                 let budget = Budget::until(Instant::now() + *time_limit);
                 let outcome = LacamSolver { seed: 0 }
                     .solve(instance, &budget)
-                    .map(|solution| Solved { solver: self.label(), solution, lower_bound: None, root_lower_bound: None })
+                    .map(|solution| Solved {
+                        solver: self.label(),
+                        solution,
+                        lower_bound: None,
+                        root_lower_bound: None,
+                    })
                     .map_err(|e| e.to_string());
                 (outcome, SearchStats::default())
             }
