@@ -24,13 +24,14 @@ use crate::core::generator::{mix_seed, SetSpec};
 use crate::core::{Instance, IoError};
 use crate::pipeline::aggregate::{self, AggregateConfig};
 use crate::pipeline::{
-    prepare, test_fingerprints, ExpertConfig, ExpertSolver, PipelineConfig, PipelineError, Prepared,
+    first_training, prepare, refuse_leaks, test_fingerprints, ExpertConfig, ExpertSolver, PipelineConfig,
+    PipelineError, Prepared,
 };
 use crate::planner::eval::{evaluate, load_folders, Configuration, Evaluation, FolderInstance, RunRecord};
 use crate::planner::{EngineConfig, Mode, PlanSettings};
 use crate::policy::train::config::{BestBy, LossKind};
 use crate::policy::train::dataset::{instance_fingerprint, DatasetOptions};
-use crate::policy::train::trainer::{run as train, EpochLog, RunOptions, BEST_MODEL};
+use crate::policy::train::trainer::{run as train, EpochLog, BEST_MODEL};
 use crate::policy::train::TrainConfig;
 use crate::policy::{MapBinding, ModelFile, Precision};
 use serde::{Deserialize, Serialize};
@@ -274,21 +275,12 @@ pub fn run(
             config.out.join("solutions").join("unsolved.tsv").display()
         )));
     }
-    if let Some(r) = manifest.instances.iter().find(|r| test_ids.contains(&r.instance_id)) {
-        return Err(PipelineError::Leak(r.scen.clone()));
-    }
+    refuse_leaks(&manifest, &test_ids)?;
     let left = clock.left();
     let mut train_config = config.train.clone();
     train_config.time_budget_minutes = Some(BASE_TRAINING_SHARE * left / 60.0);
     let run_dir = config.out.join("train");
-    let opts = RunOptions {
-        dataset: dataset.clone(),
-        extra_datasets: Vec::new(),
-        model_tag: String::new(),
-        out: run_dir.clone(),
-        resume: true,
-        progress: show_bars,
-    };
+    let opts = first_training(&dataset, &run_dir, show_bars);
     let summary = train(&train_config, &opts, |log| progress(FinetuneProgress::Epoch(log)))?;
     let mut say = |text: String| {
         clock.save();

@@ -178,21 +178,12 @@ pub fn run(
     // 4. No training instance may be a test instance (the aggregation
     // rounds' instances are checked against the same set).
     let test_ids = test_fingerprints(&config.eval.folders)?;
-    if let Some(r) = manifest.instances.iter().find(|r| test_ids.contains(&r.instance_id)) {
-        return Err(PipelineError::Leak(r.scen.clone()));
-    }
+    refuse_leaks(&manifest, &test_ids)?;
     let is_test_instance = |instance: &crate::core::Instance| test_ids.contains(&instance_fingerprint(instance));
 
     // 5. Training (resumes; a finished run is left as it is).
     let run_dir = out.join("train");
-    let opts = RunOptions {
-        dataset: dataset.clone(),
-        extra_datasets: Vec::new(),
-        model_tag: String::new(),
-        out: run_dir.clone(),
-        resume: true,
-        progress: show_bars,
-    };
+    let opts = first_training(&dataset, &run_dir, show_bars);
     let summary = train(&config.train, &opts, |log| progress(Progress::Epoch(log)))?;
     let mut say = |text: String| progress(Progress::Stage(text));
     say(format!("train: best epoch {:?} of {}", summary.best_epoch, summary.history.len()));
@@ -287,6 +278,26 @@ pub(crate) fn prepare(config: &PipelineConfig, say: &mut dyn FnMut(String)) -> R
         m
     };
     Ok(Prepared { dataset, manifest })
+}
+
+/// Refuses a dataset holding any of the test instances (by fingerprint).
+pub(crate) fn refuse_leaks(manifest: &Manifest, test_ids: &HashSet<String>) -> Result<(), PipelineError> {
+    match manifest.instances.iter().find(|r| test_ids.contains(&r.instance_id)) {
+        Some(r) => Err(PipelineError::Leak(r.scen.clone())),
+        None => Ok(()),
+    }
+}
+
+/// The first training's run: on the base dataset alone, into `out`, resuming.
+pub(crate) fn first_training(dataset: &Path, out: &Path, progress: bool) -> RunOptions {
+    RunOptions {
+        dataset: dataset.to_path_buf(),
+        extra_datasets: Vec::new(),
+        model_tag: String::new(),
+        out: out.to_path_buf(),
+        resume: true,
+        progress,
+    }
 }
 
 /// Writes `set` under `root` unless a `.done` marker says it is there (the
