@@ -9,8 +9,8 @@
 //!    model's observation, training from the base model's weights with part
 //!    of the budget, then aggregation rounds on fresh scenarios of the map
 //!    until the budget ends;
-//! 3. `eval.json`: the result, the base model (both `shielded`) and `pibt`
-//!    on the held-out scenarios;
+//! 3. the evaluation: the result, the base model (both `shielded`) and
+//!    `pibt` on the held-out scenarios (rerun by every invocation);
 //! 4. the model file: the last weights, with the map's binding
 //!    ([`MapBinding`]), the base model, the data and the figures of step 3
 //!    in its metadata, and the same record as `OUT.finetune.json` beside it.
@@ -206,8 +206,10 @@ impl Clock {
 }
 
 /// Share of the budget left after the data that the first training gets;
-/// the rounds get the rest. Chosen so that two or three rounds of one epoch
-/// fit after it on the warehouse map (BENCHMARKS.md, "Fine-tuning").
+/// the rounds get the rest. Set before measuring, not tuned: on the
+/// warehouse map with one core it allowed one epoch and left time for all
+/// three default rounds, 20 minutes to spare (BENCHMARKS.md, "Fine-tuning
+/// for one map").
 const BASE_TRAINING_SHARE: f64 = 0.55;
 
 /// Runs every stage not done yet and writes the model. Returns its report.
