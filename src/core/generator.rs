@@ -15,10 +15,17 @@
 //!
 //! Every map, and every scenario of a map, has its own RNG stream derived from the
 //! run's seed and its index, so map 17 is the same whatever `--maps` says.
+//!
+//! A set (`write_set`) holds no scenario that [`proves_unsolvable`] condemns:
+//! such a draw is drawn again from the same stream (on pocket maps, two robots
+//! in a dead-end pocket that must trade places), so solvable draws are what
+//! they always were.
 
 use crate::core::distance::bfs;
+use crate::core::feasibility::proves_unsolvable;
 use crate::core::formats::scen::{ScenEntry, Scenario};
 use crate::core::grid::{Cell, Coord, Grid};
+use crate::core::Instance;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -47,6 +54,10 @@ pub enum GeneratorError {
     InSet { map: u32, cause: Box<GeneratorError> },
     #[error("{path}: its largest free component has {cells} cells, too few for {agents} robots with distinct starts and goals")]
     MapTooSmall { path: std::path::PathBuf, cells: usize, agents: usize },
+    #[error("every one of {draws} scenarios of {agents} agents drawn on the map is unsolvable (robots that must pass each other in a dead-end corridor)")]
+    NoSolvableScenario { agents: usize, draws: usize },
+    #[error("a drawn scenario is not an instance: {0}")]
+    Scenario(String),
     #[error("{path}: not a MovingAI map ({reason})")]
     Map { path: std::path::PathBuf, reason: String },
     #[error(transparent)]
@@ -135,7 +146,7 @@ pub fn write_set(spec: &SetSpec, out: &std::path::Path) -> Result<(), GeneratorE
         let name = format!("{m:03}");
         let map_text = crate::core::formats::map::write_map(&grid);
         for &k in &spec.agents {
-            let agents = generate_agents(&grid, k, &mut scenario_rng(spec.seed, m as u64, k as u64)).map_err(in_set)?;
+            let agents = solvable_agents(&grid, k, &mut scenario_rng(spec.seed, m as u64, k as u64)).map_err(in_set)?;
             let scen = scenario_for(&grid, &format!("{name}.map"), &agents);
             let (map_path, scen_path) = (folder(k).join(format!("{name}.map")), folder(k).join(format!("{name}.scen")));
             std::fs::write(&map_path, &map_text).map_err(io(map_path.clone()))?;
@@ -147,6 +158,26 @@ pub fn write_set(spec: &SetSpec, out: &std::path::Path) -> Result<(), GeneratorE
 
 /// Draws before giving up on the density window.
 const MAX_DRAWS: usize = 10_000;
+
+/// Scenario draws before a set gives up on a map whose every draw is
+/// provably unsolvable.
+const MAX_SCENARIO_DRAWS: usize = 100;
+
+/// [`generate_agents`], drawn again (from the same generator, so a scenario
+/// that was solvable is unchanged) while [`proves_unsolvable`] says no plan
+/// exists: maps with pockets put two robots in a 2–3 cell pocket that must
+/// trade places, and a benchmark of impossible instances measures nothing.
+fn solvable_agents(grid: &Grid, agents: usize, rng: &mut impl Rng) -> Result<Vec<(Coord, Coord)>, GeneratorError> {
+    let shared = std::sync::Arc::new(grid.clone());
+    for _ in 0..MAX_SCENARIO_DRAWS {
+        let pairs = generate_agents(grid, agents, rng)?;
+        let instance = Instance::new(shared.clone(), &pairs).map_err(|e| GeneratorError::Scenario(e.to_string()))?;
+        if !proves_unsolvable(&instance, instance.starts()) {
+            return Ok(pairs);
+        }
+    }
+    Err(GeneratorError::NoSolvableScenario { agents, draws: MAX_SCENARIO_DRAWS })
+}
 
 /// splitmix64: decorrelates the seeds of neighbouring streams.
 pub fn mix_seed(seed: u64, index: u64) -> u64 {
@@ -290,6 +321,43 @@ mod tests {
 
     /// A set on a given map: every folder holds that map, each scenario a
     /// different draw on it, every goal reachable from its start.
+    #[test]
+    fn a_set_holds_no_scenario_proven_unsolvable() {
+        let dir = std::env::temp_dir().join(format!("himap-generator-solvable-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        // A 4x3 room and, apart from it, a dead-end corridor of three cells
+        // (x = 5..7, y = 1): two robots drawn there in the wrong order can never pass.
+        let grid = Grid::new(8, 3, (0..24).map(|i| i % 8 < 4 || (13..16).contains(&i)).collect()).unwrap();
+        let map = dir.join("pocket.map");
+        std::fs::write(&map, crate::core::formats::map::write_map(&grid)).unwrap();
+        let spec = SetSpec {
+            size: 0,
+            maps: 40,
+            map: Some(map),
+            density: 0.3,
+            agents: vec![8],
+            seed: 9,
+            style: MapStyle::Pockets,
+        };
+        let shared = std::sync::Arc::new(grid.clone());
+        let condemned = |pairs: &[(Coord, Coord)]| {
+            let instance = Instance::new(shared.clone(), pairs).unwrap();
+            proves_unsolvable(&instance, instance.starts())
+        };
+        // The plain draws of these 40 scenarios include unsolvable ones ...
+        let raw =
+            (0..40u64).filter(|&m| condemned(&generate_agents(&grid, 8, &mut scenario_rng(9, m, 8)).unwrap())).count();
+        assert!(raw > 0, "the test needs a map where plain draws can be unsolvable");
+        // ... the set written from the same streams has none.
+        write_set(&spec, &dir.join("set")).unwrap();
+        for files in crate::core::formats::folder::list_instances(&dir.join("set/agents-008")).unwrap() {
+            let instance = files.load(None).unwrap();
+            assert!(!proves_unsolvable(&instance, instance.starts()), "{}", files.scen.display());
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     #[test]
     fn a_set_on_a_given_map_draws_every_scenario_on_it() {
         let dir = std::env::temp_dir().join(format!("himap-generator-fixed-{}", std::process::id()));

@@ -1,6 +1,7 @@
 //! The core layer: grid and formats, instances, distances, solutions, metrics
 //! and the independent validator. Imports nothing else from the crate.
 pub mod distance;
+pub mod feasibility;
 pub mod fingerprint;
 pub mod formats;
 pub mod generator;

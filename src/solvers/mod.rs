@@ -10,7 +10,6 @@
 pub mod budget;
 pub mod corridor;
 pub mod eecbs;
-pub mod feasibility;
 pub mod guidance;
 pub mod lacam;
 pub mod pibt;

@@ -20,9 +20,9 @@
 mod constraints;
 mod explored;
 
+use crate::core::feasibility;
 use crate::core::{Cell, Instance, Solution};
 use crate::solvers::budget::{Budget, Exhausted};
-use crate::solvers::feasibility;
 use crate::solvers::guidance::Guidance;
 use crate::solvers::pibt::{DistancePreference, Pibt};
 use crate::solvers::{configurations_to_solution, Configurations};

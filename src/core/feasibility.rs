@@ -1,6 +1,7 @@
-//! Cheap proofs that an instance cannot be solved, run before a search that
-//! could only prove it by exhausting the joint configuration space (hopeless
-//! beyond a handful of robots).
+//! Cheap proofs that an instance cannot be solved: LaCAM runs them before a
+//! search that could only prove it by exhausting the joint configuration
+//! space (hopeless beyond a handful of robots), and the generator redraws a
+//! scenario they condemn.
 //!
 //! On a free component that is a simple path (no branch, no cycle) robots can
 //! never pass each other, so their order along the path is fixed: if their
