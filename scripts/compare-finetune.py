@@ -4,8 +4,7 @@ LaCAM3's first solution, instance by instance.
 
 usage: compare-finetune.py PEER_TSV SET NAME=EVAL_CSV [NAME=EVAL_CSV ...]
 
-The first NAME=EVAL_CSV is what the others are compared with when it is
-named `pibt`; otherwise ratios are against the one named `pibt`. Per agent
+Sums of costs are also given as a ratio to the run named `pibt`. Per agent
 count: runs that got every robot home (each configuration, and LaCAM3), mean
 sum of costs and makespan over the instances every configuration and LaCAM3
 solved, the ratio to PIBT's sum of costs, LaCAM3's figures and the lower

@@ -73,7 +73,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
     spec.rounds = args.rounds;
     spec.round_scenarios = args.round_scenarios;
     spec.expert_seconds = args.expert_seconds;
-    spec.precision = args.precision.unwrap_or_else(Precision::fastest_here);
+    if let Some(precision) = args.precision {
+        spec.precision = precision;
+    }
     spec.threads = args.threads;
     spec.exclude = args.exclude;
     let quiet = args.quiet;

@@ -208,9 +208,15 @@ pub struct Context<'a> {
     pub deadline: Option<Instant>,
 }
 
-/// Runs every round not done yet; returns the model of the last round (the
-/// base model when there are none).
-pub fn run_rounds(ctx: &Context<'_>, say: &mut dyn FnMut(String)) -> Result<PathBuf, PipelineError> {
+/// What the rounds left: every finished round's record, in order, and the
+/// model of the last (the base model when none ran).
+pub struct Rounds {
+    pub model: PathBuf,
+    pub records: Vec<RoundRecord>,
+}
+
+/// Runs every round not done yet (up to the deadline, if any).
+pub fn run_rounds(ctx: &Context<'_>, say: &mut dyn FnMut(String)) -> Result<Rounds, PipelineError> {
     ctx.config.check().map_err(PipelineError::Aggregate)?;
     let root = ctx.out.join("aggregate");
     let mut model = ctx.base_model.to_path_buf();
@@ -246,16 +252,7 @@ pub fn run_rounds(ctx: &Context<'_>, say: &mut dyn FnMut(String)) -> Result<Path
     if !records.is_empty() {
         write_json(&root.join("manifest.json"), &serde_json::json!({ "rounds": records }))?;
     }
-    Ok(model)
-}
-
-/// The rounds recorded under `OUT/aggregate/`, in order, up to the first
-/// one missing.
-pub fn finished_rounds(out: &Path) -> Vec<RoundRecord> {
-    let root = out.join("aggregate");
-    (1..)
-        .map_while(|round| read_json::<RoundRecord>(&root.join(format!("round-{round:02}")).join("round.json")))
-        .collect()
+    Ok(Rounds { model, records })
 }
 
 fn run_round(

@@ -88,7 +88,7 @@ impl FinetuneSpec {
             rounds: 3,
             round_scenarios: 4,
             expert_seconds: 10.0,
-            precision: Precision::F32,
+            precision: Precision::fastest_here(),
             threads: 0,
             exclude: Vec::new(),
         }
@@ -304,8 +304,7 @@ pub fn run(
         is_test_instance: &is_test_instance,
         deadline: Some(clock.deadline()),
     };
-    let trained = aggregate::run_rounds(&context, &mut say)?;
-    let rounds = aggregate::finished_rounds(&config.out);
+    let aggregate::Rounds { model: trained, records: rounds } = aggregate::run_rounds(&context, &mut say)?;
     clock.save();
     let spent_minutes = clock.spent() / 60.0;
     say(format!("finetune: training done in {spent_minutes:.1} min of {:.0}, {} round(s)", spec.minutes, rounds.len()));
@@ -444,32 +443,30 @@ fn compare(
     let total = 3 * instances.len();
     let mut done = 0;
     let mut records: Vec<RunRecord> = Vec::new();
-    for (name, mode, model) in [
+    let runs = [
         ("finetuned", Mode::Shielded, Some(tuned.clone())),
         ("base", Mode::Shielded, Some(base.clone())),
         ("pibt", Mode::Pibt, None),
-    ] {
+    ];
+    let names: Vec<&str> = runs.iter().map(|(name, _, _)| *name).collect();
+    for (name, mode, model) in runs {
         let report = evaluate(&evaluation(name, mode), model, instances, &mut |_| {
             done += 1;
             progress(FinetuneProgress::EvalRun { done, total });
         })?;
         records.extend(report.records);
     }
-    Ok(comparisons(&spec.agents, instances, &records))
+    Ok(comparisons(&names, &spec.agents, instances, &records))
 }
 
 /// Per robot count: all-home counts, and means over the instances every
 /// configuration got home.
-fn comparisons(agents: &[usize], instances: &[FolderInstance], records: &[RunRecord]) -> Vec<CountComparison> {
-    let configs: Vec<&str> = {
-        let mut seen = Vec::new();
-        for r in records {
-            if !seen.contains(&r.config.as_str()) {
-                seen.push(r.config.as_str());
-            }
-        }
-        seen
-    };
+fn comparisons(
+    configs: &[&str],
+    agents: &[usize],
+    instances: &[FolderInstance],
+    records: &[RunRecord],
+) -> Vec<CountComparison> {
     agents
         .iter()
         .map(|&k| {

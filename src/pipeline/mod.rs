@@ -201,7 +201,7 @@ pub fn run(
         is_test_instance: &is_test_instance,
         deadline: None,
     };
-    let model = aggregate::run_rounds(&context, &mut say)?;
+    let model = aggregate::run_rounds(&context, &mut say)?.model;
 
     // 7. Evaluation.
     let eval_path = out.join("eval.json");
