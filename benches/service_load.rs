@@ -128,8 +128,9 @@ async fn run(o: &Opts, model: &std::path::Path, batching: bool, bodies: Arc<Vec<
     s.server.listen = "127.0.0.1:0".into();
     s.model.path = model.to_owned();
     s.model.precision = match o.precision.as_str() {
-        "bf16" => himap::policy::Precision::Bf16,
-        _ => himap::policy::Precision::F32,
+        "bf16" => himap::policy::PrecisionChoice::Bf16,
+        "auto" => himap::policy::PrecisionChoice::Auto,
+        _ => himap::policy::PrecisionChoice::F32,
     };
     s.workers.inference_threads = 1;
     s.workers.torch_threads = o.torch_threads;

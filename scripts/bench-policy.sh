@@ -16,16 +16,15 @@
 # MODEL (default models/himap-default.safetensors) is the model under test;
 # PAPER_MODEL (models/himap-paper.safetensors) the paper-observation one;
 # BLEND the shield's order for the dcc and large stages (default: the shipped
-# one). PRECISION (bf16 where lscpu shows amx_bf16, else f32).
+# one). PRECISION (default auto, himap's rule: the fastest on this CPU).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin=target/release/himap
 [ -x "$bin" ] || bash scripts/setup.sh
 model=${MODEL:-models/himap-default.safetensors}
 paper_model=${PAPER_MODEL:-models/himap-paper.safetensors}
-if [ -z "${PRECISION:-}" ]; then
-  if grep -q amx_bf16 /proc/cpuinfo; then PRECISION=bf16; else PRECISION=f32; fi
-fi
+# auto: himap's own rule (the fastest precision on this CPU).
+PRECISION=${PRECISION:-auto}
 dcc=../shared/benchmarks/dcc-40x40-d0.3
 folders=("$dcc"/agents-004 "$dcc"/agents-008 "$dcc"/agents-016 "$dcc"/agents-032 "$dcc"/agents-064)
 out=runs/policy

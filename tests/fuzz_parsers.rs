@@ -235,6 +235,36 @@ fn with_header(header: &str) -> Vec<u8> {
     out
 }
 
+/// What loading our valid hidden-16 file should give with these metadata values.
+#[derive(Debug)]
+enum Verdict {
+    Loads,
+    /// Refused as bad metadata, the reason holding this text.
+    BadMetadata(&'static str),
+    /// Metadata accepted, tensors of another shape.
+    Mismatch,
+}
+
+/// The loader's checks in its order: the metadata's types (format_version is
+/// a u32), the format, its version, a buildable architecture, the tensors.
+fn expected_verdict(format: &str, version: u64, hidden: u64, view: u64) -> Verdict {
+    if version > u32::MAX as u64 {
+        Verdict::BadMetadata("expected u32")
+    } else if format != "himap-policy" {
+        Verdict::BadMetadata("format `")
+    } else if version != 1 {
+        Verdict::BadMetadata("format version")
+    } else if hidden % 4 != 0 || hidden <= 12 || !(view == 9 || view == 11) {
+        Verdict::BadMetadata("invalid architecture")
+    } else if hidden != 16 {
+        // The tensors' shapes depend on the hidden size, not on the view (9
+        // and 11 both pool down to the same 2x2): a 16/9 file is a valid 16/11 one.
+        Verdict::Mismatch
+    } else {
+        Verdict::Loads
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(1000))]
 
@@ -253,12 +283,15 @@ proptest! {
         let _ = load(&bytes);
     }
 
-    /// Our metadata with hostile values: a typed error, never a panic or a huge allocation.
+    /// Our metadata with hostile values: each refused with the typed error
+    /// its first fault calls for (never a panic or a huge allocation), and
+    /// the file still loads when every value is the valid one.
     #[test]
-    fn model_loader_survives_hostile_metadata(
-        hidden in prop_oneof![Just(16u64), any::<u64>(), (1u64..1 << 20).prop_map(|h| h * 4)],
-        view in prop_oneof![Just(9u64), Just(11u64), any::<u64>()],
-        version in prop_oneof![Just(1u64), any::<u64>()],
+    fn model_loader_refuses_hostile_metadata_with_its_typed_error(
+        hidden in prop_oneof![Just(16u64), 0u64..64, any::<u64>(), (1u64..1 << 20).prop_map(|h| h * 4)],
+        view in prop_oneof![Just(9u64), Just(11u64), 0u64..16, any::<u64>()],
+        // Small versions reach the version check; huge ones the u32 type check.
+        version in prop_oneof![3 => Just(1u64), 1 => 0u64..4, 1 => any::<u64>()],
         format in prop_oneof![Just("himap-policy".to_string()), "\\PC{0,12}"],
     ) {
         let meta = serde_json::json!({
@@ -269,7 +302,18 @@ proptest! {
         let mut header: serde_json::Value =
             serde_json::from_slice(&valid[8..8 + header_len(valid)]).expect("the header is JSON");
         header["__metadata__"][METADATA_KEY] = serde_json::Value::String(meta.to_string());
-        let _ = load(&with_header(&header.to_string()));
+        let result = load(&with_header(&header.to_string()));
+        match (expected_verdict(&format, version, hidden, view), result) {
+            (Verdict::Loads, Ok(m)) => {
+                prop_assert_eq!(m.config(), NetConfig::paper(16, view as usize));
+                prop_assert_eq!(m.meta.model_id.as_str(), "fuzz");
+            }
+            (Verdict::BadMetadata(says), Err(ModelFileError::BadMetadata { reason, .. })) => {
+                prop_assert!(reason.contains(says), "expected `{}` in: {}", says, reason)
+            }
+            (Verdict::Mismatch, Err(ModelFileError::Mismatch { .. })) => {}
+            (verdict, result) => prop_assert!(false, "expected {:?}, got {:?}", verdict, result.map(|m| m.config())),
+        }
     }
 
     #[test]

@@ -529,3 +529,45 @@ fn mse_loss_and_bf16_train_too() {
     }
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// Issue 23: `finetune --minutes 5` ran 9 minutes because an epoch, once
+/// started, ran to its end. With a budget of a second and an epoch of many
+/// more (batches of one row, hidden 128), the epoch stops between batches:
+/// one epoch in the history, fewer samples than the training set, and the
+/// run back within a few seconds of its budget.
+#[test]
+fn a_time_budget_holds_within_an_epoch() {
+    let root = temp("budget");
+    let folders = tiny_set(&root, 16, 12, &[8], 53);
+    let ds = root.join("ds");
+    build(&sources(&folders, &root.join("solutions")).unwrap(), &options(9, false), &ds).unwrap();
+    let budget_seconds = 1.0;
+    let config =
+        TrainConfig { hidden: 128, batch_size: 1, time_budget_minutes: Some(budget_seconds / 60.0), ..tiny_config(3) };
+    let started = std::time::Instant::now();
+    let s = run(
+        &config,
+        &RunOptions {
+            dataset: ds.clone(),
+            extra_datasets: Vec::new(),
+            model_tag: String::new(),
+            out: root.join("run"),
+            resume: false,
+            progress: false,
+        },
+        |_| {},
+    )
+    .unwrap();
+    let seconds = started.elapsed().as_secs_f64();
+    assert_eq!(s.history.len(), 1, "no epoch starts after the budget");
+    let trained = s.history[0].train_samples;
+    assert!(
+        trained > 0 && trained < s.train_samples as u64,
+        "cut between batches: {trained} of {} samples",
+        s.train_samples
+    );
+    // Loading, the validation pass and the checkpoint come on top; an epoch
+    // of this set takes many times the budget.
+    assert!(seconds < budget_seconds + 5.0, "{seconds:.1} s for a {budget_seconds} s budget");
+    let _ = std::fs::remove_dir_all(&root);
+}

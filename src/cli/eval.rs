@@ -41,7 +41,7 @@ pub struct Args {
     #[arg(long)]
     ablations: bool,
     #[command(flatten)]
-    inference: InferenceArgs,
+    pub(super) inference: InferenceArgs,
     /// Inference worker threads, each with its own model (default: one).
     #[arg(long)]
     workers: Option<usize>,
@@ -87,7 +87,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             cross_episode_batching: !args.no_cross_batching,
             ..Default::default()
         },
-        precision: args.inference.precision,
+        precision: args.inference.precision(),
     };
     let file = match eval.needs_model() {
         true => {

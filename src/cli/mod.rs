@@ -101,3 +101,36 @@ fn die_quietly_on_broken_pipe() {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::PrecisionChoice;
+
+    fn parse(args: &[&str]) -> Command {
+        Cli::try_parse_from(std::iter::once("himap").chain(args.iter().copied())).expect("the arguments parse").command
+    }
+
+    /// Issue 23: `plan` and `eval` defaulted to bf16, the service and the
+    /// pipeline to f32, `finetune` to the CPU's. Every entry point now leaves
+    /// its precision to the one rule (`PrecisionChoice::Auto`), and a flag or
+    /// config key still names one.
+    #[test]
+    fn every_entry_point_resolves_its_default_precision_through_the_one_rule() {
+        let plan = ["plan", "--map", "m.map", "--scen", "s.scen", "--out", "o"];
+        let Command::Plan(args) = parse(&plan) else { panic!("plan") };
+        assert_eq!(args.inference.precision, PrecisionChoice::Auto);
+        assert_eq!(args.inference.precision(), crate::policy::Precision::fastest_here());
+        let Command::Plan(args) = parse(&[&plan[..], &["--precision", "bf16"]].concat()) else { panic!("plan") };
+        assert_eq!(args.inference.precision(), crate::policy::Precision::Bf16);
+        let Command::Eval(args) = parse(&["eval", "dir"]) else { panic!("eval") };
+        assert_eq!(args.inference.precision, PrecisionChoice::Auto);
+        let Command::Finetune(args) = parse(&["finetune", "--map", "m.map", "--agents", "4", "--out", "o"]) else {
+            panic!("finetune")
+        };
+        assert_eq!(args.spec().precision, PrecisionChoice::Auto);
+        assert_eq!(crate::service::Settings::defaults().model.precision, PrecisionChoice::Auto);
+        let pipeline: crate::pipeline::EvalConfig = toml::from_str("seed = 1").expect("an [eval] section");
+        assert_eq!(pipeline.precision, PrecisionChoice::Auto);
+    }
+}

@@ -1,7 +1,7 @@
 use crate::cli::planner_args::{InferenceArgs, PlanArgs};
 use crate::core::formats::folder::load_instance;
 use crate::core::{PlanMetrics, Solution};
-use crate::planner::{default_step_limit, solve_whole, Episode, Mode};
+use crate::planner::{solve_whole, Episode, Mode};
 use crate::policy::{ModelFile, TorchPolicy};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
@@ -35,13 +35,13 @@ pub struct Args {
     #[command(flatten)]
     settings: PlanArgs,
     #[command(flatten)]
-    inference: InferenceArgs,
+    pub(super) inference: InferenceArgs,
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
     let instance = Arc::new(load_instance(&args.map, &args.scen, args.agents)?);
     let settings = args.settings.settings();
-    let step_limit = settings.max_steps.unwrap_or_else(|| default_step_limit(instance.grid()));
+    let step_limit = settings.step_limit(instance.grid());
     let start = std::time::Instant::now();
     let (solution, described): (Solution, String) = if let Some(options) = settings.for_mode(args.mode) {
         let (mut policy, model_id, spec) = if args.mode.uses_model() {
@@ -49,7 +49,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
                 ModelFile::load(&args.model).with_context(|| format!("loading the model {}", args.model.display()))?;
             crate::policy::torch::set_threads(args.inference.threads());
             let id = file.meta.model_id.clone();
-            (Some(TorchPolicy::new(&file, args.inference.precision)), id, file.config().observation_spec())
+            (Some(TorchPolicy::new(&file, args.inference.precision())), id, file.config().observation_spec())
         } else {
             (None, "none".to_string(), crate::policy::observation::NO_OBSERVATION)
         };
@@ -64,7 +64,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         let described = format!(
             "model_id={model_id} seed={} precision={:?} options={}",
             args.seed,
-            args.inference.precision,
+            args.inference.precision(),
             serde_json::to_string(&options)?
         );
         (episode.solution(), described)

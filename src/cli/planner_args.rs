@@ -1,7 +1,7 @@
 //! Flags shared by `plan` and `eval`: the planner's settings and how inference runs.
 
 use crate::planner::{PlanSettings, PolicyOrder, ShieldOptions};
-use crate::policy::Precision;
+use crate::policy::{Precision, PrecisionChoice};
 
 /// Every planner setting as flags; the defaults are [`PlanSettings::default`].
 #[derive(clap::Args, Clone, Debug)]
@@ -67,9 +67,10 @@ impl PlanArgs {
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct InferenceArgs {
-    /// Inference precision.
-    #[arg(long, value_enum, default_value_t = Precision::Bf16)]
-    pub precision: Precision,
+    /// Inference precision: `auto` is the fastest on this CPU (bf16 with AMX,
+    /// f32 without; measured at load where the CPU's flags cannot tell).
+    #[arg(long, value_enum, default_value_t = PrecisionChoice::Auto)]
+    pub precision: PrecisionChoice,
     /// libtorch threads per inference worker (default: every core). On a machine
     /// shared with other jobs, 1 degrades more gracefully.
     #[arg(long)]
@@ -77,6 +78,11 @@ pub struct InferenceArgs {
 }
 
 impl InferenceArgs {
+    /// The precision to run, `auto` resolved.
+    pub fn precision(&self) -> Precision {
+        self.precision.resolve()
+    }
+
     pub fn threads(&self) -> usize {
         self.threads.unwrap_or_else(|| crate::planner::EngineConfig::default().torch_threads).max(1)
     }

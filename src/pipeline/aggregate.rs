@@ -240,7 +240,14 @@ pub fn run_rounds(ctx: &Context<'_>, say: &mut dyn FnMut(String)) -> Result<Roun
                     ));
                     break;
                 }
-                let r = run_round(ctx, round, &dir, &model, &datasets, say)?;
+                let Some(r) = run_round(ctx, round, &dir, &model, &datasets, say)? else {
+                    say(format!(
+                        "aggregate: the budget ended during round {round}'s rollouts; stopping after {} \
+                         (a rerun with more budget resumes the round from its rollouts)",
+                        round - 1
+                    ));
+                    break;
+                };
                 write_json(&record_path, &r)?;
                 r
             }
@@ -255,6 +262,8 @@ pub fn run_rounds(ctx: &Context<'_>, say: &mut dyn FnMut(String)) -> Result<Roun
     Ok(Rounds { model, records })
 }
 
+/// One round: instances, rollouts and labels, its dataset, training. None
+/// when the deadline passed before its training could start.
 fn run_round(
     ctx: &Context<'_>,
     round: usize,
@@ -262,7 +271,7 @@ fn run_round(
     model: &Path,
     earlier: &[PathBuf],
     say: &mut dyn FnMut(String),
-) -> Result<RoundRecord, PipelineError> {
+) -> Result<Option<RoundRecord>, PipelineError> {
     let started = Instant::now();
     // 1. Fresh instances.
     let mut folders = Vec::new();
@@ -312,7 +321,11 @@ fn run_round(
     };
     say(format!("aggregate: round {round}: {} new samples", manifest.samples));
 
-    // 4. Training on everything so far, from the last weights.
+    // 4. Training on everything so far, from the last weights, if the budget
+    // has time left for any (the data stays on disk for a resumed run).
+    if ctx.deadline.is_some_and(|d| Instant::now() >= d) {
+        return Ok(None);
+    }
     let train_dir = dir.join("train");
     let config = TrainConfig {
         epochs: ctx.config.epochs,
@@ -342,7 +355,7 @@ fn run_round(
         ))
     })?;
     let validation = summary.best_epoch.and_then(|e| summary.history.get(e - 1).cloned());
-    Ok(RoundRecord {
+    Ok(Some(RoundRecord {
         round,
         instances: count,
         rollouts: report,
@@ -351,7 +364,7 @@ fn run_round(
         best_epoch: summary.best_epoch,
         validation,
         seconds: started.elapsed().as_secs_f64(),
-    })
+    }))
 }
 
 /// One configuration and the expert's plan from it, found by a rollout.

@@ -25,7 +25,7 @@ use crate::policy::train::dataset::{
 };
 use crate::policy::train::trainer::{run as train, EpochLog, RunOptions, TrainError, BEST_MODEL};
 use crate::policy::train::TrainConfig;
-use crate::policy::{ModelFile, ModelFileError, Precision};
+use crate::policy::{ModelFile, ModelFileError, PrecisionChoice};
 use crate::solvers::eecbs::EecbsConfig;
 use label::{Expert, LabelTask};
 use serde::{Deserialize, Serialize};
@@ -97,12 +97,14 @@ pub struct EvalConfig {
     /// Only the first N instances of each folder.
     pub first: Option<usize>,
     pub seed: u64,
-    pub precision: Precision,
+    /// Inference precision of the evaluation and the aggregation rollouts
+    /// (default `auto`: the fastest on this CPU).
+    pub precision: PrecisionChoice,
 }
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        EvalConfig { folders: Vec::new(), first: None, seed: 0, precision: Precision::F32 }
+        EvalConfig { folders: Vec::new(), first: None, seed: 0, precision: PrecisionChoice::Auto }
     }
 }
 
@@ -197,7 +199,7 @@ pub fn run(
         base_dataset: &dataset,
         base_model: &run_dir.join(BEST_MODEL),
         suboptimality: config.expert.suboptimality,
-        precision: config.eval.precision,
+        precision: config.eval.precision.resolve(),
         is_test_instance: &is_test_instance,
         deadline: None,
     };
@@ -385,7 +387,7 @@ fn evaluate(eval: &EvalConfig, model: &Path) -> Result<Vec<Summary>, PipelineErr
         time_limit: 0.0,
         in_flight: Some(8),
         engine: EngineConfig::default(),
-        precision: eval.precision,
+        precision: eval.precision.resolve(),
     };
     Ok(crate::planner::eval::evaluate(&evaluation, Some(file), &instances, &mut |_| {})?.summaries)
 }

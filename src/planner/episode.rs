@@ -4,7 +4,7 @@
 
 use crate::core::{Action, Cell, Coord, Instance, PlanMetrics, Solution, StepChecker, Violation};
 use crate::planner::conflicts::ConflictResolver;
-use crate::planner::options::{default_step_limit, PlannerOptions, PolicyOrder, ShieldOptions, StepRule};
+use crate::planner::options::{PlannerOptions, PolicyOrder, ShieldOptions, StepRule};
 use crate::planner::shield::{PolicyPreference, Progress, ShieldStats};
 use crate::planner::techniques::{allowed_actions, choose, masked_softmax};
 use crate::policy::observation::{Encoder, ObservationBatch, ObservationError, ObservationSpec, World};
@@ -130,7 +130,7 @@ impl Episode {
             return Err(EpisodeError::Temperature(options.temperature));
         }
         let grid = instance.grid();
-        let step_limit = options.max_steps.unwrap_or_else(|| default_step_limit(grid));
+        let step_limit = options.step_limit(grid);
         let positions = instance.starts().to_vec();
         let n = positions.len();
         let shield_rule = match &options.step {

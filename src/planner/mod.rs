@@ -34,6 +34,7 @@ pub mod conflicts;
 pub mod engine;
 pub mod episode;
 pub mod eval;
+pub mod footprint;
 pub mod options;
 pub mod shield;
 pub mod techniques;
@@ -41,7 +42,8 @@ pub mod techniques;
 pub use engine::{Engine, EngineConfig, EngineError, EngineStats, Inferred};
 pub use episode::{Episode, EpisodeError, SearchControl, StepOutcome};
 pub use options::{
-    default_step_limit, Mode, PlanSettings, PlannerOptions, PolicyOrder, ShieldOptions, StepRule, DEFAULT_MODE,
+    default_step_limit, step_limit, Mode, PlanSettings, PlannerOptions, PolicyOrder, ShieldOptions, StepRule,
+    DEFAULT_MODE,
 };
 pub use shield::ShieldStats;
 

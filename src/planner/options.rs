@@ -274,6 +274,29 @@ impl PlanSettings {
     }
 }
 
+impl PlannerOptions {
+    /// This episode's step limit on `grid` ([`step_limit`]).
+    pub fn step_limit(&self, grid: &Grid) -> usize {
+        step_limit(self.max_steps, grid, usize::MAX)
+    }
+}
+
+impl PlanSettings {
+    /// A plan's step limit on `grid` ([`step_limit`]), with no cap.
+    pub fn step_limit(&self, grid: &Grid) -> usize {
+        step_limit(self.max_steps, grid, usize::MAX)
+    }
+}
+
+/// The one rule for a plan's step limit, for the CLI, evaluation and the
+/// service alike: the limit asked for, else the map's [`default_step_limit`],
+/// no larger than `cap` (a server's `limits.max_step_limit`; `usize::MAX`
+/// where nothing caps it). A limit asked for is checked against the cap by
+/// the caller, which can name the field at fault.
+pub fn step_limit(requested: Option<usize>, grid: &Grid, cap: usize) -> usize {
+    requested.unwrap_or_else(|| default_step_limit(grid).min(cap))
+}
+
 /// The paper's limits, 256 steps on 40×40 and 386 on 80×80, extended to other
 /// sizes by the line through those two points on the longer side:
 /// `126 + ⌈3.25 · max(width, height)⌉`.
@@ -292,6 +315,17 @@ mod tests {
         assert_eq!(default_step_limit(&g(40)), 256);
         assert_eq!(default_step_limit(&g(80)), 386);
         assert_eq!(default_step_limit(&Grid::new(10, 3, vec![true; 30]).unwrap()), 159);
+    }
+
+    #[test]
+    fn a_step_limit_asked_for_wins_and_the_map_default_is_capped() {
+        let wide = Grid::new(321, 123, vec![true; 321 * 123]).unwrap();
+        assert_eq!(step_limit(None, &wide, usize::MAX), 1170);
+        assert_eq!(step_limit(None, &wide, 1000), 1000);
+        assert_eq!(step_limit(Some(77), &wide, 1000), 77);
+        let s = PlanSettings { max_steps: None, ..PlanSettings::default() };
+        assert_eq!(s.step_limit(&wide), 1170);
+        assert_eq!(s.for_mode(Mode::Pibt).unwrap().step_limit(&wide), 1170);
     }
 
     #[test]

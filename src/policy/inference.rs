@@ -7,8 +7,9 @@
 
 use crate::core::Action;
 use crate::policy::model_file::{ModelFile, ModelFileError};
-use crate::policy::network::{Network, Precision};
+use crate::policy::network::Network;
 use crate::policy::observation::{ObservationBatch, ObservationSpec, GOAL_VECTOR};
+use crate::policy::precision::Precision;
 use std::path::Path;
 use std::sync::Arc;
 use thiserror::Error;

@@ -8,13 +8,15 @@ pub mod inference;
 pub mod model_file;
 pub mod network;
 pub mod observation;
+pub mod precision;
 pub mod torch;
 pub mod train;
 
 pub use inference::{BatchPolicy, PolicyError, PolicyFactory, TorchPolicy};
 pub use model_file::{MapBinding, ModelFile, ModelFileError, ModelMeta, NetConfig};
-pub use network::{Network, Precision};
+pub use network::Network;
 pub use observation::{Encoder, ObservationBatch, World};
+pub use precision::{Precision, PrecisionChoice};
 
 /// The shipped model (issue 6), relative to the repository root: the default
 /// of `himap plan`, `himap eval` and the service.

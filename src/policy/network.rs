@@ -17,46 +17,8 @@
 //! to the planner, which receives logits.
 
 use crate::policy::model_file::{ModelFile, NetConfig};
+use crate::policy::precision::Precision;
 use tch::{Device, Kind, Tensor};
-
-/// Numeric precision of inference.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Precision {
-    F32,
-    /// Weights and activations in bfloat16 (oneDNN/AMX on this CPU); logits come back as f32.
-    Bf16,
-}
-
-impl Precision {
-    /// The name used in config files and flags.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Precision::F32 => "f32",
-            Precision::Bf16 => "bf16",
-        }
-    }
-
-    /// The faster precision on this CPU, as measured (BENCHMARKS.md,
-    /// "Training throughput on an AMX machine"): bf16 where the CPU has AMX
-    /// bf16 tiles (1.4–2× faster than f32 for training), f32 elsewhere (bf16
-    /// emulated without them runs about 2× slower). Reads `/proc/cpuinfo`;
-    /// f32 where it cannot.
-    pub fn fastest_here() -> Precision {
-        let flags = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-        match flags.lines().filter(|l| l.starts_with("flags")).any(|l| l.split_whitespace().any(|f| f == "amx_bf16")) {
-            true => Precision::Bf16,
-            false => Precision::F32,
-        }
-    }
-
-    fn kind(self) -> Kind {
-        match self {
-            Precision::F32 => Kind::Float,
-            Precision::Bf16 => Kind::BFloat16,
-        }
-    }
-}
 
 struct Layer {
     weight: Tensor,

@@ -54,7 +54,8 @@ pub struct ServerSettings {
 #[serde(deny_unknown_fields)]
 pub struct ModelSettings {
     pub path: PathBuf,
-    pub precision: crate::policy::Precision,
+    /// `auto` (the fastest on this CPU), `f32` or `bf16`.
+    pub precision: crate::policy::PrecisionChoice,
 }
 
 /// Models beside the default (`[model] path`), for `options.model` and for
@@ -85,6 +86,7 @@ pub struct Limits {
     pub max_agents: usize,
     pub max_step_limit: usize,
     pub max_agent_steps: u64,
+    pub max_plan_memory_mb: u64,
     pub plan_deadline_seconds: f64,
     pub max_searches: usize,
     pub search_seconds: f64,
@@ -103,7 +105,6 @@ pub struct PlanStoreSettings {
 #[serde(deny_unknown_fields)]
 pub struct PlanDefaults {
     pub mode: crate::planner::Mode,
-    pub step_limit: usize,
     pub tau: f64,
     pub history: usize,
     pub prevent_revisit: bool,
@@ -226,8 +227,11 @@ impl Settings {
         if self.defaults.history as u64 > MAX_HISTORY {
             return invalid("defaults.history", &format!("must be at most {MAX_HISTORY}"));
         }
-        if self.defaults.step_limit == 0 || self.defaults.step_limit > self.limits.max_step_limit {
-            return invalid("defaults.step_limit", "must be between 1 and limits.max_step_limit");
+        if self.limits.max_step_limit == 0 {
+            return invalid("limits.max_step_limit", "must be at least 1");
+        }
+        if self.limits.max_plan_memory_mb == 0 {
+            return invalid("limits.max_plan_memory_mb", "must be at least 1");
         }
         for (key, v) in [
             ("server.keepalive_seconds", self.server.keepalive_seconds),
@@ -389,7 +393,7 @@ mod tests {
     /// the two must not drift apart.
     #[test]
     fn the_documented_defaults_are_the_planners() {
-        use crate::planner::{default_step_limit, PlanSettings, DEFAULT_MODE};
+        use crate::planner::{PlanSettings, DEFAULT_MODE};
         let s = Settings::defaults();
         let d = PlanSettings::default();
         assert_eq!(s.defaults.mode, DEFAULT_MODE);
@@ -397,9 +401,7 @@ mod tests {
         assert_eq!(s.defaults.history, d.history);
         assert_eq!(s.defaults.prevent_revisit, d.history > 0);
         assert_eq!(s.defaults.finished_as_obstacles, d.finished_as_obstacles);
-        // A request has no map size yet when its default applies: the paper's 40×40 limit.
-        let forty = crate::core::Grid::new(40, 40, vec![true; 1600]).unwrap();
-        assert_eq!(s.defaults.step_limit, default_step_limit(&forty));
+        assert_eq!(d.max_steps, None, "the step limit is the map's (planner::step_limit), no fixed default");
     }
 
     #[test]

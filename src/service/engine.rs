@@ -88,7 +88,7 @@ impl EngineSource {
     /// checked before any thread starts, so a bad extra model ends start-up
     /// at once. Blocking: call it before serving (or from `spawn_blocking`).
     pub fn load(settings: &Settings) -> Result<EngineSource, EngineLoadError> {
-        let precision = settings.model.precision;
+        let precision = settings.model.precision.resolve();
         let w = &settings.workers;
         let config = EngineConfig {
             workers: w.inference_threads,

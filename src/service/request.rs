@@ -121,13 +121,28 @@ impl PlanRequest {
         defaults: &PlanDefaults,
         seed: u64,
     ) -> Result<PlanRequest, ApiError> {
-        let options = parse_options(body.options, limits, defaults, seed)?;
         let grid = Arc::new(parse_grid(body.map, limits)?);
+        let options = parse_options(body.options, limits, defaults, seed, &grid, body.agents.len())?;
         if body.agents.len() > limits.max_agents {
             return Err(ApiError::unprocessable(
                 "too_many_agents",
                 "agents",
                 format!("{} agents; this server plans at most {}", body.agents.len(), limits.max_agents),
+            ));
+        }
+        let needs = crate::planner::footprint::plan_bytes(grid.num_cells(), body.agents.len());
+        if needs > limits.max_plan_memory_mb.saturating_mul(1 << 20) {
+            return Err(ApiError::unprocessable(
+                "plan_too_large",
+                "agents",
+                format!(
+                    "{} agents on a {}x{} map need about {} MiB; this server plans at most {} MiB per plan",
+                    body.agents.len(),
+                    grid.width(),
+                    grid.height(),
+                    needs.div_ceil(1 << 20),
+                    limits.max_plan_memory_mb
+                ),
             ));
         }
         let agent_steps = body.agents.len() as u64 * options.step_limit as u64;
@@ -268,7 +283,14 @@ fn check_agent_id(id: &str, agent: usize) -> Result<&str, ApiError> {
     Ok(id)
 }
 
-fn parse_options(o: OptionsBody, limits: &Limits, d: &PlanDefaults, seed: u64) -> Result<PlanOptions, ApiError> {
+fn parse_options(
+    o: OptionsBody,
+    limits: &Limits,
+    d: &PlanDefaults,
+    seed: u64,
+    grid: &Grid,
+    agents: usize,
+) -> Result<PlanOptions, ApiError> {
     let mode = match &o.mode {
         None => d.mode,
         Some(text) => Mode::parse(text).ok_or_else(|| {
@@ -280,8 +302,8 @@ fn parse_options(o: OptionsBody, limits: &Limits, d: &PlanDefaults, seed: u64) -
             )
         })?,
     };
-    let step_limit = match o.step_limit {
-        None => d.step_limit,
+    let requested = match o.step_limit {
+        None => None,
         Some(s) if s == 0 || s > limits.max_step_limit as u64 => {
             return Err(ApiError::unprocessable(
                 "invalid_step_limit",
@@ -289,8 +311,12 @@ fn parse_options(o: OptionsBody, limits: &Limits, d: &PlanDefaults, seed: u64) -
                 format!("the step limit must be between 1 and {}", limits.max_step_limit),
             ));
         }
-        Some(s) => s as usize,
+        Some(s) => Some(s as usize),
     };
+    // The planner's rule, as `himap plan` applies it: the map's default,
+    // capped so that a default is never refused by the agent-steps limit.
+    let agent_steps_cap = (limits.max_agent_steps / agents.max(1) as u64).clamp(1, usize::MAX as u64) as usize;
+    let step_limit = crate::planner::step_limit(requested, grid, limits.max_step_limit.min(agent_steps_cap));
     // The configured default is checked too: whatever reaches the planner passed here.
     let tau = o.tau.unwrap_or(d.tau);
     if !TAU_RANGE.contains(&tau) {
@@ -449,8 +475,48 @@ mod tests {
         .unwrap();
         assert_eq!(r.agent_ids, ["0", "b"]);
         assert_eq!(r.options.seed, 7);
-        assert_eq!(r.options.step_limit, 256);
+        // The map's own default (126 + ⌈3.25 · 3⌉), as `himap plan` gives it.
+        assert_eq!(r.options.step_limit, 136);
         assert_eq!(r.instance.num_agents(), 2);
+    }
+
+    /// A `rows` map of `width` x `height` free cells with `agents` robots
+    /// on the even rows, each heading for the cell below its start.
+    fn open_map_body(width: usize, height: usize, agents: usize) -> String {
+        let rows = serde_json::to_string(&vec![".".repeat(width); height]).unwrap();
+        let agents: Vec<String> = (0..agents)
+            .map(|i| (i % width, 2 * (i / width)))
+            .map(|(x, y)| format!(r#"{{"start": {{"x": {x}, "y": {y}}}, "goal": {{"x": {x}, "y": {}}}}}"#, y + 1))
+            .collect();
+        format!(r#"{{"map": {{"rows": {rows}}}, "agents": [{}]}}"#, agents.join(","))
+    }
+
+    /// Issue 23: a default server refused the 321 x 123 warehouse and gave
+    /// every plan 256 steps; it now takes the map's own limit, as `himap plan`.
+    #[test]
+    fn a_default_server_plans_a_warehouse_sized_map_to_its_own_step_limit() {
+        let r = parse(&open_map_body(321, 123, 800)).expect("accepted by the default limits");
+        assert_eq!(r.options.step_limit, 1170);
+    }
+
+    #[test]
+    fn the_default_step_limit_is_capped_by_the_limits_never_refused() {
+        let mut s = Settings::defaults();
+        s.limits.max_step_limit = 500;
+        let r = PlanRequest::parse(open_map_body(321, 123, 10).as_bytes(), &s.limits, &s.defaults, 7).unwrap();
+        assert_eq!(r.options.step_limit, 500, "max_step_limit caps the map's default");
+        s.limits.max_agent_steps = 10 * 300;
+        let r = PlanRequest::parse(open_map_body(321, 123, 10).as_bytes(), &s.limits, &s.defaults, 7).unwrap();
+        assert_eq!(r.options.step_limit, 300, "and so does max_agent_steps / agents");
+    }
+
+    /// 1 000 robots on 512 x 512 would hold about 2.4 GB: refused before
+    /// any table is built.
+    #[test]
+    fn a_plan_beyond_the_memory_limit_is_refused_naming_the_agents() {
+        let e = parse(&open_map_body(512, 512, 1000)).unwrap_err();
+        assert_eq!((e.body.code.as_str(), e.body.field.as_deref()), ("plan_too_large", Some("agents")));
+        assert!(e.body.message.contains("MiB"), "{}", e.body.message);
     }
 
     fn code_and_field(json: &str) -> (String, Option<String>) {

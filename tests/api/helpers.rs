@@ -123,7 +123,6 @@ pub fn test_settings() -> Settings {
     s.limits.max_agents = 64;
     s.limits.max_map_side = 64;
     s.server.body_limit_bytes = 64 * 1024;
-    s.defaults.step_limit = 64;
     s.shutdown.drain_seconds = 5.0;
     s
 }

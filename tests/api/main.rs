@@ -5,6 +5,7 @@
 mod common;
 
 mod bad_input;
+mod defaults;
 mod engine;
 mod fuzz;
 mod helpers;

@@ -48,6 +48,12 @@ pub fn dense_instance(seed: u64, size: u32, density: f64, fill: f64) -> himap::c
 #[allow(dead_code)]
 pub fn dcc64_body(case: &str, mode: &str) -> serde_json::Value {
     let dir = dcc_benchmarks().expect("the shared dcc-40x40 benchmark").join("agents-064");
+    instance_body(&dir, case, serde_json::json!({"mode": mode, "seed": 327, "step_limit": 256}))
+}
+
+/// `DIR/CASE.map` and `DIR/CASE.scen` (every entry) as a `POST /plan` body with `options`.
+#[allow(dead_code)]
+pub fn instance_body(dir: &std::path::Path, case: &str, options: serde_json::Value) -> serde_json::Value {
     let map = std::fs::read_to_string(dir.join(format!("{case}.map"))).expect("the map");
     let scen = std::fs::read_to_string(dir.join(format!("{case}.scen"))).expect("the scenario");
     let scen = himap::core::formats::scen::parse_scen(&scen).expect("the scenario parses");
@@ -56,7 +62,7 @@ pub fn dcc64_body(case: &str, mode: &str) -> serde_json::Value {
         .iter()
         .map(|e| serde_json::json!({"start": {"x": e.start.x, "y": e.start.y}, "goal": {"x": e.goal.x, "y": e.goal.y}}))
         .collect();
-    serde_json::json!({"map": {"movingai": map}, "agents": agents, "options": {"mode": mode, "seed": 327, "step_limit": 256}})
+    serde_json::json!({"map": {"movingai": map}, "agents": agents, "options": options})
 }
 
 /// The long search of the budget tests: EECBS on dcc-40x40 `agents-064/002`.

@@ -13,7 +13,7 @@ pub use stats::{mean_ci95, summarize, Estimate, RunRecord, Summary};
 use crate::core::formats::folder::{list_instances, LoadError};
 use crate::core::{Instance, PlanMetrics, Solution};
 use crate::planner::engine::{Engine, EngineConfig, EngineError};
-use crate::planner::{default_step_limit, solve_whole, Mode, PlanSettings};
+use crate::planner::{solve_whole, Mode, PlanSettings};
 use crate::policy::{ModelFile, Precision, TorchPolicy};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -276,7 +276,7 @@ pub fn evaluate(
 /// where nobody moved).
 fn solve_record(config: &Configuration, f: &FolderInstance, seed: u64, time_limit: f64) -> RunRecord {
     let instance = &f.instance;
-    let limit = config.settings.max_steps.unwrap_or_else(|| default_step_limit(instance.grid()));
+    let limit = config.settings.step_limit(instance.grid());
     let started = std::time::Instant::now();
     let solution = solve_whole(config.mode, instance, seed, &crate::solvers::Budget::seconds(time_limit))
         .unwrap_or_else(|_| {

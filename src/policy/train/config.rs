@@ -2,7 +2,7 @@
 //! paper's). Every key has a default, so a file names only what it changes;
 //! unknown keys are an error, so a typo cannot silently fall back to a default.
 
-use crate::policy::network::Precision;
+use crate::policy::precision::Precision;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -68,7 +68,8 @@ pub struct TrainConfig {
     pub init_model: Option<PathBuf>,
     /// Wall-clock budget of the whole run (resumed parts included): an epoch is
     /// not started when the time spent so far plus the mean epoch so far would
-    /// exceed it. None: always run all `epochs`.
+    /// exceed it, and an epoch under way stops between batches when the budget
+    /// ends (it still validates and checkpoints). None: always run all `epochs`.
     pub time_budget_minutes: Option<f64>,
     /// Stop when this many epochs in a row bring no better validation figure
     /// (`best_by`); None: never (the paper's recipe runs every epoch).

@@ -8,8 +8,9 @@
 use crate::core::Action;
 use crate::core::IoError;
 use crate::policy::model_file::{ModelFile, ModelFileError, NetConfig};
-use crate::policy::network::{Network, Precision};
+use crate::policy::network::Network;
 use crate::policy::observation::{ObservationKind, GOAL_VECTOR};
+use crate::policy::precision::Precision;
 use crate::policy::train::checkpoint::{values, write_atomically, Checkpoint, CheckpointError, TrainState};
 use crate::policy::train::config::{BestBy, ConfigError, LossKind, TrainConfig};
 use crate::policy::train::dataset::DatasetError;
@@ -263,6 +264,15 @@ fn out_of_budget(config: &TrainConfig, history: &[EpochLog]) -> bool {
     spent + spent / history.len() as f64 > minutes * 60.0
 }
 
+/// When the budget ends, counting the epochs already run (a resumed run's
+/// earlier invocations included); None without a budget.
+fn budget_deadline(config: &TrainConfig, history: &[EpochLog]) -> Option<Instant> {
+    let minutes = config.time_budget_minutes?;
+    let spent: f64 = history.iter().map(|l| l.seconds).sum();
+    let left = (minutes * 60.0 - spent).max(0.0);
+    Some(Instant::now() + std::time::Duration::from_secs_f64(left))
+}
+
 /// True when `patience` epochs have passed since the best one (0-based
 /// `best`, `done` epochs finished) without a better validation figure.
 fn out_of_patience(config: &TrainConfig, done: usize, best: Option<(usize, f64)>) -> bool {
@@ -342,12 +352,18 @@ pub fn run(
             dataset_samples: data.len() as u64,
         };
     }
+    // The budget also holds inside an epoch: batches stop at this instant.
+    let deadline = budget_deadline(config, &state.history);
     let per_epoch = match config.max_batches_per_epoch {
         Some(b) => train.len().min(b * config.batch_size),
         None => train.len(),
     };
     for epoch in state.epochs_done..config.epochs {
-        if out_of_budget(config, &state.history) || out_of_patience(config, state.epochs_done, state.best) {
+        let past_deadline = deadline.is_some_and(|d| Instant::now() >= d);
+        if past_deadline
+            || out_of_budget(config, &state.history)
+            || out_of_patience(config, state.epochs_done, state.best)
+        {
             break;
         }
         let started = Instant::now();
@@ -363,6 +379,10 @@ pub fn run(
         bar.set_prefix(format!("{}/{}", epoch + 1, config.epochs));
         let mut totals = Totals::default();
         for (k, batch) in batches(data.clone(), order, config.batch_size, 4).into_iter().enumerate() {
+            if deadline.is_some_and(|d| Instant::now() >= d) {
+                // A cut epoch still validates and checkpoints: its batches count.
+                break;
+            }
             trainer.train_batch(&batch, lr, &mut totals)?;
             bar.inc(batch.rows as u64);
             if k % 20 == 0 {

@@ -19,6 +19,8 @@
 //! time spent in earlier invocations (`WORK/budget.json`, updated at every
 //! progress line). The evaluation runs after the budget and is timed apart.
 
+pub mod console;
+
 use crate::core::fingerprint::map_fingerprint;
 use crate::core::generator::{mix_seed, SetSpec};
 use crate::core::{Instance, IoError};
@@ -33,7 +35,7 @@ use crate::policy::train::config::{BestBy, LossKind};
 use crate::policy::train::dataset::{instance_fingerprint, DatasetOptions};
 use crate::policy::train::trainer::{run as train, EpochLog, BEST_MODEL};
 use crate::policy::train::TrainConfig;
-use crate::policy::{MapBinding, ModelFile, Precision};
+use crate::policy::{MapBinding, ModelFile, PrecisionChoice};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -64,7 +66,8 @@ pub struct FinetuneSpec {
     pub round_scenarios: u32,
     /// Seconds the expert has per instance (EECBS, then LaCAM again).
     pub expert_seconds: f64,
-    pub precision: Precision,
+    /// Training and inference precision (default `auto`: the fastest on this CPU).
+    pub precision: PrecisionChoice,
     /// libtorch threads for training and inference, expert threads (0: all cores).
     pub threads: usize,
     /// Test folders no training scenario may equal (e.g. the benchmark's).
@@ -88,7 +91,7 @@ impl FinetuneSpec {
             rounds: 3,
             round_scenarios: 4,
             expert_seconds: 10.0,
-            precision: Precision::fastest_here(),
+            precision: PrecisionChoice::Auto,
             threads: 0,
             exclude: Vec::new(),
         }
@@ -300,7 +303,7 @@ pub fn run(
         base_dataset: &dataset,
         base_model: &run_dir.join(BEST_MODEL),
         suboptimality: config.expert.suboptimality,
-        precision: spec.precision,
+        precision: spec.precision.resolve(),
         is_test_instance: &is_test_instance,
         deadline: Some(clock.deadline()),
     };
@@ -389,7 +392,7 @@ fn pipeline_config(
         batch_size: 256,
         seed: spec.seed,
         validation_fraction: 0.1,
-        precision: spec.precision,
+        precision: spec.precision.resolve(),
         threads: spec.threads,
         best_by: BestBy::ValAccuracy,
         keep_epoch_models: false,
@@ -438,7 +441,7 @@ fn compare(
         time_limit: 0.0,
         in_flight: None,
         engine: engine.clone(),
-        precision: spec.precision,
+        precision: spec.precision.resolve(),
     };
     let total = 3 * instances.len();
     let mut done = 0;
