@@ -29,7 +29,7 @@ dcc=$bench/dcc-40x40-d0.3/agents-064
 : >"$out/plans.tsv"
 for r in $(seq "$rounds"); do
   for p in auto f32 bf16; do
-    line=$("$bin" plan --map "$dcc/000.map" --scen "$dcc/000.scen" --precision "$p" --out "$out/plan-$p.solution" | tail -1)
+    line=$("$bin" plan --map "$dcc/000.map" --scen "$dcc/000.scen" --precision "$p" --out "$out/plan-$p.solution" 2>/dev/null | tail -1)
     chose=$(head -1 "$out/plan-$p.solution" | sed -E 's/.*precision=([A-Za-z0-9]+).*/\1/')
     seconds=$(echo "$line" | sed -E 's/.*, ([0-9.]+) s$/\1/')
     printf '%s\t%s\t%s\t%s\n' "$r" "$p" "$chose" "$seconds" >>"$out/plans.tsv"
@@ -51,8 +51,9 @@ wh=$bench/warehouse-20-40-10-2-1
 : >"$out/memory.tsv"
 for mode in shielded pibt; do
   for k in 0200 0400 0800; do
-    kb=$( { /usr/bin/time -f '%M' "$bin" plan --mode "$mode" --map "$wh/agents-$k/000.map" --scen "$wh/agents-$k/000.scen" \
-      --out "$out/mem.solution" >/dev/null 2>/dev/null; } 2>&1 | tail -1)
+    /usr/bin/time -f '%M' -o "$out/rss" "$bin" plan --mode "$mode" --map "$wh/agents-$k/000.map" \
+      --scen "$wh/agents-$k/000.scen" --out "$out/mem.solution" >/dev/null 2>&1
+    kb=$(tail -1 "$out/rss")
     printf '%s\t%s\t%s\n' "$mode" "$((10#$k))" "$kb" >>"$out/memory.tsv"
   done
 done

@@ -8,6 +8,7 @@ pub mod generator;
 pub mod grid;
 pub mod instance;
 pub mod io_error;
+pub mod lifelong;
 pub mod metrics;
 pub mod solution;
 pub mod validator;

@@ -3,7 +3,7 @@
 //! default: [`PrecisionChoice::Auto`], resolved by [`Precision::fastest_here`].
 //!
 //! Why a rule and not a constant: bf16 is 1.4–3× faster than f32 where the
-//! CPU has AMX tiles, and about 15× slower where libtorch must emulate it
+//! CPU has AMX tiles, and 9–15× slower where libtorch must emulate it
 //! (BENCHMARKS.md, "Precision by CPU"). No fixed default is right on both.
 
 use crate::policy::model_file::{ModelFile, NetConfig};
@@ -41,23 +41,6 @@ impl PrecisionChoice {
             PrecisionChoice::Bf16 => Precision::Bf16,
         }
     }
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            PrecisionChoice::Auto => "auto",
-            PrecisionChoice::F32 => "f32",
-            PrecisionChoice::Bf16 => "bf16",
-        }
-    }
-}
-
-impl From<Precision> for PrecisionChoice {
-    fn from(p: Precision) -> PrecisionChoice {
-        match p {
-            Precision::F32 => PrecisionChoice::F32,
-            Precision::Bf16 => PrecisionChoice::Bf16,
-        }
-    }
 }
 
 /// What the CPU's flags alone say about bf16.
@@ -65,7 +48,7 @@ impl From<Precision> for PrecisionChoice {
 pub enum CpuVerdict {
     /// AMX bf16 tiles: bf16 measured 1.4–3× faster than f32.
     Bf16,
-    /// No bf16 instructions at all: libtorch emulates bf16, measured ~15× slower.
+    /// No bf16 instructions at all: libtorch emulates bf16, measured 9–15× slower.
     F32,
     /// AVX-512 bf16 without AMX: native bf16 dot products but f32 elsewhere;
     /// not measured on this project's machines, so measured at load.

@@ -9,7 +9,7 @@
 //! ```
 //!
 //! Passable: `.` (ground), `G` (ground), `S` (swamp, passable in MovingAI's
-//! definition). Blocked: `@` and `O` (out of bounds), `T` (trees), `W` (water).
+//! definition; a service point in LoRR's maps), `E` (LoRR's emitters). Blocked: `@` and `O` (out of bounds), `T` (trees), `W` (water).
 //! Any other character is an error naming its line and column (both from 1).
 
 use crate::core::grid::{Cell, Grid, GridError};
@@ -21,7 +21,7 @@ pub enum MapParseError {
     Header { line: usize, expected: &'static str, found: String },
     #[error("line {line}: `{found}` is not a valid {what}")]
     Number { line: usize, what: &'static str, found: String },
-    #[error("line {line}, column {column}: `{found}` is not a map character (passable: . G S; blocked: @ O T W)")]
+    #[error("line {line}, column {column}: `{found}` is not a map character (passable: . G S E; blocked: @ O T W)")]
     Character { line: usize, column: usize, found: char },
     #[error("line {line}: map row has {found} cells, the header says width {expected}")]
     RowWidth { line: usize, expected: usize, found: usize },
@@ -34,7 +34,7 @@ pub enum MapParseError {
 /// Whether a map character is passable, or None if it is not a map character.
 pub fn passable_char(c: char) -> Option<bool> {
     match c {
-        '.' | 'G' | 'S' => Some(true),
+        '.' | 'G' | 'S' | 'E' => Some(true),
         '@' | 'O' | 'T' | 'W' => Some(false),
         _ => None,
     }

@@ -69,7 +69,8 @@ pub struct TrainConfig {
     /// Wall-clock budget of the whole run (resumed parts included): an epoch is
     /// not started when the time spent so far plus the mean epoch so far would
     /// exceed it, and an epoch under way stops between batches when the budget
-    /// ends (it still validates and checkpoints). None: always run all `epochs`.
+    /// ends (it still checkpoints, validating on the first 4 096 held-out rows
+    /// only once the budget is over). None: always run all `epochs`.
     pub time_budget_minutes: Option<f64>,
     /// Stop when this many epochs in a row bring no better validation figure
     /// (`best_by`); None: never (the paper's recipe runs every epoch).

@@ -264,6 +264,9 @@ fn out_of_budget(config: &TrainConfig, history: &[EpochLog]) -> bool {
     spent + spent / history.len() as f64 > minutes * 60.0
 }
 
+/// Held-out rows an epoch validates on at least, even past its budget.
+const MIN_VALIDATION_ROWS: u64 = 4096;
+
 /// When the budget ends, counting the epochs already run (a resumed run's
 /// earlier invocations included); None without a budget.
 fn budget_deadline(config: &TrainConfig, history: &[EpochLog]) -> Option<Instant> {
@@ -393,6 +396,11 @@ pub fn run(
         let train_seconds = started.elapsed().as_secs_f64();
         let mut val = Totals::default();
         for batch in batches(data.clone(), valid.clone(), config.batch_size.max(512), 4) {
+            // Past the budget, a first slice of the held-out set (always the
+            // same rows) gives the epoch its figure within about a second.
+            if val.samples >= MIN_VALIDATION_ROWS && deadline.is_some_and(|d| Instant::now() >= d) {
+                break;
+            }
             trainer.eval_batch(&batch, &mut val)?;
         }
         let has_val = val.samples > 0;

@@ -1,0 +1,314 @@
+//! The independent replay of a lifelong run (grid model): every move legal,
+//! no vertex or swap conflict, every task assigned only while it is open and
+//! free, and counted as finished only where its robot reached its errands in
+//! order. What `himap validate --lifelong` runs; it imports no solver or
+//! planner, so a planner's bookkeeping cannot vouch for itself.
+//!
+//! The rules (LoRR 2024's, `../shared/lifelong/README.md`, for one task per
+//! robot at a time):
+//! - the open pool starts as the first `pool_size` tasks of the file; when
+//!   `k` tasks finish at a step, the next `k` in file order open;
+//! - a robot holds at most one task; it may be given one at step `t` (before
+//!   its move from `t`) when it holds none, and the task is open and held by
+//!   no one;
+//! - after each move, a robot on its task's next errand completes that
+//!   errand (one per step); completing the last finishes the task, and the
+//!   robot holds none from then on.
+
+use crate::core::grid::{Cell, Grid};
+use thiserror::Error;
+
+/// A run to replay: where every robot was at every step, and when it was
+/// given which task.
+#[derive(Clone, Debug)]
+pub struct LifelongRun {
+    /// `positions[t][robot]`, from step 0 (the starts) to the last step.
+    pub positions: Vec<Vec<Cell>>,
+    /// Per robot, `(step, task)` assignments in the order they were made.
+    pub assignments: Vec<Vec<(usize, usize)>>,
+    /// The tasks finished that the run claims.
+    pub claimed_finished: usize,
+}
+
+/// What the replay found: the tasks finished, in order, as `(step, task, robot)`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Replay {
+    pub finished: Vec<(usize, usize, usize)>,
+}
+
+#[derive(Clone, Debug, Error, PartialEq, Eq)]
+pub enum LifelongViolation {
+    #[error("step {step} has {found} positions for {expected} robots")]
+    Shape { step: usize, expected: usize, found: usize },
+    #[error("the run starts with robot {robot} at {found}, the problem at {expected}")]
+    Start { robot: usize, expected: u32, found: u32 },
+    #[error("step {step}: robot {robot} is on location {cell}, not a free cell of the map")]
+    OffMap { step: usize, robot: usize, cell: u32 },
+    #[error("step {step}: robot {robot} jumps from {from} to {to}")]
+    Jump { step: usize, robot: usize, from: u32, to: u32 },
+    #[error("step {step}: robots {a} and {b} share location {cell}")]
+    Vertex { step: usize, a: usize, b: usize, cell: u32 },
+    #[error("step {step}: robots {a} and {b} swap places")]
+    Swap { step: usize, a: usize, b: usize },
+    #[error("step {step}: robot {robot} is given task {task}, which {why}")]
+    Assignment { step: usize, robot: usize, task: usize, why: &'static str },
+    #[error("the run claims {claimed} tasks finished; the replay counts {counted}")]
+    Count { claimed: usize, counted: usize },
+}
+
+/// Replays `run` on `grid` with `tasks` (errands per task, in file order),
+/// the problem's `starts` and its open-pool size.
+pub fn replay(
+    grid: &Grid,
+    starts: &[Cell],
+    tasks: &[Vec<Cell>],
+    pool_size: usize,
+    run: &LifelongRun,
+) -> Result<Replay, LifelongViolation> {
+    let n = starts.len();
+    let first = run.positions.first().map_or(&[][..], |p| p.as_slice());
+    check_shape(0, n, first.len())?;
+    if let Some(robot) = (0..n).find(|&r| first[r] != starts[r]) {
+        return Err(LifelongViolation::Start { robot, expected: starts[robot].0, found: first[robot].0 });
+    }
+    if run.assignments.len() != n {
+        return Err(LifelongViolation::Shape { step: 0, expected: n, found: run.assignments.len() });
+    }
+    let mut ledger = Ledger::new(tasks.len(), pool_size, n);
+    let mut next_assignment = vec![0usize; n];
+    let mut occupant = vec![u32::MAX; grid.num_cells()];
+    let mut finished = Vec::new();
+    for (t, now) in run.positions.iter().enumerate() {
+        check_shape(t, n, now.len())?;
+        check_cells(grid, t, now, &mut occupant)?;
+        if t > 0 {
+            let before = &run.positions[t - 1];
+            check_moves(grid, t, before, now, &occupant)?;
+            // Errands after the move into step t.
+            for (robot, &at) in now.iter().enumerate() {
+                if let Some(task) = ledger.arrive(robot, at, tasks) {
+                    finished.push((t, task, robot));
+                }
+            }
+            ledger.reveal_for_finished();
+        }
+        for &c in now {
+            occupant[c.index()] = u32::MAX;
+        }
+        // Assignments made at step t, before the move from t.
+        for (robot, list) in run.assignments.iter().enumerate() {
+            while let Some(&(step, task)) = list.get(next_assignment[robot]).filter(|(s, _)| *s == t) {
+                ledger.assign(robot, task).map_err(|why| LifelongViolation::Assignment { step, robot, task, why })?;
+                next_assignment[robot] += 1;
+            }
+        }
+    }
+    // An assignment after the last step, or out of order, was never made.
+    for (robot, list) in run.assignments.iter().enumerate() {
+        if let Some(&(step, task)) = list.get(next_assignment[robot]) {
+            let why = "comes out of step order or after the last step";
+            return Err(LifelongViolation::Assignment { step, robot, task, why });
+        }
+    }
+    if finished.len() != run.claimed_finished {
+        return Err(LifelongViolation::Count { claimed: run.claimed_finished, counted: finished.len() });
+    }
+    Ok(Replay { finished })
+}
+
+fn check_shape(step: usize, expected: usize, found: usize) -> Result<(), LifelongViolation> {
+    match found == expected {
+        true => Ok(()),
+        false => Err(LifelongViolation::Shape { step, expected, found }),
+    }
+}
+
+/// Every robot on a free cell, no two on one; fills `occupant` for the move check.
+fn check_cells(grid: &Grid, step: usize, now: &[Cell], occupant: &mut [u32]) -> Result<(), LifelongViolation> {
+    for (robot, &c) in now.iter().enumerate() {
+        if c.index() >= grid.num_cells() || !grid.is_passable(c) {
+            return Err(LifelongViolation::OffMap { step, robot, cell: c.0 });
+        }
+        let other = occupant[c.index()];
+        if other != u32::MAX {
+            return Err(LifelongViolation::Vertex { step, a: other as usize, b: robot, cell: c.0 });
+        }
+        occupant[c.index()] = robot as u32;
+    }
+    Ok(())
+}
+
+/// Each move a wait or a step to a neighbour; no two robots trade cells.
+/// `occupant` holds step `step`'s robots by cell.
+fn check_moves(
+    grid: &Grid,
+    step: usize,
+    before: &[Cell],
+    now: &[Cell],
+    occupant: &[u32],
+) -> Result<(), LifelongViolation> {
+    for (robot, (&from, &to)) in before.iter().zip(now).enumerate() {
+        if from != to && !grid.neighbors(from).any(|c| c == to) {
+            return Err(LifelongViolation::Jump { step, robot, from: from.0, to: to.0 });
+        }
+        // A swap: the robot now on our old cell came from our new one.
+        let other = occupant[from.index()];
+        if from != to && other != u32::MAX && other as usize != robot && before[other as usize] == to {
+            let (a, b) = (robot.min(other as usize), robot.max(other as usize));
+            return Err(LifelongViolation::Swap { step, a, b });
+        }
+    }
+    Ok(())
+}
+
+/// The replay's own bookkeeping of tasks: open, held, errands done.
+struct Ledger {
+    /// Tasks `0..revealed` have been revealed (open unless finished).
+    revealed: usize,
+    num_tasks: usize,
+    done: Vec<bool>,
+    holder: Vec<Option<usize>>,
+    /// Per robot: its task and the errands of it completed.
+    holding: Vec<Option<(usize, usize)>>,
+    finished_this_step: usize,
+}
+
+impl Ledger {
+    fn new(num_tasks: usize, pool_size: usize, robots: usize) -> Ledger {
+        Ledger {
+            revealed: pool_size.min(num_tasks),
+            num_tasks,
+            done: vec![false; num_tasks],
+            holder: vec![None; num_tasks],
+            holding: vec![None; robots],
+            finished_this_step: 0,
+        }
+    }
+
+    fn assign(&mut self, robot: usize, task: usize) -> Result<(), &'static str> {
+        if task >= self.num_tasks {
+            return Err("is not in the task file");
+        }
+        if task >= self.revealed {
+            return Err("is not revealed yet");
+        }
+        if self.done[task] {
+            return Err("is finished already");
+        }
+        if self.holder[task].is_some() {
+            return Err("another robot holds");
+        }
+        if self.holding[robot].is_some() {
+            return Err("comes while the robot still holds an unfinished task");
+        }
+        self.holder[task] = Some(robot);
+        self.holding[robot] = Some((task, 0));
+        Ok(())
+    }
+
+    /// The robot stands on `at` after a move: its next errand, if there.
+    /// Returns the task it finished, if any.
+    fn arrive(&mut self, robot: usize, at: Cell, tasks: &[Vec<Cell>]) -> Option<usize> {
+        let (task, done) = self.holding[robot]?;
+        let errands = &tasks[task];
+        if errands.get(done) != Some(&at) {
+            return None;
+        }
+        if done + 1 < errands.len() {
+            self.holding[robot] = Some((task, done + 1));
+            return None;
+        }
+        self.holding[robot] = None;
+        self.holder[task] = None;
+        self.done[task] = true;
+        self.finished_this_step += 1;
+        Some(task)
+    }
+
+    fn reveal_for_finished(&mut self) {
+        self.revealed = (self.revealed + self.finished_this_step).min(self.num_tasks);
+        self.finished_this_step = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 4x1 corridor: cells 0 1 2 3.
+    fn corridor() -> Grid {
+        Grid::new(4, 1, vec![true; 4]).unwrap()
+    }
+
+    fn cells(v: &[u32]) -> Vec<Cell> {
+        v.iter().map(|&c| Cell(c)).collect()
+    }
+
+    #[test]
+    fn a_task_is_finished_where_its_errands_were_reached_in_order() {
+        let g = corridor();
+        // Task 0: go to 3 then back to 1. Task 1 opens when 0 finishes.
+        let tasks = vec![cells(&[3, 1]), cells(&[0])];
+        let positions = [0, 1, 2, 3, 2, 1, 0].iter().map(|&c| cells(&[c])).collect();
+        let run = LifelongRun { positions, assignments: vec![vec![(0, 0), (5, 1)]], claimed_finished: 2 };
+        let r = replay(&g, &cells(&[0]), &tasks, 1, &run).unwrap();
+        assert_eq!(r.finished, [(5, 0, 0), (6, 1, 0)]);
+    }
+
+    #[test]
+    fn errands_out_of_order_do_not_count() {
+        let g = corridor();
+        let tasks = vec![cells(&[3, 1])];
+        // Passes 1 first (not the first errand), then 3, and never 1 again.
+        let positions = [0, 1, 2, 3].iter().map(|&c| cells(&[c])).collect();
+        let run = LifelongRun { positions, assignments: vec![vec![(0, 0)]], claimed_finished: 1 };
+        let e = replay(&g, &cells(&[0]), &tasks, 1, &run).unwrap_err();
+        assert_eq!(e, LifelongViolation::Count { claimed: 1, counted: 0 });
+    }
+
+    #[test]
+    fn moves_and_conflicts_are_checked() {
+        let g = corridor();
+        let tasks = vec![cells(&[3])];
+        let run = |steps: &[[u32; 2]]| LifelongRun {
+            positions: steps.iter().map(|s| cells(s)).collect(),
+            assignments: vec![vec![], vec![]],
+            claimed_finished: 0,
+        };
+        let starts = cells(&[0, 2]);
+        assert_eq!(
+            replay(&g, &starts, &tasks, 1, &run(&[[0, 2], [2, 3]])),
+            Err(LifelongViolation::Jump { step: 1, robot: 0, from: 0, to: 2 })
+        );
+        assert_eq!(
+            replay(&g, &starts, &tasks, 1, &run(&[[0, 2], [1, 1]])),
+            Err(LifelongViolation::Vertex { step: 1, a: 0, b: 1, cell: 1 })
+        );
+        assert_eq!(
+            replay(&g, &starts, &tasks, 1, &run(&[[0, 2], [1, 2], [2, 1]])),
+            Err(LifelongViolation::Swap { step: 2, a: 0, b: 1 })
+        );
+        assert!(matches!(replay(&g, &starts, &tasks, 1, &run(&[[1, 2]])), Err(LifelongViolation::Start { .. })));
+        assert!(replay(&g, &starts, &tasks, 1, &run(&[[0, 2], [1, 3], [2, 3]])).is_ok());
+    }
+
+    #[test]
+    fn a_task_is_given_only_while_open_and_free() {
+        let g = corridor();
+        let tasks = vec![cells(&[3]), cells(&[0]), cells(&[1])];
+        let stay = |steps: usize| (0..steps).map(|_| cells(&[0, 2])).collect::<Vec<_>>();
+        let case = |assignments: Vec<Vec<(usize, usize)>>| {
+            replay(&g, &cells(&[0, 2]), &tasks, 2, &LifelongRun { positions: stay(3), assignments, claimed_finished: 0 })
+        };
+        assert!(case(vec![vec![(0, 0)], vec![(1, 1)]]).is_ok());
+        let why = |r: Result<Replay, LifelongViolation>| match r {
+            Err(LifelongViolation::Assignment { why, .. }) => why,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(why(case(vec![vec![(0, 2)], vec![]])), "is not revealed yet");
+        assert_eq!(why(case(vec![vec![(0, 0)], vec![(1, 0)]])), "another robot holds");
+        assert_eq!(why(case(vec![vec![(0, 0), (1, 1)], vec![]])), "comes while the robot still holds an unfinished task");
+        assert_eq!(why(case(vec![vec![(0, 7)], vec![]])), "is not in the task file");
+        assert_eq!(why(case(vec![vec![(5, 0)], vec![]])), "comes out of step order or after the last step");
+    }
+}
