@@ -30,6 +30,18 @@ pub fn bfs(grid: &Grid, source: Cell) -> Vec<u32> {
     dist
 }
 
+/// What a step planner (PIBT and its corridor walks) needs of a problem: the
+/// map, where each agent is headed, and its cost-to-go there. An
+/// [`Instance`](crate::core::Instance) is one, its goals fixed for good; a
+/// lifelong session's current goals, whose tables are shared per goal cell,
+/// are another.
+pub trait Targets {
+    fn grid(&self) -> &Grid;
+    fn goals(&self) -> &[Cell];
+    /// Steps from every cell to `agent`'s goal ([`UNREACHABLE`] where none), indexed by cell.
+    fn cost_to_go(&self, agent: usize) -> &[u32];
+}
+
 /// One BFS table per agent, to that agent's goal.
 #[derive(Clone, Debug)]
 pub struct DistanceTable {

@@ -1,7 +1,7 @@
 //! A validated MAPF instance: a grid and agents with distinct, reachable starts
 //! and goals. Everything downstream takes an `Instance` and never re-checks.
 
-use crate::core::distance::{DistanceTable, UNREACHABLE};
+use crate::core::distance::{DistanceTable, Targets, UNREACHABLE};
 use crate::core::formats::scen::Scenario;
 use crate::core::grid::{Cell, Coord, Grid};
 use std::sync::Arc;
@@ -157,6 +157,20 @@ impl Instance {
     /// sum of costs of any solution.
     pub fn sum_of_distances(&self) -> u64 {
         (0..self.num_agents()).map(|a| self.distances.get(a, self.starts[a]) as u64).sum()
+    }
+}
+
+impl Targets for Instance {
+    fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    fn goals(&self) -> &[Cell] {
+        &self.goals
+    }
+
+    fn cost_to_go(&self, agent: usize) -> &[u32] {
+        self.distances.of_agent(agent)
     }
 }
 

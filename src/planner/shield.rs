@@ -16,6 +16,7 @@
 //! sum of distances for `stall_window` steps), the episode hands over to LaCAM
 //! from the current configuration (see [`crate::planner::Episode`]).
 
+use crate::core::distance::Targets;
 use crate::core::{Action, Cell, Instance};
 use crate::planner::options::PolicyOrder;
 use crate::solvers::guidance::Guidance;
@@ -134,13 +135,13 @@ pub struct PolicyPreference<'a> {
 }
 
 impl Preference for PolicyPreference<'_> {
-    fn order(&mut self, instance: &Instance, agent: usize, from: Cell, candidates: &mut Vec<Cell>) {
-        let dist = instance.distances().of_agent(agent);
+    fn order(&mut self, targets: &dyn Targets, agent: usize, from: Cell, candidates: &mut Vec<Cell>) {
+        let dist = targets.cost_to_go(agent);
         // Shuffle first so that every later stable sort breaks ties at random.
         candidates.shuffle(&mut *self.rng);
         candidates.sort_by_key(|c| dist[c.index()]);
         if let Some(p) = self.probs[agent] {
-            let grid = instance.grid();
+            let grid = targets.grid();
             let prob =
                 |c: Cell| Action::ALL.iter().find(|&&a| grid.step(from, a) == Some(c)).map_or(0.0, |a| p[a.index()]);
             let weights: Vec<f32> = candidates.iter().map(|&c| prob(c)).collect();

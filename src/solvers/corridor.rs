@@ -12,17 +12,18 @@
 //! reach a branch; they look only at the map, the distances and the robots
 //! parked on goals in dead ends (which are not exits: they will not move).
 
-use crate::core::{Cell, Instance};
+use crate::core::distance::Targets;
+use crate::core::Cell;
 
 /// Passable neighbours of `at` other than `except`, not counting dead ends
 /// occupied by a robot on its own goal. Returns how many there are (capped at
 /// 2, which is all the walks need) and one of them.
-fn exits(instance: &Instance, occupant: &[u32], at: Cell, except: Cell) -> (usize, Option<Cell>) {
-    let grid = instance.grid();
+fn exits(targets: &dyn Targets, occupant: &[u32], at: Cell, except: Cell) -> (usize, Option<Cell>) {
+    let grid = targets.grid();
     let mut count = 0;
     let mut some = None;
     for n in grid.neighbors(at) {
-        if n == except || parked_in_dead_end(instance, occupant, n) {
+        if n == except || parked_in_dead_end(targets, occupant, n) {
             continue;
         }
         count += 1;
@@ -34,9 +35,9 @@ fn exits(instance: &Instance, occupant: &[u32], at: Cell, except: Cell) -> (usiz
     (count, some)
 }
 
-fn parked_in_dead_end(instance: &Instance, occupant: &[u32], cell: Cell) -> bool {
+fn parked_in_dead_end(targets: &dyn Targets, occupant: &[u32], cell: Cell) -> bool {
     let k = occupant[cell.index()];
-    k != u32::MAX && instance.goals()[k as usize] == cell && instance.grid().neighbors(cell).count() == 1
+    k != u32::MAX && targets.goals()[k as usize] == cell && targets.grid().neighbors(cell).count() == 1
 }
 
 /// Would `i` (on `pi`) pushing `j` (on `pj`) along the corridor be futile?
@@ -44,16 +45,15 @@ fn parked_in_dead_end(instance: &Instance, occupant: &[u32], cell: Cell) -> bool
 /// works as soon as `j` stands on a branch (it can step aside); it is futile
 /// if `j` is driven into a dead end, or if `i` stops (its goal, or the way
 /// turns away from it) while `j` still wants to come back past `i`.
-pub fn push_is_futile(instance: &Instance, occupant: &[u32], i: usize, j: usize, pi: Cell, pj: Cell) -> bool {
-    let dist = instance.distances();
-    let (di, dj) = (dist.of_agent(i), dist.of_agent(j));
+pub fn push_is_futile(targets: &dyn Targets, occupant: &[u32], i: usize, j: usize, pi: Cell, pj: Cell) -> bool {
+    let (di, dj) = (targets.cost_to_go(i), targets.cost_to_go(j));
     let (mut pi, mut pj) = (pi, pj);
-    for _ in 0..instance.grid().num_cells() {
+    for _ in 0..targets.grid().num_cells() {
         if di[pj.index()] >= di[pi.index()] {
             // `i` stops on `pi`: futile if `j` must still get past it.
             return dj[pi.index()] < dj[pj.index()];
         }
-        match exits(instance, occupant, pj, pi) {
+        match exits(targets, occupant, pj, pi) {
             (0, _) => return true,
             (1, Some(next)) => (pi, pj) = (pj, next),
             _ => return false,
@@ -65,10 +65,10 @@ pub fn push_is_futile(instance: &Instance, occupant: &[u32], i: usize, j: usize,
 /// Can `i` (on `pi`) back away from `j` (on `pj`), pulling `j` after it, and
 /// reach a branch where the two can pass? Walks away from `j` until `i`'s
 /// cell has a side exit (yes) or a dead end (no).
-pub fn pull_reaches_branch(instance: &Instance, occupant: &[u32], pi: Cell, pj: Cell) -> bool {
+pub fn pull_reaches_branch(targets: &dyn Targets, occupant: &[u32], pi: Cell, pj: Cell) -> bool {
     let (start, mut pi, mut pj) = (pi, pi, pj);
-    for _ in 0..instance.grid().num_cells() {
-        match exits(instance, occupant, pi, pj) {
+    for _ in 0..targets.grid().num_cells() {
+        match exits(targets, occupant, pi, pj) {
             (0, _) => return false,
             (1, Some(next)) => (pj, pi) = (pi, next),
             _ => return true,
@@ -84,7 +84,7 @@ pub fn pull_reaches_branch(instance: &Instance, occupant: &[u32], pi: Cell, pj: 
 mod tests {
     use super::*;
     use crate::core::formats::map::parse_map;
-    use crate::core::Coord;
+    use crate::core::{Coord, Instance};
     use std::sync::Arc;
 
     /// An aisle between junctions at columns 1 and 8.

@@ -13,6 +13,7 @@
 //! and drop back to their fractional part when it arrives, so a blocked agent
 //! eventually outranks everyone (the reachability argument of the paper).
 
+use crate::core::distance::Targets;
 use crate::core::{Cell, Instance, Solution};
 use crate::solvers::budget::{Budget, Exhausted};
 use crate::solvers::corridor;
@@ -37,7 +38,7 @@ const GUIDE_LATENESS: u32 = 2;
 /// Orders an agent's candidate cells (its neighbours and its own cell), most
 /// preferred first.
 pub trait Preference {
-    fn order(&mut self, instance: &Instance, agent: usize, from: Cell, candidates: &mut Vec<Cell>);
+    fn order(&mut self, targets: &dyn Targets, agent: usize, from: Cell, candidates: &mut Vec<Cell>);
 
     /// Whether `agent`'s order is by distance alone, so that PIBT may break
     /// its ties in favour of cells nobody stands on (as LaCAM2 does): among
@@ -72,9 +73,9 @@ impl DistancePreference {
 }
 
 impl Preference for DistancePreference {
-    fn order(&mut self, instance: &Instance, agent: usize, _from: Cell, candidates: &mut Vec<Cell>) {
+    fn order(&mut self, targets: &dyn Targets, agent: usize, _from: Cell, candidates: &mut Vec<Cell>) {
         candidates.shuffle(&mut self.rng);
-        let dist = instance.distances().of_agent(agent);
+        let dist = targets.cost_to_go(agent);
         candidates.sort_by_key(|c| dist[c.index()]);
     }
 
@@ -87,9 +88,9 @@ impl Preference for DistancePreference {
     }
 }
 
-/// PIBT's per-instance state: priorities and occupancy scratch buffers.
+/// PIBT's per-problem state: priorities and occupancy scratch buffers.
 pub struct Pibt<'a> {
-    instance: &'a Instance,
+    targets: &'a dyn Targets,
     priorities: Vec<f64>,
     /// Agent standing on each cell now, or NONE.
     occupied_now: Vec<u32>,
@@ -110,13 +111,18 @@ pub struct Pibt<'a> {
 
 impl<'a> Pibt<'a> {
     pub fn new(instance: &'a Instance) -> Self {
-        let n = instance.num_agents();
-        let cells = instance.grid().num_cells();
+        Pibt::over(instance, instance.starts())
+    }
+
+    /// PIBT towards `targets`' goals, its agents now on `from`.
+    pub fn over(targets: &'a dyn Targets, from: &[Cell]) -> Self {
+        let n = from.len();
+        let cells = targets.grid().num_cells();
         // Initial priorities: a small tie-breaker favouring agents with farther goals.
         let priorities =
-            (0..n).map(|a| instance.distances().get(a, instance.starts()[a]) as f64 / (cells as f64 + 1.0)).collect();
+            (0..n).map(|a| targets.cost_to_go(a)[from[a].index()] as f64 / (cells as f64 + 1.0)).collect();
         Pibt {
-            instance,
+            targets,
             priorities,
             occupied_now: vec![NONE; cells],
             occupied_next: vec![NONE; cells],
@@ -158,7 +164,7 @@ impl<'a> Pibt<'a> {
     /// back to the fractional tie-breaker on arrival.
     pub fn update_priorities(&mut self, at: &[Cell]) {
         for (a, &c) in at.iter().enumerate() {
-            if c == self.instance.goals()[a] {
+            if c == self.targets.goals()[a] {
                 self.priorities[a] = self.priorities[a].fract();
             } else {
                 self.priorities[a] += 1.0;
@@ -196,7 +202,7 @@ impl<'a> Pibt<'a> {
     /// Applies pinned moves; false if one is not a legal move or two collide.
     fn pin(&mut self, current: &[Cell], fixed: &[(usize, Cell)]) -> bool {
         for &(a, c) in fixed {
-            let legal = c == current[a] || self.instance.grid().neighbors(current[a]).any(|n| n == c);
+            let legal = c == current[a] || self.targets.grid().neighbors(current[a]).any(|n| n == c);
             if !legal || self.decided[a] || self.occupied_next[c.index()] != NONE || self.would_swap(a, c, current) {
                 return false;
             }
@@ -228,17 +234,17 @@ impl<'a> Pibt<'a> {
     fn plan(&mut self, a: usize, pusher: Option<usize>, current: &[Cell], preference: &mut dyn Preference) -> bool {
         let mut candidates = std::mem::take(&mut self.candidates[a]);
         candidates.clear();
-        candidates.extend(self.instance.grid().neighbors(current[a]));
+        candidates.extend(self.targets.grid().neighbors(current[a]));
         candidates.push(current[a]);
-        preference.order(self.instance, a, current[a], &mut candidates);
+        preference.order(self.targets, a, current[a], &mut candidates);
         let here = current[a];
         if self.free_ties && preference.ties_by_occupancy(a) {
-            let dist = self.instance.distances().of_agent(a);
-            let instance = self.instance;
+            let dist = self.targets.cost_to_go(a);
+            let targets = self.targets;
             let occupant = |c: Cell| Some(self.occupied_now[c.index()]).filter(|&k| k != NONE && c != here);
             // A robot parked on its goal pays for the whole time since it
             // arrived if pushed off: among equally short ways, avoid it first.
-            let parked = |c: Cell| occupant(c).is_some_and(|k| instance.goals()[k as usize] == c);
+            let parked = |c: Cell| occupant(c).is_some_and(|k| targets.goals()[k as usize] == c);
             let guide = preference.guidance().and_then(|g| g.next(a, here));
             let next = guide.map(|(c, _)| c);
             // Steps since the agent last left its goal: for one that has not
@@ -315,8 +321,8 @@ impl<'a> Pibt<'a> {
         }
         let j = j as usize;
         let occupant = &self.occupied_now;
-        let futile = corridor::push_is_futile(self.instance, occupant, a, j, here, best);
-        (futile && corridor::pull_reaches_branch(self.instance, occupant, here, best)).then_some(j)
+        let futile = corridor::push_is_futile(self.targets, occupant, a, j, here, best);
+        (futile && corridor::pull_reaches_branch(self.targets, occupant, here, best)).then_some(j)
     }
 
     /// The end of a swap: `a`, pushed by `p`, stands on a branch. Leading `p`
@@ -324,14 +330,14 @@ impl<'a> Pibt<'a> {
     /// restarts the chase, so such cells go after the side exits.
     fn yield_to_pusher(&self, a: usize, p: usize, current: &[Cell], candidates: &mut [Cell]) {
         let here = current[a];
-        if self.instance.grid().neighbors(here).count() < 3 {
+        if self.targets.grid().neighbors(here).count() < 3 {
             return; // in a corridor there is nowhere else to go
         }
-        let dp = self.instance.distances().of_agent(p);
+        let dp = self.targets.cost_to_go(p);
         let leads_in_vain = |w: Cell| {
             w != here
                 && dp[w.index()] < dp[here.index()]
-                && corridor::push_is_futile(self.instance, &self.occupied_now, p, a, here, w)
+                && corridor::push_is_futile(self.targets, &self.occupied_now, p, a, here, w)
         };
         // A stable partition: cells that do not lead `p` in vain keep their order, first.
         let mut keyed: Vec<(bool, Cell)> = candidates.iter().map(|&w| (leads_in_vain(w), w)).collect();
