@@ -38,8 +38,10 @@ pub fn bfs(grid: &Grid, source: Cell) -> Vec<u32> {
 pub trait Targets {
     fn grid(&self) -> &Grid;
     fn goals(&self) -> &[Cell];
-    /// Steps from every cell to `agent`'s goal ([`UNREACHABLE`] where none), indexed by cell.
-    fn cost_to_go(&self, agent: usize) -> &[u32];
+    /// Steps from `cell` to `agent`'s goal ([`UNREACHABLE`] where none).
+    /// A call, not a slice, so that an implementation may store its tables
+    /// compactly (a lifelong session keeps them over free cells only).
+    fn cost_to_go(&self, agent: usize, cell: Cell) -> u32;
 }
 
 /// One BFS table per agent, to that agent's goal.

@@ -169,8 +169,8 @@ impl Targets for Instance {
         &self.goals
     }
 
-    fn cost_to_go(&self, agent: usize) -> &[u32] {
-        self.distances.of_agent(agent)
+    fn cost_to_go(&self, agent: usize, cell: Cell) -> u32 {
+        self.distances.get(agent, cell)
     }
 }
 

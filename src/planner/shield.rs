@@ -136,10 +136,10 @@ pub struct PolicyPreference<'a> {
 
 impl Preference for PolicyPreference<'_> {
     fn order(&mut self, targets: &dyn Targets, agent: usize, from: Cell, candidates: &mut Vec<Cell>) {
-        let dist = targets.cost_to_go(agent);
+        let dist = |c: Cell| targets.cost_to_go(agent, c);
         // Shuffle first so that every later stable sort breaks ties at random.
         candidates.shuffle(&mut *self.rng);
-        candidates.sort_by_key(|c| dist[c.index()]);
+        candidates.sort_by_key(|&c| dist(c));
         if let Some(p) = self.probs[agent] {
             let grid = targets.grid();
             let prob =
@@ -149,13 +149,13 @@ impl Preference for PolicyPreference<'_> {
             match self.order {
                 Some(PolicyOrder::Blend(w)) => {
                     // Zero probability (banned, or into a wall) costs +inf: last, by distance.
-                    let cost = |i: usize| dist[candidates[i].index()] as f32 - w * weights[i].ln();
+                    let cost = |i: usize| dist(candidates[i]) as f32 - w * weights[i].ln();
                     idx.sort_by(|&x, &y| cost(x).total_cmp(&cost(y)));
                 }
                 Some(PolicyOrder::Ties) => {
                     // Already sorted by distance; a stable sort by (distance,
                     // more probable first) keeps the distance order.
-                    let d = |i: usize| dist[candidates[i].index()];
+                    let d = |i: usize| dist(candidates[i]);
                     idx.sort_by(|&x, &y| d(x).cmp(&d(y)).then(weights[y].total_cmp(&weights[x])));
                 }
                 Some(PolicyOrder::Sample) | None if self.greedy => {

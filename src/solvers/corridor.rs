@@ -46,12 +46,12 @@ fn parked_in_dead_end(targets: &dyn Targets, occupant: &[u32], cell: Cell) -> bo
 /// if `j` is driven into a dead end, or if `i` stops (its goal, or the way
 /// turns away from it) while `j` still wants to come back past `i`.
 pub fn push_is_futile(targets: &dyn Targets, occupant: &[u32], i: usize, j: usize, pi: Cell, pj: Cell) -> bool {
-    let (di, dj) = (targets.cost_to_go(i), targets.cost_to_go(j));
+    let (di, dj) = (|c: Cell| targets.cost_to_go(i, c), |c: Cell| targets.cost_to_go(j, c));
     let (mut pi, mut pj) = (pi, pj);
     for _ in 0..targets.grid().num_cells() {
-        if di[pj.index()] >= di[pi.index()] {
+        if di(pj) >= di(pi) {
             // `i` stops on `pi`: futile if `j` must still get past it.
-            return dj[pi.index()] < dj[pj.index()];
+            return dj(pi) < dj(pj);
         }
         match exits(targets, occupant, pj, pi) {
             (0, _) => return true,

@@ -75,8 +75,7 @@ impl DistancePreference {
 impl Preference for DistancePreference {
     fn order(&mut self, targets: &dyn Targets, agent: usize, _from: Cell, candidates: &mut Vec<Cell>) {
         candidates.shuffle(&mut self.rng);
-        let dist = targets.cost_to_go(agent);
-        candidates.sort_by_key(|c| dist[c.index()]);
+        candidates.sort_by_key(|&c| targets.cost_to_go(agent, c));
     }
 
     fn ties_by_occupancy(&self, _agent: usize) -> bool {
@@ -120,7 +119,7 @@ impl<'a> Pibt<'a> {
         let cells = targets.grid().num_cells();
         // Initial priorities: a small tie-breaker favouring agents with farther goals.
         let priorities =
-            (0..n).map(|a| targets.cost_to_go(a)[from[a].index()] as f64 / (cells as f64 + 1.0)).collect();
+            (0..n).map(|a| targets.cost_to_go(a, from[a]) as f64 / (cells as f64 + 1.0)).collect();
         Pibt {
             targets,
             priorities,
@@ -239,8 +238,8 @@ impl<'a> Pibt<'a> {
         preference.order(self.targets, a, current[a], &mut candidates);
         let here = current[a];
         if self.free_ties && preference.ties_by_occupancy(a) {
-            let dist = self.targets.cost_to_go(a);
             let targets = self.targets;
+            let dist = |c: Cell| targets.cost_to_go(a, c);
             let occupant = |c: Cell| Some(self.occupied_now[c.index()]).filter(|&k| k != NONE && c != here);
             // A robot parked on its goal pays for the whole time since it
             // arrived if pushed off: among equally short ways, avoid it first.
@@ -256,9 +255,9 @@ impl<'a> Pibt<'a> {
                 // On its guide and on time: the guide's next cell first, even
                 // where it is a step longer (the guide goes round a parked
                 // robot or a crowd), then PIBT's distance order.
-                candidates.sort_by_key(|&c| (off_guide(c), dist[c.index()], parked(c), occupant(c).is_some()));
+                candidates.sort_by_key(|&c| (off_guide(c), dist(c), parked(c), occupant(c).is_some()));
             } else {
-                candidates.sort_by_key(|&c| (dist[c.index()], parked(c), off_guide(c), occupant(c).is_some()));
+                candidates.sort_by_key(|&c| (dist(c), parked(c), off_guide(c), occupant(c).is_some()));
             }
         }
         let partner = if self.use_swap { self.swap_partner(a, candidates[0], current) } else { None };
@@ -333,10 +332,10 @@ impl<'a> Pibt<'a> {
         if self.targets.grid().neighbors(here).count() < 3 {
             return; // in a corridor there is nowhere else to go
         }
-        let dp = self.targets.cost_to_go(p);
+        let dp = |c: Cell| self.targets.cost_to_go(p, c);
         let leads_in_vain = |w: Cell| {
             w != here
-                && dp[w.index()] < dp[here.index()]
+                && dp(w) < dp(here)
                 && corridor::push_is_futile(self.targets, &self.occupied_now, p, a, here, w)
         };
         // A stable partition: cells that do not lead `p` in vain keep their order, first.
