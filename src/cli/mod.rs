@@ -11,6 +11,7 @@ mod expert;
 mod finetune;
 mod generate;
 mod init_model;
+mod lifelong;
 mod pipeline;
 mod plan;
 mod planner_args;
@@ -44,6 +45,8 @@ enum Command {
     Generate(generate::Args),
     /// Check a solution file against its instance and print its metrics.
     Validate(validate::Args),
+    /// Run a LoRR lifelong problem as a session (robots get their next task as they finish one); write the kit's result layout.
+    Lifelong(lifelong::Args),
     /// Plan one instance with a learned model and write the solution.
     Plan(plan::Args),
     /// Draw a plan: an SVG of every path, or an animated PNG with --animate.
@@ -76,6 +79,7 @@ pub fn main() -> ExitCode {
         Command::TorchInfo(args) => torch_info::run(args),
         Command::InitModel(args) => init_model::run(args),
         Command::Plan(args) => plan::run(args),
+        Command::Lifelong(args) => lifelong::run(args),
         Command::BenchNet(args) => bench_net::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Render(args) => render::run(args),

@@ -1,4 +1,7 @@
 use crate::core::formats::folder::load_instance;
+use crate::core::formats::lorr::LorrProblem;
+use crate::core::formats::lorr_result;
+use crate::core::lifelong::replay;
 use crate::core::{validate, PlanMetrics, Solution};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
@@ -6,13 +9,19 @@ use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub struct Args {
-    #[arg(long)]
-    map: PathBuf,
-    #[arg(long)]
-    scen: PathBuf,
+    #[arg(long, required_unless_present = "lifelong")]
+    map: Option<PathBuf>,
+    #[arg(long, required_unless_present = "lifelong")]
+    scen: Option<PathBuf>,
     /// Solution file (format in the README).
+    #[arg(long, required_unless_present = "lifelong")]
+    solution: Option<PathBuf>,
+    /// A lifelong run in the LoRR kit's output layout (`himap lifelong --out`), replayed against --problem.
+    #[arg(long, requires = "problem", conflicts_with_all = ["map", "scen", "solution"])]
+    lifelong: Option<PathBuf>,
+    /// The LoRR problem JSON the lifelong run is of.
     #[arg(long)]
-    solution: PathBuf,
+    problem: Option<PathBuf>,
     /// Use the first K agents of the scenario (default: as many as the solution has).
     #[arg(long)]
     agents: Option<usize>,
@@ -25,11 +34,16 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
-    let text =
-        std::fs::read_to_string(&args.solution).with_context(|| format!("reading {}", args.solution.display()))?;
-    let solution = Solution::parse(&text).with_context(|| format!("parsing {}", args.solution.display()))?;
+    if let (Some(run), Some(problem)) = (&args.lifelong, &args.problem) {
+        return lifelong(run, problem);
+    }
+    let (Some(map), Some(scen), Some(solution)) = (&args.map, &args.scen, &args.solution) else {
+        anyhow::bail!("give --map, --scen and --solution, or --lifelong and --problem");
+    };
+    let text = std::fs::read_to_string(solution).with_context(|| format!("reading {}", solution.display()))?;
+    let solution = Solution::parse(&text).with_context(|| format!("parsing {}", solution.display()))?;
     let agents = args.agents.unwrap_or(solution.num_agents());
-    let instance = load_instance(&args.map, &args.scen, Some(agents))?;
+    let instance = load_instance(map, scen, Some(agents))?;
     if let Err(v) = validate(&instance, &solution) {
         println!("invalid: {v}");
         return Ok(ExitCode::from(2));
@@ -50,4 +64,26 @@ pub fn run(args: Args) -> Result<ExitCode> {
         println!("steps: {}", m.steps);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Replays a lifelong run file against its problem (`core::lifelong::replay`).
+fn lifelong(run_path: &std::path::Path, problem_path: &std::path::Path) -> Result<ExitCode> {
+    let problem = LorrProblem::load(problem_path)?;
+    let text = std::fs::read_to_string(run_path).with_context(|| format!("reading {}", run_path.display()))?;
+    let run = lorr_result::from_json(&text, &problem.grid).with_context(|| format!("reading {}", run_path.display()))?;
+    match replay(&problem.grid, &problem.starts, &problem.tasks, problem.pool_size(), &run) {
+        Ok(r) => {
+            let steps = run.positions.len().saturating_sub(1);
+            println!("valid: every move legal, no vertex or swap conflict, every task counted where its errands were reached in order");
+            println!("robots: {}", problem.starts.len());
+            println!("steps: {steps}");
+            println!("tasks finished: {} (as the file claims)", r.finished.len());
+            println!("throughput: {:.3} tasks per step", r.finished.len() as f64 / steps.max(1) as f64);
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(v) => {
+            println!("invalid: {v}");
+            Ok(ExitCode::from(2))
+        }
+    }
 }

@@ -298,7 +298,13 @@ mod tests {
         let tasks = vec![cells(&[3]), cells(&[0]), cells(&[1])];
         let stay = |steps: usize| (0..steps).map(|_| cells(&[0, 2])).collect::<Vec<_>>();
         let case = |assignments: Vec<Vec<(usize, usize)>>| {
-            replay(&g, &cells(&[0, 2]), &tasks, 2, &LifelongRun { positions: stay(3), assignments, claimed_finished: 0 })
+            replay(
+                &g,
+                &cells(&[0, 2]),
+                &tasks,
+                2,
+                &LifelongRun { positions: stay(3), assignments, claimed_finished: 0 },
+            )
         };
         assert!(case(vec![vec![(0, 0)], vec![(1, 1)]]).is_ok());
         let why = |r: Result<Replay, LifelongViolation>| match r {
@@ -307,7 +313,10 @@ mod tests {
         };
         assert_eq!(why(case(vec![vec![(0, 2)], vec![]])), "is not revealed yet");
         assert_eq!(why(case(vec![vec![(0, 0)], vec![(1, 0)]])), "another robot holds");
-        assert_eq!(why(case(vec![vec![(0, 0), (1, 1)], vec![]])), "comes while the robot still holds an unfinished task");
+        assert_eq!(
+            why(case(vec![vec![(0, 0), (1, 1)], vec![]])),
+            "comes while the robot still holds an unfinished task"
+        );
         assert_eq!(why(case(vec![vec![(0, 7)], vec![]])), "is not in the task file");
         assert_eq!(why(case(vec![vec![(5, 0)], vec![]])), "comes out of step order or after the last step");
     }

@@ -5,6 +5,7 @@ pub mod feasibility;
 pub mod fingerprint;
 pub mod formats;
 pub mod generator;
+pub mod goal_tables;
 pub mod grid;
 pub mod instance;
 pub mod io_error;

@@ -35,6 +35,7 @@ pub mod engine;
 pub mod episode;
 pub mod eval;
 pub mod footprint;
+pub mod lifelong;
 pub mod options;
 pub mod shield;
 pub mod techniques;

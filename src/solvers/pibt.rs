@@ -118,8 +118,7 @@ impl<'a> Pibt<'a> {
         let n = from.len();
         let cells = targets.grid().num_cells();
         // Initial priorities: a small tie-breaker favouring agents with farther goals.
-        let priorities =
-            (0..n).map(|a| targets.cost_to_go(a, from[a]) as f64 / (cells as f64 + 1.0)).collect();
+        let priorities = (0..n).map(|a| targets.cost_to_go(a, from[a]) as f64 / (cells as f64 + 1.0)).collect();
         Pibt {
             targets,
             priorities,
@@ -334,9 +333,7 @@ impl<'a> Pibt<'a> {
         }
         let dp = |c: Cell| self.targets.cost_to_go(p, c);
         let leads_in_vain = |w: Cell| {
-            w != here
-                && dp(w) < dp(here)
-                && corridor::push_is_futile(self.targets, &self.occupied_now, p, a, here, w)
+            w != here && dp(w) < dp(here) && corridor::push_is_futile(self.targets, &self.occupied_now, p, a, here, w)
         };
         // A stable partition: cells that do not lead `p` in vain keep their order, first.
         let mut keyed: Vec<(bool, Cell)> = candidates.iter().map(|&w| (leads_in_vain(w), w)).collect();

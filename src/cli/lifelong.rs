@@ -1,0 +1,99 @@
+//! `himap lifelong --problem P.json --out RUN.json`: a LoRR problem run as a
+//! session, as fast as planning allows (`--step-seconds` is each step's
+//! budget, not a wait), written in the kit's output layout.
+
+use crate::core::formats::lorr::LorrProblem;
+use crate::core::formats::lorr_result::{self, RunTimes};
+use crate::planner::lifelong::{self, SessionOptions};
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A LoRR 2024 problem JSON (it names its map, agents and tasks files).
+    #[arg(long)]
+    problem: PathBuf,
+    /// Timesteps to run.
+    #[arg(long, default_value_t = 1000)]
+    steps: usize,
+    /// Each step's planning budget, in seconds; a step over it counts as an overrun.
+    #[arg(long, default_value_t = SessionOptions::default().step_seconds)]
+    step_seconds: f64,
+    /// Planner mode; sessions plan in `pibt` (the learned policy's sessions are issue 27's).
+    #[arg(long, default_value = "pibt", value_parser = ["pibt"])]
+    mode: String,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Result file in the LoRR kit's output layout (PlanViz opens it).
+    #[arg(long)]
+    out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(args: Args) -> Result<ExitCode> {
+    let problem = LorrProblem::load(&args.problem)?;
+    let options = SessionOptions { step_seconds: args.step_seconds, seed: args.seed, ..SessionOptions::default() };
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(args.steps as u64) };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {elapsed} elapsed, eta {eta}  {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let grid = Arc::new(problem.grid.clone());
+    let record = lifelong::run(
+        grid.clone(),
+        &problem.starts,
+        problem.tasks.clone(),
+        problem.pool_size(),
+        args.steps,
+        options,
+        &mut |session, report| {
+            bar.inc(1);
+            if report.t % 10 == 0 {
+                bar.set_message(format!("{} tasks", session.tasks_finished()));
+            }
+        },
+    )?;
+    bar.finish_and_clear();
+    let times = RunTimes { planner_times: record.step_seconds.clone(), timeouts: record.overruns };
+    let json = lorr_result::to_json(&grid, &problem.tasks, &record.run, &record.finished, &times);
+    std::fs::write(&args.out, serde_json::to_string(&json)?).with_context(|| format!("writing {}", args.out.display()))?;
+    let mut sorted = record.step_seconds.clone();
+    sorted.sort_by(f64::total_cmp);
+    let q = |p: f64| sorted.get(((sorted.len() as f64 * p).ceil() as usize).saturating_sub(1)).copied().unwrap_or(0.0);
+    let done = record.finished.len();
+    println!(
+        "{}: {} robots, {} steps ({} s per step): {} tasks finished, {:.3} per step",
+        problem.name,
+        problem.starts.len(),
+        args.steps,
+        args.step_seconds,
+        done,
+        done as f64 / args.steps.max(1) as f64
+    );
+    println!(
+        "step time p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms; {} overruns; {:.1} s before the first step; peak RSS {:.0} MB",
+        q(0.5) * 1e3,
+        q(0.99) * 1e3,
+        sorted.last().copied().unwrap_or(0.0) * 1e3,
+        record.overruns,
+        record.prepare_seconds,
+        peak_rss_mb()
+    );
+    println!("wrote {}", args.out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Peak resident set of this process (VmHWM), in MB; 0 where unreadable.
+fn peak_rss_mb() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .map_or(0.0, |kb| kb / 1024.0)
+}

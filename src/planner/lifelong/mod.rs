@@ -1,0 +1,332 @@
+//! Lifelong sessions in the grid model: robots that take their next task the
+//! moment they finish one, planned one timestep at a time by PIBT within a
+//! wall-clock budget per step.
+//!
+//! Each step, in order:
+//! 1. robots whose goal changed get that goal's cost-to-go table from the
+//!    shared cache ([`GoalTables`]: one table per goal cell, under a memory
+//!    bound), computing missing ones only while the step's table share of
+//!    the budget lasts; a robot still without a table waits this step (it
+//!    may be pushed) and gets its table on a later one;
+//! 2. PIBT moves every robot (no vertex or swap conflict by construction);
+//!    robots without a task are parked where they stand, movable;
+//! 3. robots on their next errand complete it; a finished task's robot is
+//!    free, and free robots take open tasks ([`TaskBoard::assign_free`]).
+//!
+//! A step that took longer than its budget is counted as an overrun; its
+//! moves still go out.
+
+pub mod tasks;
+
+use crate::core::distance::Targets;
+use crate::core::goal_tables::{FreeCells, GoalTable, GoalTables};
+use crate::core::grid::{Cell, Grid};
+use crate::core::lifelong::LifelongRun;
+use crate::solvers::pibt::{DistancePreference, Pibt};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tasks::{Errands, Progress, TaskBoard};
+use thiserror::Error;
+
+/// How a session plans.
+#[derive(Clone, Debug)]
+pub struct SessionOptions {
+    /// Wall-clock budget of one step, in seconds.
+    pub step_seconds: f64,
+    /// Share of the step budget that computing new goal tables may take.
+    pub table_share: f64,
+    /// Memory bound of the goal-table cache, in bytes.
+    pub table_cache_bytes: usize,
+    pub seed: u64,
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        SessionOptions { step_seconds: 1.0, table_share: 0.5, table_cache_bytes: 512 << 20, seed: 0 }
+    }
+}
+
+#[derive(Debug, Error, PartialEq, Eq)]
+pub enum SessionError {
+    #[error("robot {robot} starts on location {cell}, not a free cell of the map")]
+    StartOffMap { robot: usize, cell: u32 },
+    #[error("robots {first} and {second} both start on location {cell}")]
+    SharedStart { first: usize, second: usize, cell: u32 },
+    #[error("task {task} has no errand, or one off the map's free cells")]
+    BadTask { task: usize },
+}
+
+/// What one step did.
+#[derive(Clone, Debug, Default)]
+pub struct StepReport {
+    /// The step reached (positions after the move).
+    pub t: usize,
+    /// `(robot, task)` finished at this step.
+    pub finished: Vec<(usize, usize)>,
+    /// `(robot, task)` given at this step, after the move.
+    pub assigned: Vec<(usize, usize)>,
+    /// Goal tables computed (cache misses) during this step.
+    pub tables_computed: usize,
+    /// Robots that had an errand but no table yet, and so waited.
+    pub waiting_for_tables: usize,
+    pub seconds: f64,
+    pub overran: bool,
+}
+
+pub struct Session {
+    grid: Arc<Grid>,
+    positions: Vec<Cell>,
+    board: TaskBoard,
+    cache: GoalTables,
+    /// Per robot: the goal its table leads to, and the table.
+    table_of: Vec<Option<(Cell, GoalTable)>>,
+    /// Per robot: where PIBT steers it (its errand, or its own cell when idle).
+    goals: Vec<Cell>,
+    priorities: Vec<f64>,
+    preference: DistancePreference,
+    options: SessionOptions,
+    t: usize,
+}
+
+impl Session {
+    /// A session of robots on `starts` with `tasks` (errands in order), the
+    /// first `pool_size` open; free robots take their first tasks at once.
+    pub fn new(
+        grid: Arc<Grid>,
+        starts: &[Cell],
+        tasks: Vec<Errands>,
+        pool_size: usize,
+        options: SessionOptions,
+    ) -> Result<Session, SessionError> {
+        check_starts(&grid, starts)?;
+        let free = |c: &Cell| c.index() < grid.num_cells() && grid.is_passable(*c);
+        if let Some(task) = tasks.iter().position(|t| t.is_empty() || !t.iter().all(free)) {
+            return Err(SessionError::BadTask { task });
+        }
+        let n = starts.len();
+        let mut board = TaskBoard::new(&grid, tasks, pool_size, n);
+        board.assign_free(&grid, starts);
+        let cache = GoalTables::new(grid.clone(), options.table_cache_bytes);
+        let cells = grid.num_cells() as f64 + 1.0;
+        // A tie-breaker below 1 in each priority, distinct per robot.
+        let priorities = (0..n).map(|r| r as f64 / (n as f64 * cells).max(1.0)).collect();
+        Ok(Session {
+            grid,
+            positions: starts.to_vec(),
+            board,
+            cache,
+            table_of: vec![None; n],
+            goals: starts.to_vec(),
+            priorities,
+            preference: DistancePreference::new(options.seed),
+            options,
+            t: 0,
+        })
+    }
+
+    /// The tasks given at step 0 (before the first move).
+    pub fn initial_assignments(&self) -> Vec<(usize, usize)> {
+        (0..self.positions.len()).filter_map(|r| self.board.task_of(r).map(|k| (r, k))).collect()
+    }
+
+    /// Computes every robot's first table now, outside any step's budget
+    /// (LoRR allows a preprocessing phase before the first step).
+    pub fn prepare(&mut self) {
+        self.refresh_tables(None);
+    }
+
+    pub fn positions(&self) -> &[Cell] {
+        &self.positions
+    }
+
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    pub fn t(&self) -> usize {
+        self.t
+    }
+
+    pub fn tasks_finished(&self) -> usize {
+        self.board.finished()
+    }
+
+    pub fn board(&self) -> &TaskBoard {
+        &self.board
+    }
+
+    /// Goal tables in the cache, and how many have been computed in all.
+    pub fn table_stats(&self) -> (usize, u64) {
+        (self.cache.len(), self.cache.computed())
+    }
+
+    /// One timestep for every robot.
+    pub fn step(&mut self) -> StepReport {
+        let started = Instant::now();
+        let budget = Duration::from_secs_f64(self.options.step_seconds.max(0.0));
+        let tables_by = started + budget.mul_f64(self.options.table_share.clamp(0.0, 1.0));
+        let computed_before = self.cache.computed();
+        let waiting = self.refresh_tables(Some(tables_by));
+        let next = {
+            let targets = SessionTargets {
+                grid: &self.grid,
+                goals: &self.goals,
+                tables: &self.table_of,
+                free: self.cache.free_cells(),
+            };
+            let mut pibt = Pibt::over(&targets, &self.positions);
+            pibt.set_priorities(&self.priorities);
+            let order = pibt.order();
+            pibt.step(&self.positions, &order, &[], &mut self.preference).expect("no pinned moves, so PIBT cannot fail")
+        };
+        self.positions = next;
+        self.t += 1;
+        let mut report = StepReport { t: self.t, waiting_for_tables: waiting, ..StepReport::default() };
+        for r in 0..self.positions.len() {
+            match self.board.arrive(r, self.positions[r]) {
+                Some(Progress::Finished { task }) => {
+                    report.finished.push((r, task));
+                    self.priorities[r] = self.priorities[r].fract();
+                }
+                Some(Progress::Errand { .. }) => self.priorities[r] = self.priorities[r].fract(),
+                None if self.board.task_of(r).is_some() => self.priorities[r] += 1.0,
+                None => self.priorities[r] = self.priorities[r].fract(),
+            }
+        }
+        report.assigned = self.board.assign_free(&self.grid, &self.positions);
+        report.tables_computed = (self.cache.computed() - computed_before) as usize;
+        report.seconds = started.elapsed().as_secs_f64();
+        report.overran = started.elapsed() > budget;
+        report
+    }
+
+    /// Gives each robot the table of its next errand (idle robots: their own
+    /// cell, no table). Missing tables are computed until `by` (no limit
+    /// when None). Returns how many robots are left waiting for one.
+    fn refresh_tables(&mut self, by: Option<Instant>) -> usize {
+        let mut waiting = 0;
+        for r in 0..self.positions.len() {
+            let Some(errand) = self.board.next_errand(r) else {
+                self.table_of[r] = None;
+                self.goals[r] = self.positions[r];
+                continue;
+            };
+            self.goals[r] = errand;
+            if self.table_of[r].as_ref().is_some_and(|(g, _)| *g == errand) {
+                continue;
+            }
+            let table = match self.cache.cached(errand) {
+                Some(t) => Some(t),
+                None if by.is_none_or(|by| Instant::now() < by) => Some(self.cache.get(errand)),
+                None => None,
+            };
+            match table {
+                Some(t) => self.table_of[r] = Some((errand, t)),
+                None => {
+                    // Parked where it stands until its table is there.
+                    self.table_of[r] = None;
+                    self.goals[r] = self.positions[r];
+                    waiting += 1;
+                }
+            }
+        }
+        waiting
+    }
+}
+
+fn check_starts(grid: &Grid, starts: &[Cell]) -> Result<(), SessionError> {
+    let mut seen = vec![u32::MAX; grid.num_cells()];
+    for (robot, &c) in starts.iter().enumerate() {
+        if c.index() >= grid.num_cells() || !grid.is_passable(c) {
+            return Err(SessionError::StartOffMap { robot, cell: c.0 });
+        }
+        if seen[c.index()] != u32::MAX {
+            return Err(SessionError::SharedStart { first: seen[c.index()] as usize, second: robot, cell: c.0 });
+        }
+        seen[c.index()] = robot as u32;
+    }
+    Ok(())
+}
+
+/// The session's current goals as PIBT sees them. A robot without a table
+/// has its own cell as goal, at cost 0, and every other cell at 1: parked,
+/// it stays unless pushed, and then does not come back.
+struct SessionTargets<'a> {
+    grid: &'a Grid,
+    goals: &'a [Cell],
+    tables: &'a [Option<(Cell, GoalTable)>],
+    free: &'a FreeCells,
+}
+
+impl Targets for SessionTargets<'_> {
+    fn grid(&self) -> &Grid {
+        self.grid
+    }
+
+    fn goals(&self) -> &[Cell] {
+        self.goals
+    }
+
+    fn cost_to_go(&self, agent: usize, cell: Cell) -> u32 {
+        match &self.tables[agent] {
+            Some((_, table)) => self.free.distance(table, cell),
+            None => u32::from(cell != self.goals[agent]),
+        }
+    }
+}
+
+/// A whole run: what `himap lifelong` writes and `validate --lifelong` replays.
+#[derive(Clone, Debug)]
+pub struct RunRecord {
+    /// Positions from the starts on, and the assignments made.
+    pub run: LifelongRun,
+    /// `(step, task, robot)` for every finished task, in order.
+    pub finished: Vec<(usize, usize, usize)>,
+    /// Wall-clock seconds of each step (table refresh, PIBT, bookkeeping).
+    pub step_seconds: Vec<f64>,
+    /// Seconds before the first step (first assignments, their tables).
+    pub prepare_seconds: f64,
+    pub overruns: usize,
+}
+
+/// Runs `steps` timesteps of a session from `starts` with `tasks`, calling
+/// `on_step` after each.
+pub fn run(
+    grid: Arc<Grid>,
+    starts: &[Cell],
+    tasks: Vec<Errands>,
+    pool_size: usize,
+    steps: usize,
+    options: SessionOptions,
+    on_step: &mut dyn FnMut(&Session, &StepReport),
+) -> Result<RunRecord, SessionError> {
+    let started = Instant::now();
+    let mut session = Session::new(grid, starts, tasks, pool_size, options)?;
+    session.prepare();
+    let n = starts.len();
+    let mut positions = Vec::with_capacity(steps + 1);
+    positions.push(starts.to_vec());
+    let mut record = RunRecord {
+        run: LifelongRun { positions, assignments: vec![Vec::new(); n], claimed_finished: 0 },
+        finished: Vec::new(),
+        step_seconds: Vec::with_capacity(steps),
+        prepare_seconds: started.elapsed().as_secs_f64(),
+        overruns: 0,
+    };
+    for (r, task) in session.initial_assignments() {
+        record.run.assignments[r].push((0, task));
+    }
+    for _ in 0..steps {
+        let report = session.step();
+        record.run.positions.push(session.positions().to_vec());
+        for &(r, task) in &report.assigned {
+            record.run.assignments[r].push((report.t, task));
+        }
+        record.finished.extend(report.finished.iter().map(|&(r, task)| (report.t, task, r)));
+        record.step_seconds.push(report.seconds);
+        record.overruns += report.overran as usize;
+        on_step(&session, &report);
+    }
+    record.run.claimed_finished = record.finished.len();
+    Ok(record)
+}
