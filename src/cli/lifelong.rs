@@ -61,7 +61,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     bar.finish_and_clear();
     let times = RunTimes { planner_times: record.step_seconds.clone(), timeouts: record.overruns };
     let json = lorr_result::to_json(&grid, &problem.tasks, &record.run, &record.finished, &times);
-    std::fs::write(&args.out, serde_json::to_string(&json)?).with_context(|| format!("writing {}", args.out.display()))?;
+    std::fs::write(&args.out, serde_json::to_string(&json)?)
+        .with_context(|| format!("writing {}", args.out.display()))?;
     let mut sorted = record.step_seconds.clone();
     sorted.sort_by(f64::total_cmp);
     let q = |p: f64| sorted.get(((sorted.len() as f64 * p).ceil() as usize).saturating_sub(1)).copied().unwrap_or(0.0);

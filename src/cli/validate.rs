@@ -70,7 +70,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
 fn lifelong(run_path: &std::path::Path, problem_path: &std::path::Path) -> Result<ExitCode> {
     let problem = LorrProblem::load(problem_path)?;
     let text = std::fs::read_to_string(run_path).with_context(|| format!("reading {}", run_path.display()))?;
-    let run = lorr_result::from_json(&text, &problem.grid).with_context(|| format!("reading {}", run_path.display()))?;
+    let run =
+        lorr_result::from_json(&text, &problem.grid).with_context(|| format!("reading {}", run_path.display()))?;
     match replay(&problem.grid, &problem.starts, &problem.tasks, problem.pool_size(), &run) {
         Ok(r) => {
             let steps = run.positions.len().saturating_sub(1);

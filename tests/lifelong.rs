@@ -1,0 +1,154 @@
+//! Lifelong sessions (issue 24): every run, replayed by the independent
+//! checker (`core::lifelong::replay`), is conflict-free and finishes exactly
+//! the tasks the session counted, whatever the map, the tasks and the
+//! per-step table budget; `himap lifelong` and `validate --lifelong` agree.
+
+use himap::core::formats::lorr_result::{self, RunTimes};
+use himap::core::generator::{generate_map, map_rng, MapStyle};
+use himap::core::lifelong::replay;
+use himap::core::{Cell, Grid};
+use himap::planner::lifelong::{run, SessionError, SessionOptions};
+use proptest::prelude::*;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+
+/// A random connected map, `robots` distinct starts and `tasks` tasks of 1–3 errands.
+fn problem(seed: u64, size: u32, robots: usize, tasks: usize) -> (Arc<Grid>, Vec<Cell>, Vec<Vec<Cell>>) {
+    let grid = Arc::new(generate_map(size, 0.2, MapStyle::Connected, &mut map_rng(seed, 0)).expect("a map"));
+    let (starts, tasks) = stream(&grid, seed, robots, tasks);
+    (grid, starts, tasks)
+}
+
+/// `robots` distinct free starts and `tasks` tasks of 1–3 errands on free cells.
+fn stream(grid: &Grid, seed: u64, robots: usize, tasks: usize) -> (Vec<Cell>, Vec<Vec<Cell>>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut free: Vec<Cell> = grid.passable_cells().collect();
+    free.shuffle(&mut rng);
+    let tasks = (0..tasks)
+        .map(|_| (0..rng.random_range(1..=3)).map(|_| free[rng.random_range(0..free.len())]).collect())
+        .collect();
+    (free[..robots].to_vec(), tasks)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// No map, task stream or budget yields a conflict or a miscount; with a
+    /// budget of 0 s robots whose tables are missing wait, and still nothing breaks.
+    #[test]
+    fn no_session_yields_a_conflict_or_a_miscount(
+        seed in any::<u64>(),
+        size in 8u32..20,
+        density in 0.05f64..0.6,
+        zero_budget in any::<bool>(),
+    ) {
+        let grid = Arc::new(generate_map(size, 0.2, MapStyle::Connected, &mut map_rng(seed, 0)).expect("a map"));
+        let robots = ((grid.free_count() as f64 * density) as usize).clamp(1, grid.free_count() - 1);
+        let (starts, tasks) = stream(&grid, seed, robots, 200);
+        let pool = (robots * 3).div_ceil(2);
+        let options = SessionOptions { step_seconds: if zero_budget { 0.0 } else { 1.0 }, seed, ..Default::default() };
+        let record = run(grid.clone(), &starts, tasks.clone(), pool, 60, options, &mut |_, _| {}).expect("a session");
+        let replayed = replay(&grid, &starts, &tasks, pool, &record.run);
+        prop_assert!(replayed.is_ok(), "{:?}", replayed.err());
+        prop_assert_eq!(replayed.unwrap().finished, record.finished.clone());
+        // The kit's layout carries the same run.
+        let json = lorr_result::to_json(&grid, &tasks, &record.run, &record.finished, &RunTimes::default());
+        let back = lorr_result::from_json(&json.to_string(), &grid).expect("reads back");
+        prop_assert_eq!(back.positions, record.run.positions);
+    }
+}
+
+#[test]
+fn robots_finish_tasks_when_there_is_room() {
+    let (grid, starts, tasks) = problem(7, 16, 10, 300);
+    let record = run(grid.clone(), &starts, tasks.clone(), 15, 200, SessionOptions::default(), &mut |_, _| {}).unwrap();
+    assert!(record.finished.len() >= 40, "{} tasks in 200 steps for 10 robots on 16x16", record.finished.len());
+    assert_eq!(record.overruns, 0);
+}
+
+#[test]
+fn bad_starts_and_tasks_are_refused() {
+    let (grid, starts, tasks) = problem(3, 10, 4, 10);
+    let shared = vec![starts[0], starts[0]];
+    let e = run(grid.clone(), &shared, tasks.clone(), 4, 1, SessionOptions::default(), &mut |_, _| {}).err();
+    assert!(matches!(e, Some(SessionError::SharedStart { first: 0, second: 1, .. })), "{e:?}");
+    let wall = (0..grid.num_cells() as u32).map(Cell).find(|&c| !grid.is_passable(c)).expect("an obstacle");
+    let mut bad = tasks.clone();
+    bad[5] = vec![wall];
+    let e = run(grid, &starts, bad, 4, 1, SessionOptions::default(), &mut |_, _| {}).err();
+    assert_eq!(e, Some(SessionError::BadTask { task: 5 }));
+}
+
+fn himap() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_himap"))
+}
+
+fn shared_problem(name: &str) -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/lifelong/lorr-2024").join(name);
+    if p.exists() {
+        return Some(p);
+    }
+    assert!(std::env::var_os("CI").is_none(), "CI is set but {} is missing", p.display());
+    None
+}
+
+/// The binary on the kit's own example: a result file that the independent
+/// replay accepts with the count `lifelong` printed.
+#[test]
+fn himap_lifelong_writes_a_run_that_validate_replays_to_the_same_count() {
+    let Some(problem) = shared_problem("random_32_32_20_100.json") else { return };
+    let out = std::env::temp_dir().join(format!("himap-lifelong-{}.json", std::process::id()));
+    let run = himap()
+        .args(["lifelong", "--steps", "200", "--quiet", "--problem"])
+        .arg(&problem)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let said = String::from_utf8_lossy(&run.stdout).to_string();
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(v["actionModel"], "MAPF");
+    assert_eq!(v["teamSize"], 100);
+    let finished = v["numTaskFinished"].as_u64().unwrap();
+    assert!(said.contains(&format!("{finished} tasks finished")), "{said}");
+    let check = himap().args(["validate", "--lifelong"]).arg(&out).arg("--problem").arg(&problem).output().unwrap();
+    let text = String::from_utf8_lossy(&check.stdout);
+    assert!(check.status.success() && text.contains(&format!("tasks finished: {finished}")), "{text}");
+    // A file claiming one task more is refused.
+    let mut forged = v.clone();
+    forged["numTaskFinished"] = serde_json::json!(finished + 1);
+    std::fs::write(&out, forged.to_string()).unwrap();
+    let check = himap().args(["validate", "--lifelong"]).arg(&out).arg("--problem").arg(&problem).output().unwrap();
+    assert_eq!(check.status.code(), Some(2), "{}", String::from_utf8_lossy(&check.stdout));
+    let _ = std::fs::remove_file(&out);
+}
+
+/// A malformed tasks file: the error names the file, the line and what was expected.
+#[test]
+fn a_malformed_lorr_file_is_an_error_naming_its_line() {
+    let dir = std::env::temp_dir().join(format!("himap-lorr-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("m.map"), "type octile\nheight 2\nwidth 3\nmap\n...\n.@.\n").unwrap();
+    std::fs::write(dir.join("a.agents"), "# version for LoRR 2024\n1\n0\n").unwrap();
+    std::fs::write(dir.join("t.tasks"), "# version for LoRR 2024\n2\n2,5\n1;3\n").unwrap();
+    let p = dir.join("p.json");
+    let json =
+        r#"{"mapFile": "m.map", "agentFile": "a.agents", "taskFile": "t.tasks", "teamSize": 1, "numTasksReveal": 1.5}"#;
+    std::fs::write(&p, json).unwrap();
+    let out = himap()
+        .args(["lifelong", "--quiet", "--problem"])
+        .arg(&p)
+        .arg("--out")
+        .arg(dir.join("r.json"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("t.tasks, line 4") && err.contains("expected a task"), "{err}");
+    let _ = std::fs::remove_dir_all(Path::new(&dir));
+}
