@@ -69,6 +69,28 @@ fn tiny_set_with(root: &Path, size: u32, maps: u32, agents: &[usize], seed: u64,
     folders
 }
 
+/// `temp(name)` holding a [`tiny_set`] labelled and built into `root/ds`
+/// (view 9, no augmentation). Returns the root and the dataset folder.
+fn tiny_dataset(name: &str, size: u32, maps: u32, agents: &[usize], seed: u64) -> (PathBuf, PathBuf) {
+    let root = temp(name);
+    let folders = tiny_set(&root, size, maps, agents, seed);
+    let ds = root.join("ds");
+    build(&sources(&folders, &root.join("solutions")).unwrap(), &options(9, false), &ds).unwrap();
+    (root, ds)
+}
+
+/// A fresh run on `dataset` into `out`, without progress bars.
+fn fresh_run(dataset: &Path, out: PathBuf) -> RunOptions {
+    RunOptions {
+        dataset: dataset.to_path_buf(),
+        extra_datasets: Vec::new(),
+        model_tag: String::new(),
+        out,
+        resume: false,
+        progress: false,
+    }
+}
+
 fn options(view: usize, augment: bool) -> DatasetOptions {
     DatasetOptions { view, augment, shard_samples: 50, threads: 2, expert: "lacam (test)".into(), ..Default::default() }
 }
@@ -393,19 +415,9 @@ fn all_rows(data: &Dataset) -> Batch {
 /// same logits through the planner's inference network.
 #[test]
 fn tiny_model_overfits_and_checkpoints_reload_identically() {
-    let root = temp("overfit");
-    let folders = tiny_set(&root, 8, 2, &[3], 41);
-    let ds = root.join("ds");
-    build(&sources(&folders, &root.join("solutions")).unwrap(), &options(9, false), &ds).unwrap();
+    let (root, ds) = tiny_dataset("overfit", 8, 2, &[3], 41);
     let out = root.join("run");
-    let opts = RunOptions {
-        dataset: ds.clone(),
-        extra_datasets: Vec::new(),
-        model_tag: String::new(),
-        out: out.clone(),
-        resume: false,
-        progress: false,
-    };
+    let opts = fresh_run(&ds, out.clone());
     let config = tiny_config(150);
     let summary = run(&config, &opts, |_| {}).unwrap();
     let last = summary.history.last().unwrap();
@@ -459,27 +471,10 @@ fn tiny_model_overfits_and_checkpoints_reload_identically() {
 /// repeats and the result equals an uninterrupted run.
 #[test]
 fn training_resumes_after_interruption() {
-    let root = temp("resume");
-    let folders = tiny_set(&root, 8, 2, &[3], 43);
-    let ds = root.join("ds");
-    build(&sources(&folders, &root.join("solutions")).unwrap(), &options(9, false), &ds).unwrap();
-    let straight = RunOptions {
-        dataset: ds.clone(),
-        extra_datasets: Vec::new(),
-        model_tag: String::new(),
-        out: root.join("a"),
-        resume: false,
-        progress: false,
-    };
+    let (root, ds) = tiny_dataset("resume", 8, 2, &[3], 43);
+    let straight = fresh_run(&ds, root.join("a"));
     let a = run(&tiny_config(4), &straight, |_| {}).unwrap();
-    let split = RunOptions {
-        dataset: ds.clone(),
-        extra_datasets: Vec::new(),
-        model_tag: String::new(),
-        out: root.join("b"),
-        resume: false,
-        progress: false,
-    };
+    let split = fresh_run(&ds, root.join("b"));
     run(&tiny_config(2), &split, |_| {}).unwrap();
     // Without --resume an existing run is never overwritten.
     assert!(run(&tiny_config(4), &split, |_| {}).is_err());
@@ -504,26 +499,11 @@ fn training_resumes_after_interruption() {
 
 #[test]
 fn mse_loss_and_bf16_train_too() {
-    let root = temp("mse");
-    let folders = tiny_set(&root, 8, 2, &[3], 47);
-    let ds = root.join("ds");
-    build(&sources(&folders, &root.join("solutions")).unwrap(), &options(9, false), &ds).unwrap();
+    let (root, ds) = tiny_dataset("mse", 8, 2, &[3], 47);
     for precision in [Precision::F32, Precision::Bf16] {
         let config = TrainConfig { loss: LossKind::Mse, precision, learning_rate: 3e-3, ..tiny_config(15) };
         let out = root.join(format!("{precision:?}"));
-        let s = run(
-            &config,
-            &RunOptions {
-                dataset: ds.clone(),
-                extra_datasets: Vec::new(),
-                model_tag: String::new(),
-                out,
-                resume: false,
-                progress: false,
-            },
-            |_| {},
-        )
-        .unwrap();
+        let s = run(&config, &fresh_run(&ds, out), |_| {}).unwrap();
         let (first, last) = (&s.history[0], s.history.last().unwrap());
         assert!(last.train_loss < first.train_loss, "{precision:?}: {} -> {}", first.train_loss, last.train_loss);
     }
@@ -537,27 +517,12 @@ fn mse_loss_and_bf16_train_too() {
 /// run back within a few seconds of its budget.
 #[test]
 fn a_time_budget_holds_within_an_epoch() {
-    let root = temp("budget");
-    let folders = tiny_set(&root, 16, 12, &[8], 53);
-    let ds = root.join("ds");
-    build(&sources(&folders, &root.join("solutions")).unwrap(), &options(9, false), &ds).unwrap();
+    let (root, ds) = tiny_dataset("budget", 16, 12, &[8], 53);
     let budget_seconds = 1.0;
     let config =
         TrainConfig { hidden: 128, batch_size: 1, time_budget_minutes: Some(budget_seconds / 60.0), ..tiny_config(3) };
     let started = std::time::Instant::now();
-    let s = run(
-        &config,
-        &RunOptions {
-            dataset: ds.clone(),
-            extra_datasets: Vec::new(),
-            model_tag: String::new(),
-            out: root.join("run"),
-            resume: false,
-            progress: false,
-        },
-        |_| {},
-    )
-    .unwrap();
+    let s = run(&config, &fresh_run(&ds, root.join("run")), |_| {}).unwrap();
     let seconds = started.elapsed().as_secs_f64();
     assert_eq!(s.history.len(), 1, "no epoch starts after the budget");
     let trained = s.history[0].train_samples;

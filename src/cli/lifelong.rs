@@ -4,6 +4,7 @@
 
 use crate::core::formats::lorr::LorrProblem;
 use crate::core::formats::lorr_result::{self, RunTimes};
+use crate::planner::lifelong::bound::congestion_free_tasks;
 use crate::planner::lifelong::{self, SessionOptions};
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -30,6 +31,10 @@ pub struct Args {
     /// Result file in the LoRR kit's output layout (PlanViz opens it).
     #[arg(long)]
     out: PathBuf,
+    /// Also compute the congestion-free bound (the same tasks and rules, every
+    /// robot walking its shortest path as if alone) and the throughput's share of it.
+    #[arg(long)]
+    bound: bool,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -77,24 +82,34 @@ pub fn run(args: Args) -> Result<ExitCode> {
         done as f64 / args.steps.max(1) as f64
     );
     println!(
-        "step time p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms; {} overruns; {:.1} s before the first step; peak RSS {:.0} MB",
+        "step time p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms; {} overruns; {:.1} s before the first step; peak RSS {:.0} MiB",
         q(0.5) * 1e3,
         q(0.99) * 1e3,
         sorted.last().copied().unwrap_or(0.0) * 1e3,
         record.overruns,
         record.prepare_seconds,
-        peak_rss_mb()
+        peak_rss_mib()
     );
+    if args.bound {
+        let free = congestion_free_tasks(
+            grid,
+            &problem.starts,
+            problem.tasks.clone(),
+            problem.pool_size(),
+            args.steps,
+            SessionOptions::default().table_cache_bytes,
+        );
+        println!(
+            "congestion-free bound: {free} tasks ({:.3} per step); throughput / bound = {:.3}",
+            free as f64 / args.steps.max(1) as f64,
+            done as f64 / free.max(1) as f64
+        );
+    }
     println!("wrote {}", args.out.display());
     Ok(ExitCode::SUCCESS)
 }
 
-/// Peak resident set of this process (VmHWM), in MB; 0 where unreadable.
-fn peak_rss_mb() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
-        .map_or(0.0, |kb| kb / 1024.0)
+/// Peak resident set of this process, in MiB; 0 where unreadable.
+fn peak_rss_mib() -> f64 {
+    crate::service::metrics::peak_resident_bytes().map_or(0.0, |b| b as f64 / f64::from(1 << 20))
 }

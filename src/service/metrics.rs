@@ -267,6 +267,14 @@ pub fn resident_bytes() -> Option<u64> {
     (page > 0).then(|| pages * page as u64)
 }
 
+/// Peak resident set size in bytes (VmHWM of /proc/self/status).
+pub fn peak_resident_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kb: u64 =
+        status.lines().find_map(|l| l.strip_prefix("VmHWM:"))?.trim().trim_end_matches("kB").trim().parse().ok()?;
+    Some(kb * 1024)
+}
+
 impl Collector for ScrapeGauges {
     fn desc(&self) -> Vec<&Desc> {
         self.descs.iter().collect()

@@ -16,6 +16,7 @@
 //! A step that took longer than its budget is counted as an overrun; its
 //! moves still go out.
 
+pub mod bound;
 pub mod tasks;
 
 use crate::core::distance::Targets;
