@@ -254,7 +254,7 @@ fn expected_verdict(format: &str, version: u64, hidden: u64, view: u64) -> Verdi
         Verdict::BadMetadata("format `")
     } else if version != 1 {
         Verdict::BadMetadata("format version")
-    } else if hidden % 4 != 0 || hidden <= 12 || !(view == 9 || view == 11) {
+    } else if !hidden.is_multiple_of(4) || hidden <= 12 || !(view == 9 || view == 11) {
         Verdict::BadMetadata("invalid architecture")
     } else if hidden != 16 {
         // The tensors' shapes depend on the hidden size, not on the view (9

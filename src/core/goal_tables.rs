@@ -176,8 +176,8 @@ mod tests {
         let goal = Cell(2);
         let table = cache.get(goal);
         let full = bfs(&g, goal);
-        for i in 0..g.num_cells() {
-            assert_eq!(cache.free_cells().distance(&table, Cell(i as u32)), full[i], "cell {i}");
+        for (i, &d) in full.iter().enumerate() {
+            assert_eq!(cache.free_cells().distance(&table, Cell(i as u32)), d, "cell {i}");
         }
         assert_eq!(cache.table_bytes(), 2 * 7);
     }

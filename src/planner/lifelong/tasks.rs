@@ -79,11 +79,11 @@ impl TaskBoard {
     /// Robots are served in index order. Returns the `(robot, task)` pairs.
     pub fn assign_free(&mut self, grid: &Grid, positions: &[Cell]) -> Vec<(usize, usize)> {
         let mut made = Vec::new();
-        for robot in 0..positions.len() {
+        for (robot, &position) in positions.iter().enumerate() {
             if self.holding[robot].is_some() || self.open.is_empty() {
                 continue;
             }
-            let at = grid.coord(positions[robot]);
+            let at = grid.coord(position);
             let from = (at.x as u32, at.y as u32);
             let cost = |task: usize| manhattan(from, self.first[task]) + self.inner[task];
             let best = (0..self.open.len()).min_by_key(|&i| (cost(self.open[i]), self.open[i]));
