@@ -140,25 +140,8 @@ impl Session {
         &self.positions
     }
 
-    pub fn grid(&self) -> &Grid {
-        &self.grid
-    }
-
-    pub fn t(&self) -> usize {
-        self.t
-    }
-
     pub fn tasks_finished(&self) -> usize {
         self.board.finished()
-    }
-
-    pub fn board(&self) -> &TaskBoard {
-        &self.board
-    }
-
-    /// Goal tables in the cache, and how many have been computed in all.
-    pub fn table_stats(&self) -> (usize, u64) {
-        (self.cache.len(), self.cache.computed())
     }
 
     /// One timestep for every robot.
@@ -184,15 +167,15 @@ impl Session {
         self.t += 1;
         let mut report = StepReport { t: self.t, waiting_for_tables: waiting, ..StepReport::default() };
         for r in 0..self.positions.len() {
-            match self.board.arrive(r, self.positions[r]) {
-                Some(Progress::Finished { task }) => {
-                    report.finished.push((r, task));
-                    self.priorities[r] = self.priorities[r].fract();
-                }
-                Some(Progress::Errand { .. }) => self.priorities[r] = self.priorities[r].fract(),
-                None if self.board.task_of(r).is_some() => self.priorities[r] += 1.0,
-                None => self.priorities[r] = self.priorities[r].fract(),
+            let progress = self.board.arrive(r, self.positions[r]);
+            if let Some(Progress::Finished { task }) = progress {
+                report.finished.push((r, task));
             }
+            // PIBT's rule: a robot's priority grows each step it works without
+            // reaching an errand, and drops to its tie-breaker when it does
+            // (or has nothing to do).
+            let working = progress.is_none() && self.board.task_of(r).is_some();
+            self.priorities[r] = if working { self.priorities[r] + 1.0 } else { self.priorities[r].fract() };
         }
         report.assigned = self.board.assign_free(&self.grid, &self.positions);
         report.tables_computed = (self.cache.computed() - computed_before) as usize;

@@ -115,11 +115,6 @@ impl TaskBoard {
         }
         Some(Progress::Finished { task })
     }
-
-    /// Every task's errands (for result files).
-    pub fn tasks(&self) -> &[Errands] {
-        &self.tasks
-    }
 }
 
 fn manhattan(a: (u32, u32), b: (u32, u32)) -> u32 {
