@@ -21,6 +21,7 @@ use eventsource_stream::Eventsource;
 use futures_util::StreamExt;
 use himap::core::formats::map::write_map;
 use himap::core::generator::{generate_agents, generate_map, map_rng, scenario_rng, MapStyle};
+use himap::planner::eval::quantile;
 use himap::policy::{ModelFile, NetConfig};
 use himap::service::{Application, Settings};
 use serde_json::{json, Value};
@@ -215,14 +216,6 @@ async fn run(o: &Opts, model: &std::path::Path, batching: bool, bodies: Arc<Vec<
     let _ = server.await;
     result.ttfs.sort_by(|a, b| a.total_cmp(b));
     result
-}
-
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() as f64 - 1.0) * q).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
 }
 
 fn main() {

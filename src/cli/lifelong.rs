@@ -4,13 +4,13 @@
 
 use crate::core::formats::lorr::LorrProblem;
 use crate::core::formats::lorr_result::{self, RunTimes};
+use crate::planner::eval::quantile;
 use crate::planner::lifelong::bound::congestion_free_tasks;
 use crate::planner::lifelong::{self, SessionOptions};
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::Arc;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -28,7 +28,7 @@ pub struct Args {
     mode: String,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Result file in the LoRR kit's output layout (PlanViz opens it).
+    /// Result file in the LoRR kit's output layout (PlanViz's input).
     #[arg(long)]
     out: PathBuf,
     /// Also compute the congestion-free bound (the same tasks and rules, every
@@ -48,9 +48,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {elapsed} elapsed, eta {eta}  {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let grid = Arc::new(problem.grid.clone());
     let record = lifelong::run(
-        grid.clone(),
+        problem.grid.clone(),
         &problem.starts,
         problem.tasks.clone(),
         problem.pool_size(),
@@ -65,12 +64,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
     )?;
     bar.finish_and_clear();
     let times = RunTimes { planner_times: record.step_seconds.clone(), timeouts: record.overruns };
-    let json = lorr_result::to_json(&grid, &problem.tasks, &record.run, &record.finished, &times);
+    let json = lorr_result::to_json(&problem.grid, &problem.tasks, &record.run, &record.finished, &times);
     std::fs::write(&args.out, serde_json::to_string(&json)?)
         .with_context(|| format!("writing {}", args.out.display()))?;
     let mut sorted = record.step_seconds.clone();
     sorted.sort_by(f64::total_cmp);
-    let q = |p: f64| sorted.get(((sorted.len() as f64 * p).ceil() as usize).saturating_sub(1)).copied().unwrap_or(0.0);
+    let q = |p: f64| quantile(&sorted, p);
     let done = record.finished.len();
     println!(
         "{}: {} robots, {} steps ({} s per step): {} tasks finished, {:.3} per step",
@@ -92,7 +91,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     );
     if args.bound {
         let free = congestion_free_tasks(
-            grid,
+            problem.grid.clone(),
             &problem.starts,
             problem.tasks.clone(),
             problem.pool_size(),

@@ -18,6 +18,7 @@ use crate::core::grid::{Cell, Grid};
 use crate::core::IoError;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -38,7 +39,7 @@ pub enum LorrError {
 pub struct LorrProblem {
     /// The problem file's stem, e.g. `warehouse_large_5000`.
     pub name: String,
-    pub grid: Grid,
+    pub grid: Arc<Grid>,
     /// The first `teamSize` starts of the agents file.
     pub starts: Vec<Cell>,
     /// Each task's errands, in the order they must be reached.
@@ -89,7 +90,7 @@ impl LorrProblem {
             return Err(problem(format!("{} holds no task", tasks_path.display())));
         }
         let name = path.file_stem().map_or_else(|| "problem".into(), |s| s.to_string_lossy().into_owned());
-        Ok(LorrProblem { name, grid, starts, tasks, tasks_reveal: file.num_tasks_reveal })
+        Ok(LorrProblem { name, grid: Arc::new(grid), starts, tasks, tasks_reveal: file.num_tasks_reveal })
     }
 
     /// How many tasks the open pool holds: `numTasksReveal × teamSize`, rounded up.
@@ -130,21 +131,18 @@ fn parse_locations(text: &str, path: &Path, grid: &Grid, entry: Entry) -> Result
     // Reserve no more than the text can hold: a count alone must not allocate its claim.
     let mut out = Vec::with_capacity(count.min(text.len() / 2));
     for _ in 0..count {
-        let (line, content) = lines.next().ok_or_else(|| error(line_count(text) + 1, what, "end of file"))?;
+        let (line, content) = lines.next().ok_or_else(|| error(text.lines().count() + 1, what, "end of file"))?;
         let cells: Option<Vec<Cell>> = content.split(',').map(|s| location(s.trim(), grid)).collect();
-        match cells {
-            Some(cells) if !(entry == Entry::Start && cells.len() != 1) => out.push(cells),
-            _ => return Err(error(line, what, content)),
+        let fits = |cells: &Vec<Cell>| entry == Entry::Task || cells.len() == 1;
+        match cells.filter(fits) {
+            Some(cells) => out.push(cells),
+            None => return Err(error(line, what, content)),
         }
     }
     if let Some((line, extra)) = lines.find(|(_, l)| !l.is_empty()) {
         return Err(error(line, &format!("the end of the file after {count} entries"), extra));
     }
     Ok(out)
-}
-
-fn line_count(text: &str) -> usize {
-    text.lines().count()
 }
 
 /// A location on `grid`'s free cells.

@@ -1,6 +1,6 @@
-//! Lifelong runs in the LoRR start kit's output layout, so that PlanViz (the
-//! competition's visualiser) opens ours beside the kit's, and
-//! `himap validate --lifelong` reads both.
+//! Lifelong runs in the LoRR start kit's documented output layout, the input
+//! of PlanViz (the competition's visualiser; not yet tried on ours), read
+//! back by `himap validate --lifelong`.
 //!
 //! Grid model: `actionModel` is `MAPF` and each robot's `actualPaths` entry
 //! is PlanViz's letters, comma-separated: `U` to the next row down (row + 1),

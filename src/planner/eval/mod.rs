@@ -8,7 +8,7 @@ pub mod report;
 mod stats;
 
 pub use drive::{drive, DriveError, DriveTimings, Job};
-pub use stats::{mean_ci95, summarize, Estimate, RunRecord, Summary};
+pub use stats::{mean_ci95, quantile, summarize, Estimate, RunRecord, Summary};
 
 use crate::core::formats::folder::{list_instances, LoadError};
 use crate::core::{Instance, PlanMetrics, Solution};

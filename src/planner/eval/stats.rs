@@ -10,6 +10,16 @@ const T975: [f64; 30] = [
     2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
 ];
 
+/// The `q` quantile (0 to 1) of ascending `sorted` values, by nearest rank;
+/// NaN when there are none.
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() as f64 - 1.0) * q).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
 /// Mean and the half-width of its 95 % confidence interval (Student's t over
 /// the values; 0 half-width for fewer than two values).
 pub fn mean_ci95(values: &[f64]) -> (f64, f64) {

@@ -6,7 +6,8 @@
 
 use crate::core::goal_tables::{GoalTable, GoalTables};
 use crate::core::grid::{Cell, Grid};
-use crate::planner::lifelong::tasks::{Errands, Progress, TaskBoard};
+use crate::planner::lifelong::hold_table;
+use crate::planner::lifelong::tasks::{Errands, TaskBoard};
 use std::sync::Arc;
 
 /// Tasks finished in `steps` steps with no robot ever in another's way.
@@ -28,9 +29,7 @@ pub fn congestion_free_tasks(
     for _ in 0..steps {
         for (r, here) in at.iter_mut().enumerate() {
             let Some(errand) = board.next_errand(r) else { continue };
-            if held[r].as_ref().is_none_or(|(g, _)| *g != errand) {
-                held[r] = Some((errand, tables.get(errand)));
-            }
+            hold_table(&mut held[r], errand, &mut tables, true);
             let Some((_, table)) = &held[r] else { continue };
             let free = tables.free_cells();
             let d = |c: Cell| free.distance(table, c);
@@ -40,7 +39,7 @@ pub fn congestion_free_tasks(
         }
         for (r, &here) in at.iter().enumerate() {
             // Only the errand progress matters here; the board counts finishes.
-            let _: Option<Progress> = board.arrive(r, here);
+            board.arrive(r, here);
         }
         board.assign_free(&grid, &at);
     }

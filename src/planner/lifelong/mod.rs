@@ -66,10 +66,6 @@ pub struct StepReport {
     pub finished: Vec<(usize, usize)>,
     /// `(robot, task)` given at this step, after the move.
     pub assigned: Vec<(usize, usize)>,
-    /// Goal tables computed (cache misses) during this step.
-    pub tables_computed: usize,
-    /// Robots that had an errand but no table yet, and so waited.
-    pub waiting_for_tables: usize,
     pub seconds: f64,
     pub overran: bool,
 }
@@ -149,8 +145,7 @@ impl Session {
         let started = Instant::now();
         let budget = Duration::from_secs_f64(self.options.step_seconds.max(0.0));
         let tables_by = started + budget.mul_f64(self.options.table_share.clamp(0.0, 1.0));
-        let computed_before = self.cache.computed();
-        let waiting = self.refresh_tables(Some(tables_by));
+        self.refresh_tables(Some(tables_by));
         let next = {
             let targets = SessionTargets {
                 grid: &self.grid,
@@ -165,7 +160,7 @@ impl Session {
         };
         self.positions = next;
         self.t += 1;
-        let mut report = StepReport { t: self.t, waiting_for_tables: waiting, ..StepReport::default() };
+        let mut report = StepReport { t: self.t, ..StepReport::default() };
         for r in 0..self.positions.len() {
             let progress = self.board.arrive(r, self.positions[r]);
             if let Some(Progress::Finished { task }) = progress {
@@ -178,7 +173,6 @@ impl Session {
             self.priorities[r] = if working { self.priorities[r] + 1.0 } else { self.priorities[r].fract() };
         }
         report.assigned = self.board.assign_free(&self.grid, &self.positions);
-        report.tables_computed = (self.cache.computed() - computed_before) as usize;
         report.seconds = started.elapsed().as_secs_f64();
         report.overran = started.elapsed() > budget;
         report
@@ -186,36 +180,35 @@ impl Session {
 
     /// Gives each robot the table of its next errand (idle robots: their own
     /// cell, no table). Missing tables are computed until `by` (no limit
-    /// when None). Returns how many robots are left waiting for one.
-    fn refresh_tables(&mut self, by: Option<Instant>) -> usize {
-        let mut waiting = 0;
+    /// when None); a robot still without one is parked where it stands.
+    fn refresh_tables(&mut self, by: Option<Instant>) {
         for r in 0..self.positions.len() {
             let Some(errand) = self.board.next_errand(r) else {
                 self.table_of[r] = None;
                 self.goals[r] = self.positions[r];
                 continue;
             };
-            self.goals[r] = errand;
-            if self.table_of[r].as_ref().is_some_and(|(g, _)| *g == errand) {
-                continue;
-            }
-            let table = match self.cache.cached(errand) {
-                Some(t) => Some(t),
-                None if by.is_none_or(|by| Instant::now() < by) => Some(self.cache.get(errand)),
-                None => None,
-            };
-            match table {
-                Some(t) => self.table_of[r] = Some((errand, t)),
-                None => {
-                    // Parked where it stands until its table is there.
-                    self.table_of[r] = None;
-                    self.goals[r] = self.positions[r];
-                    waiting += 1;
-                }
-            }
+            let may_compute = by.is_none_or(|by| Instant::now() < by);
+            let held = hold_table(&mut self.table_of[r], errand, &mut self.cache, may_compute);
+            self.goals[r] = if held { errand } else { self.positions[r] };
         }
-        waiting
     }
+}
+
+/// Points `held` at `errand`'s table: kept if it already leads there, else
+/// taken from the cache, computed only when `may_compute`. False when no
+/// table could be had (then `held` is empty).
+fn hold_table(held: &mut Option<(Cell, GoalTable)>, errand: Cell, cache: &mut GoalTables, may_compute: bool) -> bool {
+    if held.as_ref().is_some_and(|(goal, _)| *goal == errand) {
+        return true;
+    }
+    let table = match cache.cached(errand) {
+        Some(t) => Some(t),
+        None if may_compute => Some(cache.get(errand)),
+        None => None,
+    };
+    *held = table.map(|t| (errand, t));
+    held.is_some()
 }
 
 fn check_starts(grid: &Grid, starts: &[Cell]) -> Result<(), SessionError> {
