@@ -35,6 +35,7 @@ pub struct Settings {
     pub workers: WorkerSettings,
     pub limits: Limits,
     pub plans: PlanStoreSettings,
+    pub sessions: SessionSettings,
     pub defaults: PlanDefaults,
     pub shutdown: ShutdownSettings,
     pub log: LogSettings,
@@ -99,6 +100,24 @@ pub struct Limits {
 pub struct PlanStoreSettings {
     pub retention_seconds: f64,
     pub max_retained: usize,
+}
+
+/// Fleet sessions' own limits (`[sessions]`): a session is long-lived and
+/// far larger than a one-shot plan, so none of `[limits]` applies to it.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionSettings {
+    pub max_live: usize,
+    pub max_robots: usize,
+    pub max_map_side: u32,
+    pub body_limit_bytes: usize,
+    pub idle_timeout_seconds: f64,
+    pub min_step_seconds: f64,
+    pub max_step_seconds: f64,
+    pub event_window_steps: usize,
+    pub max_open_tasks: usize,
+    pub table_cache_mb: usize,
+    pub retention_seconds: f64,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -233,7 +252,25 @@ impl Settings {
         if self.limits.max_plan_memory_mb == 0 {
             return invalid("limits.max_plan_memory_mb", "must be at least 1");
         }
+        let ss = &self.sessions;
         for (key, v) in [
+            ("sessions.max_live", ss.max_live),
+            ("sessions.max_robots", ss.max_robots),
+            ("sessions.max_map_side", ss.max_map_side as usize),
+            ("sessions.event_window_steps", ss.event_window_steps),
+            ("sessions.table_cache_mb", ss.table_cache_mb),
+        ] {
+            if v == 0 {
+                return invalid(key, "must be at least 1");
+            }
+        }
+        if !(ss.min_step_seconds > 0.0 && ss.min_step_seconds <= ss.max_step_seconds) {
+            return invalid("sessions.min_step_seconds", "must be above 0 and at most sessions.max_step_seconds");
+        }
+        for (key, v) in [
+            ("sessions.idle_timeout_seconds", ss.idle_timeout_seconds),
+            ("sessions.max_step_seconds", ss.max_step_seconds),
+            ("sessions.retention_seconds", ss.retention_seconds),
             ("server.keepalive_seconds", self.server.keepalive_seconds),
             ("limits.plan_deadline_seconds", self.limits.plan_deadline_seconds),
             ("limits.search_seconds", self.limits.search_seconds),

@@ -101,7 +101,7 @@ impl ApiError {
     pub fn invalid_last_event_id(found: &str) -> ApiError {
         ApiError::bad_request(
             "invalid_last_event_id",
-            format!("`Last-Event-ID` must be a step number (an SSE id this server sent); found {found}"),
+            format!("`Last-Event-ID` must be an SSE id this server sent (a plan's step number, a session's event number); found {found}"),
         )
         .with_field("Last-Event-ID")
     }

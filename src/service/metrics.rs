@@ -11,7 +11,8 @@ use crate::service::source::PlanSource;
 use prometheus::core::{Collector, Desc};
 use prometheus::proto;
 use prometheus::{
-    Encoder, HistogramOpts, HistogramVec, IntCounterVec, IntGauge, IntGaugeVec, Opts, Registry, TextEncoder,
+    Encoder, Histogram, HistogramOpts, HistogramVec, IntCounter, IntCounterVec, IntGauge, IntGaugeVec, Opts, Registry,
+    TextEncoder,
 };
 use std::sync::Arc;
 
@@ -40,6 +41,16 @@ pub struct Metrics {
     /// Always 1, one series per loaded model, labelled with the crate version and the model id.
     pub build_info: IntGaugeVec,
     pub http_requests: HistogramVec,
+    /// Fleet sessions running now.
+    pub live_sessions: IntGauge,
+    /// Wall time of one session step (tables, PIBT, bookkeeping), all sessions.
+    pub session_step_duration: Histogram,
+    /// Session steps that took longer than their budget.
+    pub session_overruns: IntCounter,
+    pub session_tasks_done: IntCounter,
+    pub session_goals_reached: IntCounter,
+    /// Ended sessions by reason: ended, horizon, idle, shutting_down, failed.
+    pub sessions_ended: IntCounterVec,
 }
 
 fn exp_buckets(start: f64, factor: f64, n: usize) -> Vec<f64> {
@@ -114,6 +125,21 @@ impl Metrics {
             &["route", "status"],
         )
         .expect("metric");
+        let live_sessions = IntGauge::new("himap_live_sessions", "Fleet sessions running now").expect("metric");
+        let session_step_duration = Histogram::with_opts(
+            HistogramOpts::new("himap_session_step_duration_seconds", "Wall time of one fleet-session step")
+                .buckets(exp_buckets(0.0005, 2.0, 14)),
+        )
+        .expect("metric");
+        let counter = |name: &str, help: &str| IntCounter::new(name, help).expect("metric");
+        let session_overruns =
+            counter("himap_session_overruns_total", "Fleet-session steps that took longer than their budget");
+        let session_tasks_done = counter("himap_session_tasks_done_total", "Tasks finished in fleet sessions");
+        let session_goals_reached =
+            counter("himap_session_goals_reached_total", "Controller goals reached in fleet sessions");
+        let sessions_ended =
+            IntCounterVec::new(Opts::new("himap_sessions_ended_total", "Fleet sessions ended, by reason"), &["reason"])
+                .expect("metric");
         for model_id in &model_ids {
             build_info.with_label_values(&[env!("CARGO_PKG_VERSION"), model_id]).set(1);
         }
@@ -132,6 +158,12 @@ impl Metrics {
             Box::new(success_ratio.clone()),
             Box::new(build_info.clone()),
             Box::new(http_requests.clone()),
+            Box::new(live_sessions.clone()),
+            Box::new(session_step_duration.clone()),
+            Box::new(session_overruns.clone()),
+            Box::new(session_tasks_done.clone()),
+            Box::new(session_goals_reached.clone()),
+            Box::new(sessions_ended.clone()),
         ] {
             registry.register(c).expect("metric names are unique");
         }
@@ -149,6 +181,12 @@ impl Metrics {
             success_ratio,
             build_info,
             http_requests,
+            live_sessions,
+            session_step_duration,
+            session_overruns,
+            session_tasks_done,
+            session_goals_reached,
+            sessions_ended,
         }
     }
 

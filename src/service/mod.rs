@@ -11,7 +11,8 @@
 //! `source::PlanSource`, checking every step with the core validator, into
 //! `store` (events by plan id, followers, retention) → `sse` writes events to
 //! clients. `metrics` holds every Prometheus series; `shutdown` the two-phase
-//! drain.
+//! drain. Fleet sessions (`routes/sessions`) parse through `request::session`
+//! and run in `session` (a thread per session, its event log, its stream).
 pub mod config;
 pub mod engine;
 pub mod error;
@@ -22,6 +23,7 @@ pub mod plan_view;
 pub mod request;
 pub mod routes;
 pub mod run;
+pub mod session;
 pub mod shutdown;
 pub mod source;
 pub mod sse;

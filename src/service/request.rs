@@ -8,6 +8,7 @@
 //! its keys, each once), so every error speaks the schema's terms.
 
 mod json;
+pub mod session;
 
 use crate::core::formats::map::{parse_map, passable_char};
 use crate::core::grid::{Coord, Grid};
@@ -121,7 +122,7 @@ impl PlanRequest {
         defaults: &PlanDefaults,
         seed: u64,
     ) -> Result<PlanRequest, ApiError> {
-        let grid = Arc::new(parse_grid(body.map, limits)?);
+        let grid = Arc::new(parse_grid(body.map, limits.max_map_side)?);
         let options = parse_options(body.options, limits, defaults, seed, &grid, body.agents.len())?;
         if body.agents.len() > limits.max_agents {
             return Err(ApiError::unprocessable(
@@ -265,19 +266,19 @@ fn options_body(value: &Json, at: &At) -> Result<OptionsBody, ApiError> {
 /// of printable text (no control characters, which include NUL and the line
 /// breaks, nor the Unicode line and paragraph separators).
 fn check_agent_id(id: &str, agent: usize) -> Result<&str, ApiError> {
-    let field = || format!("agents[{agent}].id");
+    check_id(id, || format!("agents[{agent}].id"), "invalid_agent_id", "agent")
+}
+
+/// The rule of [`check_agent_id`], for any id named by `field`.
+fn check_id<'a>(id: &'a str, field: impl Fn() -> String, code: &str, what: &str) -> Result<&'a str, ApiError> {
     if id.is_empty() || id.len() > MAX_ID_LEN {
-        return Err(ApiError::unprocessable(
-            "invalid_agent_id",
-            field(),
-            format!("agent ids must be 1 to {MAX_ID_LEN} bytes long"),
-        ));
+        return Err(ApiError::unprocessable(code, field(), format!("{what} ids must be 1 to {MAX_ID_LEN} bytes long")));
     }
     if let Some(c) = id.chars().find(|&c| c.is_control() || matches!(c, '\u{2028}' | '\u{2029}')) {
         return Err(ApiError::unprocessable(
-            "invalid_agent_id",
+            code,
             field(),
-            format!("agent ids must be printable; this one holds U+{:04X}", c as u32),
+            format!("{what} ids must be printable; this one holds U+{:04X}", c as u32),
         ));
     }
     Ok(id)
@@ -349,15 +350,16 @@ fn parse_options(
     })
 }
 
-fn parse_grid(map: MapBody, limits: &Limits) -> Result<Grid, ApiError> {
+/// The map of a plan or a session, of side at most `max_side`.
+fn parse_grid(map: MapBody, max_side: u32) -> Result<Grid, ApiError> {
     let too_large = |w: u64, h: u64, field: &str| {
         ApiError::unprocessable(
             "map_too_large",
             field,
-            format!("the map is {w}x{h}; this server plans on maps of side at most {}", limits.max_map_side),
+            format!("the map is {w}x{h}; this server plans on maps of side at most {max_side}"),
         )
     };
-    let max = limits.max_map_side as u64;
+    let max = max_side as u64;
     match (map.movingai, map.rows) {
         (Some(_), Some(_)) | (None, None) => Err(ApiError::unprocessable(
             "invalid_map",

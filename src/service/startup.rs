@@ -77,6 +77,10 @@ impl Application {
         let state = Arc::new(AppState {
             store: PlanStore::new(settings.retention(), settings.plans.max_retained),
             live: Arc::new(Semaphore::new(settings.limits.max_live_plans)),
+            sessions: crate::service::session::SessionHub::new(
+                settings.sessions.max_live,
+                std::time::Duration::from_secs_f64(settings.sessions.retention_seconds),
+            ),
             metrics,
             source,
             shutdown: Shutdown::new(),

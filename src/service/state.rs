@@ -3,6 +3,7 @@
 
 use crate::service::config::Settings;
 use crate::service::metrics::Metrics;
+use crate::service::session::SessionHub;
 use crate::service::shutdown::Shutdown;
 use crate::service::source::PlanSource;
 use crate::service::store::PlanStore;
@@ -14,6 +15,8 @@ pub struct AppState {
     pub settings: Settings,
     pub source: Arc<dyn PlanSource>,
     pub store: PlanStore,
+    /// Fleet sessions, live and recently ended.
+    pub sessions: SessionHub,
     pub metrics: Metrics,
     /// One permit per live plan: the bound on live plans.
     pub live: Arc<Semaphore>,

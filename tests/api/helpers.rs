@@ -339,7 +339,7 @@ pub fn plan_body(agents: usize, step_limit: u32) -> Value {
 }
 
 /// Every status the README documents for an error answer.
-pub const DOCUMENTED_ERROR_STATUSES: [u16; 10] = [400, 401, 404, 405, 413, 415, 422, 500, 503, 504];
+pub const DOCUMENTED_ERROR_STATUSES: [u16; 11] = [400, 401, 404, 405, 409, 413, 415, 422, 500, 503, 504];
 
 /// Checks a non-2xx reply against the error contract: a documented status,
 /// a JSON body of exactly `{code, message, field}` (code and message

@@ -15,5 +15,6 @@ mod ops;
 mod plan;
 mod proto;
 mod search;
+mod sessions;
 mod shutdown;
 mod view;

@@ -21,7 +21,7 @@ pub fn congestion_free_tasks(
 ) -> usize {
     let mut board = TaskBoard::new(&grid, tasks, pool_size, starts.len());
     let mut at = starts.to_vec();
-    board.assign_free(&grid, &at);
+    board.assign_free(&grid, &at, |_| false);
     let mut tables = GoalTables::new(grid.clone(), table_cache_bytes);
     // Each robot keeps its errand's table, as a session does: the cache is
     // asked only when an errand changes.
@@ -41,7 +41,7 @@ pub fn congestion_free_tasks(
             // Only the errand progress matters here; the board counts finishes.
             board.arrive(r, here);
         }
-        board.assign_free(&grid, &at);
+        board.assign_free(&grid, &at, |_| false);
     }
     board.finished()
 }

@@ -2,6 +2,11 @@
 //! moment they finish one, planned one timestep at a time by PIBT within a
 //! wall-clock budget per step.
 //!
+//! A robot's work is a task from the board, a goal its controller gave it
+//! ([`Session::set_goal`]), or nothing (it waits where it stands, movable).
+//! Between steps the controller may post tasks, set goals and report where
+//! robots really are ([`Session::report_positions`]).
+//!
 //! Each step, in order:
 //! 1. robots whose goal changed get that goal's cost-to-go table from the
 //!    shared cache ([`GoalTables`]: one table per goal cell, under a memory
@@ -10,8 +15,9 @@
 //!    may be pushed) and gets its table on a later one;
 //! 2. PIBT moves every robot (no vertex or swap conflict by construction);
 //!    robots without a task are parked where they stand, movable;
-//! 3. robots on their next errand complete it; a finished task's robot is
-//!    free, and free robots take open tasks ([`TaskBoard::assign_free`]).
+//! 3. robots on their next errand complete it, robots on their controller's
+//!    goal have reached it; either is then free, and free robots take open
+//!    tasks ([`TaskBoard::assign_free`]).
 //!
 //! A step that took longer than its budget is counted as an overrun; its
 //! moves still go out.
@@ -55,6 +61,36 @@ pub enum SessionError {
     SharedStart { first: usize, second: usize, cell: u32 },
     #[error("task {task} has no errand, or one off the map's free cells")]
     BadTask { task: usize },
+    #[error("there is no robot {robot}")]
+    UnknownRobot { robot: usize },
+    #[error("robot {robot}: location {cell} is not a free cell of the map")]
+    OffFreeCell { robot: usize, cell: u32 },
+    #[error("robot {robot} cannot reach {to} from {from} in one move; say it was moved by hand")]
+    Jump { robot: usize, from: u32, to: u32 },
+    #[error("robots {first} and {second} would both stand on location {cell}")]
+    Collision { first: usize, second: usize, cell: u32 },
+}
+
+/// Where a controller says a robot is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PositionReport {
+    pub robot: usize,
+    pub at: Cell,
+    /// Moved by hand (or otherwise further than one move): no move check.
+    pub by_hand: bool,
+}
+
+/// What a robot is doing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Work {
+    Idle,
+    /// Its controller's goal.
+    Goal(Cell),
+    /// A task from the board, and the errand it heads for.
+    Task {
+        task: usize,
+        errand: Cell,
+    },
 }
 
 /// What one step did.
@@ -66,6 +102,8 @@ pub struct StepReport {
     pub finished: Vec<(usize, usize)>,
     /// `(robot, task)` given at this step, after the move.
     pub assigned: Vec<(usize, usize)>,
+    /// Robots on their controller's goal after the move (now idle).
+    pub reached: Vec<usize>,
     pub seconds: f64,
     pub overran: bool,
 }
@@ -74,6 +112,8 @@ pub struct Session {
     grid: Arc<Grid>,
     positions: Vec<Cell>,
     board: TaskBoard,
+    /// Per robot: its controller's goal, if any (then it holds no task).
+    goal_of: Vec<Option<Cell>>,
     cache: GoalTables,
     /// Per robot: the goal its table leads to, and the table.
     table_of: Vec<Option<(Cell, GoalTable)>>,
@@ -102,7 +142,7 @@ impl Session {
         }
         let n = starts.len();
         let mut board = TaskBoard::new(&grid, tasks, pool_size, n);
-        board.assign_free(&grid, starts);
+        board.assign_free(&grid, starts, |_| false);
         let cache = GoalTables::new(grid.clone(), options.table_cache_bytes);
         let cells = grid.num_cells() as f64 + 1.0;
         // A tie-breaker below 1 in each priority, distinct per robot.
@@ -111,6 +151,7 @@ impl Session {
             grid,
             positions: starts.to_vec(),
             board,
+            goal_of: vec![None; n],
             cache,
             table_of: vec![None; n],
             goals: starts.to_vec(),
@@ -140,6 +181,97 @@ impl Session {
         self.board.finished()
     }
 
+    /// Steps taken so far.
+    pub fn t(&self) -> usize {
+        self.t
+    }
+
+    pub fn num_robots(&self) -> usize {
+        self.positions.len()
+    }
+
+    pub fn grid(&self) -> &Arc<Grid> {
+        &self.grid
+    }
+
+    /// Tasks open now (posted or revealed, held by no robot).
+    pub fn open_tasks(&self) -> usize {
+        self.board.open_count()
+    }
+
+    /// Tasks the session knows (the file's and those posted).
+    pub fn tasks_known(&self) -> usize {
+        self.board.known()
+    }
+
+    pub fn work(&self, robot: usize) -> Work {
+        if let Some(goal) = self.goal_of[robot] {
+            return Work::Goal(goal);
+        }
+        match (self.board.task_of(robot), self.board.next_errand(robot)) {
+            (Some(task), Some(errand)) => Work::Task { task, errand },
+            _ => Work::Idle,
+        }
+    }
+
+    /// Gives robot `r` its controller's goal (None: idle). A task it held
+    /// goes back to the open pool, to be started over by whoever takes it;
+    /// that task is returned.
+    pub fn set_goal(&mut self, robot: usize, goal: Option<Cell>) -> Result<Option<usize>, SessionError> {
+        if robot >= self.positions.len() {
+            return Err(SessionError::UnknownRobot { robot });
+        }
+        if let Some(cell) = goal {
+            if !self.is_free_cell(cell) {
+                return Err(SessionError::OffFreeCell { robot, cell: cell.0 });
+            }
+        }
+        let released = self.board.release(robot);
+        self.goal_of[robot] = goal;
+        Ok(released)
+    }
+
+    /// Adds tasks, open at once; free robots take them at the end of the
+    /// next step. Returns their ids. All or none: a bad task adds nothing.
+    pub fn post_tasks(&mut self, tasks: Vec<Errands>) -> Result<std::ops::Range<usize>, SessionError> {
+        if let Some(task) = tasks.iter().position(|t| t.is_empty() || !t.iter().all(|&c| self.is_free_cell(c))) {
+            return Err(SessionError::BadTask { task });
+        }
+        Ok(self.board.post(&self.grid, tasks))
+    }
+
+    /// Puts robots where their controller says they are, all or none: each
+    /// on a free cell, at most one move from where it was unless moved by
+    /// hand, and no two robots on one cell afterwards. A robot reported
+    /// twice takes its last report.
+    pub fn report_positions(&mut self, reports: &[PositionReport]) -> Result<(), SessionError> {
+        let mut next = self.positions.clone();
+        for report in reports {
+            let PositionReport { robot, at, by_hand } = *report;
+            if robot >= next.len() {
+                return Err(SessionError::UnknownRobot { robot });
+            }
+            if !self.is_free_cell(at) {
+                return Err(SessionError::OffFreeCell { robot, cell: at.0 });
+            }
+            let from = self.positions[robot];
+            if !by_hand && !self.grid.coord(from).is_move_or_wait(self.grid.coord(at)) {
+                return Err(SessionError::Jump { robot, from: from.0, to: at.0 });
+            }
+            next[robot] = at;
+        }
+        check_starts(&self.grid, &next).map_err(|e| match e {
+            SessionError::SharedStart { first, second, cell } => SessionError::Collision { first, second, cell },
+            other => other,
+        })?;
+        self.positions = next;
+        Ok(())
+    }
+
+    fn is_free_cell(&self, cell: Cell) -> bool {
+        cell.index() < self.grid.num_cells() && self.grid.is_passable(cell)
+    }
+
     /// One timestep for every robot.
     pub fn step(&mut self) -> StepReport {
         let started = Instant::now();
@@ -162,28 +294,36 @@ impl Session {
         self.t += 1;
         let mut report = StepReport { t: self.t, ..StepReport::default() };
         for r in 0..self.positions.len() {
-            let progress = self.board.arrive(r, self.positions[r]);
-            if let Some(Progress::Finished { task }) = progress {
-                report.finished.push((r, task));
-            }
+            let arrived = if self.goal_of[r] == Some(self.positions[r]) {
+                self.goal_of[r] = None;
+                report.reached.push(r);
+                true
+            } else {
+                let progress = self.board.arrive(r, self.positions[r]);
+                if let Some(Progress::Finished { task }) = progress {
+                    report.finished.push((r, task));
+                }
+                progress.is_some()
+            };
             // PIBT's rule: a robot's priority grows each step it works without
-            // reaching an errand, and drops to its tie-breaker when it does
-            // (or has nothing to do).
-            let working = progress.is_none() && self.board.task_of(r).is_some();
+            // reaching an errand or goal, and drops to its tie-breaker when it
+            // does (or has nothing to do).
+            let working = !arrived && self.work(r) != Work::Idle;
             self.priorities[r] = if working { self.priorities[r] + 1.0 } else { self.priorities[r].fract() };
         }
-        report.assigned = self.board.assign_free(&self.grid, &self.positions);
+        let goal_of = &self.goal_of;
+        report.assigned = self.board.assign_free(&self.grid, &self.positions, |r| goal_of[r].is_some());
         report.seconds = started.elapsed().as_secs_f64();
         report.overran = started.elapsed() > budget;
         report
     }
 
-    /// Gives each robot the table of its next errand (idle robots: their own
+    /// Gives each robot the table of its goal or next errand (idle robots: their own
     /// cell, no table). Missing tables are computed until `by` (no limit
     /// when None); a robot still without one is parked where it stands.
     fn refresh_tables(&mut self, by: Option<Instant>) {
         for r in 0..self.positions.len() {
-            let Some(errand) = self.board.next_errand(r) else {
+            let Some(errand) = self.goal_of[r].or_else(|| self.board.next_errand(r)) else {
                 self.table_of[r] = None;
                 self.goals[r] = self.positions[r];
                 continue;

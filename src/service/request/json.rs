@@ -144,6 +144,13 @@ impl At {
         }
     }
 
+    /// Well-formed but not plannable here (422), naming this field.
+    pub fn unprocessable(&self, code: &str, message: impl fmt::Display) -> ApiError {
+        let mut e = self.error(code, message);
+        e.status = axum::http::StatusCode::UNPROCESSABLE_ENTITY;
+        e
+    }
+
     fn wrong(&self, expected: &str, found: &Json) -> ApiError {
         self.error("invalid_body", format!("expected {expected}, found {}", found.kind()))
     }

@@ -6,6 +6,7 @@
 //! | `GET /plans/{id}` | `plans.rs` |
 //! | `GET /plans` | `plan_list.rs` |
 //! | `GET /plans/{id}/instance` | `instance.rs` |
+//! | `POST /sessions`, `GET`/`DELETE /sessions/{id}`, `GET /sessions/{id}/events`, `POST /sessions/{id}/{goals,tasks,positions,pause,resume}` | `sessions.rs` |
 //! | `GET /`, `GET /plans/{id}/view`, `GET /viewer/{file}` | `view.rs` (the viewer page, no token: it holds no plan data) |
 //! | `GET /v1/model`, `GET /v1/models` | `model.rs` |
 //! | `GET /healthz`, `GET /readyz` | `health.rs` |
@@ -23,6 +24,7 @@ mod model;
 mod plan;
 mod plan_list;
 mod plans;
+mod sessions;
 mod view;
 
 use crate::service::error::ApiError;
@@ -46,6 +48,14 @@ pub fn api_router(state: Arc<AppState>, with_ops: bool) -> Router {
         .route("/plans", get(plan_list::list_plans))
         .route("/plans/{id}", get(plans::get_plan))
         .route("/plans/{id}/instance", get(instance::get_instance))
+        .route("/sessions", post(sessions::create))
+        .route("/sessions/{id}", get(sessions::read).delete(sessions::end))
+        .route("/sessions/{id}/events", get(sessions::events))
+        .route("/sessions/{id}/goals", post(sessions::goals))
+        .route("/sessions/{id}/tasks", post(sessions::tasks))
+        .route("/sessions/{id}/positions", post(sessions::positions))
+        .route("/sessions/{id}/pause", post(sessions::pause))
+        .route("/sessions/{id}/resume", post(sessions::resume))
         .route("/v1/model", get(model::get_model))
         .route("/v1/models", get(model::list_models))
         .route_layer(middleware::from_fn_with_state(state.clone(), authenticate))
@@ -182,10 +192,32 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 /// A plan id from the path: a 404 naming `id` when it is not a uuid (a
 /// segment that is not UTF-8 once decoded cannot be one either).
 fn plan_id(id: Result<Path<String>, PathRejection>) -> Result<Uuid, ApiError> {
+    path_id(id, "plan")
+}
+
+/// A `what` id (plan, session) from the path, as [`plan_id`].
+fn path_id(id: Result<Path<String>, PathRejection>, what: &str) -> Result<Uuid, ApiError> {
     let Ok(Path(id)) = id else {
-        return Err(ApiError::not_found("the plan id is not a uuid").with_field("id"));
+        return Err(ApiError::not_found(format!("the {what} id is not a uuid")).with_field("id"));
     };
-    Uuid::parse_str(&id).map_err(|_| ApiError::not_found(format!("`{id}` is not a plan id")).with_field("id"))
+    Uuid::parse_str(&id).map_err(|_| ApiError::not_found(format!("`{id}` is not a {what} id")).with_field("id"))
+}
+
+/// Longest header value echoed back in a message.
+const ECHO_LIMIT: usize = 100;
+
+/// The one `Last-Event-ID` value as text, if the request has one (400 for
+/// two, or one that is not text); each stream parses its own ids.
+fn last_event_id(headers: &axum::http::HeaderMap) -> Result<Option<&str>, ApiError> {
+    let mut values = headers.get_all("last-event-id").iter();
+    let (first, second) = (values.next(), values.next());
+    let Some(value) = first else {
+        return Ok(None);
+    };
+    if second.is_some() {
+        return Err(ApiError::invalid_last_event_id("more than one value"));
+    }
+    value.to_str().map(Some).map_err(|_| ApiError::invalid_last_event_id("a value that is not text"))
 }
 
 /// True when the client asked for an event stream.

@@ -33,7 +33,8 @@ pub async fn post_plan(
     }
 }
 
-type Refusal = (&'static str, ApiError);
+/// A refusal's metric reason and its answer.
+pub(super) type Refusal = (&'static str, ApiError);
 
 async fn admit(
     state: &Arc<AppState>,
@@ -102,7 +103,7 @@ async fn admit(
 /// The body, declared as JSON (415 otherwise, before anything is read) and at
 /// most `limit` bytes: 413 past it, whether announced by Content-Length or
 /// found while reading.
-async fn read_body(headers: &HeaderMap, body: Body, limit: usize) -> Result<axum::body::Bytes, Refusal> {
+pub(super) async fn read_body(headers: &HeaderMap, body: Body, limit: usize) -> Result<axum::body::Bytes, Refusal> {
     check_content_type(headers).map_err(|e| ("invalid", e))?;
     let too_large = || {
         (

@@ -41,20 +41,9 @@ pub async fn get_plan(
 
 /// Where an SSE client resumes, from its `Last-Event-ID` (400 if it is not one of ours).
 fn resume(headers: &HeaderMap) -> Result<Resume, ApiError> {
-    let mut values = headers.get_all("last-event-id").iter();
-    let (first, second) = (values.next(), values.next());
-    let Some(value) = first else {
-        return Ok(Resume::FromStart);
-    };
-    if second.is_some() {
-        return Err(ApiError::invalid_last_event_id("more than one value"));
-    }
-    let text = value.to_str().map_err(|_| ApiError::invalid_last_event_id("a value that is not text"))?;
-    Resume::from_last_event_id(Some(text)).map_err(|e| {
-        let shown: String = e.0.chars().take(ECHO_LIMIT).collect();
+    let text = super::last_event_id(headers)?;
+    Resume::from_last_event_id(text).map_err(|e| {
+        let shown: String = e.0.chars().take(super::ECHO_LIMIT).collect();
         ApiError::invalid_last_event_id(&format!("`{shown}`"))
     })
 }
-
-/// Longest header value echoed back in a message.
-const ECHO_LIMIT: usize = 100;

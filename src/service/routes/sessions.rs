@@ -1,0 +1,284 @@
+//! Fleet sessions over HTTP: create, read, follow (SSE), command, end. Each
+//! handler parses (`request::session`), asks the session's thread or reads
+//! its log, and answers; no planning happens here.
+//!
+//! | route | answer |
+//! |---|---|
+//! | `POST /sessions` | 201, the session's state (`Location: /sessions/{id}`) |
+//! | `GET /sessions/{id}` | the state: status, step, counts, every robot |
+//! | `GET /sessions/{id}/events` | SSE: `snapshot`, then `step`, `task_assigned`, `task_done`, `goal_reached`, `overrun`, `paused`, `resumed`, `ended` |
+//! | `POST /sessions/{id}/goals` | `{released_tasks}` |
+//! | `POST /sessions/{id}/tasks` | `{task_ids}` |
+//! | `POST /sessions/{id}/positions` | `{accepted}` |
+//! | `POST /sessions/{id}/pause`, `/resume` | the state |
+//! | `DELETE /sessions/{id}` | the final state |
+//!
+//! A command to an ended session is 409 `session_ended`.
+
+use super::plan::{read_body, Refusal};
+use crate::planner::lifelong::SessionError;
+use crate::service::error::ApiError;
+use crate::service::request::session::{self as parse, describe};
+use crate::service::session::actor::{Command, CommandError};
+use crate::service::session::events::Snapshot;
+use crate::service::session::{SessionHandle, StartError};
+use crate::service::state::AppState;
+use axum::body::Body;
+use axum::extract::rejection::PathRejection;
+use axum::extract::{Path, State};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde_json::{json, Value};
+use std::sync::Arc;
+
+type Answer = Result<Response, ApiError>;
+
+fn answer(result: Answer) -> Response {
+    result.unwrap_or_else(IntoResponse::into_response)
+}
+
+pub async fn create(State(state): State<Arc<AppState>>, headers: HeaderMap, body: Body) -> Response {
+    match admit(&state, &headers, body).await {
+        Ok(response) => response,
+        Err((reason, e)) => {
+            state.metrics.rejected.with_label_values(&[reason]).inc();
+            tracing::info!(code = %e.body.code, field = ?e.body.field, "session refused");
+            e.into_response()
+        }
+    }
+}
+
+async fn admit(state: &Arc<AppState>, headers: &HeaderMap, body: Body) -> Result<Response, Refusal> {
+    if state.shutdown.is_begun() {
+        return Err(("shutting_down", ApiError::shutting_down()));
+    }
+    let limits = &state.settings.sessions;
+    let bytes = read_body(headers, body, limits.body_limit_bytes).await?;
+    let seed = rand::random::<u32>() as u64;
+    let request = parse::parse_create(&bytes, limits, seed).map_err(|e| ("invalid", e))?;
+    let (handle, first) = state.sessions.start(state.clone(), request).await.map_err(|e| match e {
+        StartError::Overloaded => {
+            let mut e = ApiError::overloaded(state.settings.limits.retry_after_seconds);
+            e.body.message = "the server runs as many sessions as it is configured for; retry later".into();
+            ("overloaded", e)
+        }
+        // The parser refuses what the session would: a bug if reached.
+        other => ("unavailable", ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", other.to_string())),
+    })?;
+    tracing::info!(session = %handle.id, robots = handle.robots.len(), "session started");
+    // The state before the first step (a fast session may be far on by now).
+    let mut response = (StatusCode::CREATED, Json(state_document(&handle, &first))).into_response();
+    if let Ok(location) = HeaderValue::from_str(&format!("/sessions/{}", handle.id)) {
+        response.headers_mut().insert(header::LOCATION, location);
+    }
+    Ok(response)
+}
+
+/// The session's state: its fixed options and `snapshot`.
+fn state_document(handle: &SessionHandle, snapshot: &Snapshot) -> Value {
+    let mut doc = snapshot.to_json(&handle.grid, &handle.robots);
+    let spec = &handle.spec;
+    let fixed = json!({
+        "id": handle.id.to_string(),
+        "mode": spec.mode.as_str(),
+        "clock": spec.clock.as_str(),
+        "step_seconds": spec.step_seconds,
+        "horizon": spec.horizon,
+        "seed": spec.seed,
+        "start_paused": spec.start_paused,
+        "map": {"width": handle.grid.width(), "height": handle.grid.height()},
+    });
+    if let (Value::Object(doc), Value::Object(fixed)) = (&mut doc, fixed) {
+        doc.extend(fixed);
+    }
+    doc
+}
+
+fn latest_state(handle: &SessionHandle) -> Value {
+    state_document(handle, &handle.log.snapshot())
+}
+
+fn find(state: &AppState, id: Result<Path<String>, PathRejection>) -> Result<Arc<SessionHandle>, ApiError> {
+    let id = super::path_id(id, "session")?;
+    state.sessions.get(&id).ok_or_else(|| {
+        ApiError::not_found(format!("no session {id} (unknown, or past its retention time)")).with_field("id")
+    })
+}
+
+fn ended() -> ApiError {
+    ApiError::new(StatusCode::CONFLICT, "session_ended", "the session has ended; it takes no more commands")
+}
+
+pub async fn read(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
+    answer(find(&state, id).map(|h| Json(latest_state(&h)).into_response()))
+}
+
+pub async fn events(
+    State(state): State<Arc<AppState>>,
+    id: Result<Path<String>, PathRejection>,
+    headers: HeaderMap,
+) -> Response {
+    answer((|| {
+        let after = match super::last_event_id(&headers)?.map(str::trim) {
+            None | Some("") => None,
+            Some(text) if text.bytes().all(|b| b.is_ascii_digit()) => {
+                Some(text.parse::<u64>().map_err(|_| bad_id(text))?)
+            }
+            Some(text) => return Err(bad_id(text)),
+        };
+        let handle = find(&state, id)?;
+        let keepalive = state.settings.keepalive();
+        Ok(crate::service::session::sse::response(handle, after, keepalive).into_response())
+    })())
+}
+
+fn bad_id(text: &str) -> ApiError {
+    let shown: String = text.chars().take(super::ECHO_LIMIT).collect();
+    ApiError::invalid_last_event_id(&format!("`{shown}`"))
+}
+
+/// Reads a command's body against the session's limits.
+async fn command_body(
+    state: &AppState,
+    handle: &SessionHandle,
+    headers: &HeaderMap,
+    body: Body,
+) -> Result<axum::body::Bytes, ApiError> {
+    if handle.log.ended_at().is_some() {
+        return Err(ended());
+    }
+    read_body(headers, body, state.settings.sessions.body_limit_bytes).await.map_err(|(_, e)| e)
+}
+
+pub async fn goals(
+    State(state): State<Arc<AppState>>,
+    id: Result<Path<String>, PathRejection>,
+    headers: HeaderMap,
+    body: Body,
+) -> Response {
+    answer(
+        async {
+            let handle = find(&state, id)?;
+            let bytes = command_body(&state, &handle, &headers, body).await?;
+            let goals = parse::parse_goals(&bytes, &handle.grid, &handle.robots)?;
+            let released = handle.ask(|r| Command::Goals(goals, r)).await.map_err(|_| ended())?;
+            let released = released.map_err(|e| command_error(&handle, e, "goals", &[]))?;
+            Ok(Json(json!({"released_tasks": released})).into_response())
+        }
+        .await,
+    )
+}
+
+pub async fn tasks(
+    State(state): State<Arc<AppState>>,
+    id: Result<Path<String>, PathRejection>,
+    headers: HeaderMap,
+    body: Body,
+) -> Response {
+    answer(
+        async {
+            let handle = find(&state, id)?;
+            let bytes = command_body(&state, &handle, &headers, body).await?;
+            let tasks = parse::parse_tasks(&bytes, &handle.grid, &state.settings.sessions)?;
+            let ids = handle.ask(|r| Command::Tasks(tasks, r)).await.map_err(|_| ended())?;
+            let ids = ids.map_err(|e| command_error(&handle, e, "tasks", &[]))?;
+            Ok(Json(json!({"task_ids": ids.collect::<Vec<_>>()})).into_response())
+        }
+        .await,
+    )
+}
+
+pub async fn positions(
+    State(state): State<Arc<AppState>>,
+    id: Result<Path<String>, PathRejection>,
+    headers: HeaderMap,
+    body: Body,
+) -> Response {
+    answer(
+        async {
+            let handle = find(&state, id)?;
+            let bytes = command_body(&state, &handle, &headers, body).await?;
+            let reports = parse::parse_positions(&bytes, &handle.grid, &handle.robots)?;
+            let robots: Vec<usize> = reports.iter().map(|r| r.robot).collect();
+            let accepted = reports.len();
+            let result = handle.ask(|r| Command::Positions(reports, r)).await.map_err(|_| ended())?;
+            result.map_err(|e| command_error(&handle, e, "positions", &robots))?;
+            Ok(Json(json!({"accepted": accepted})).into_response())
+        }
+        .await,
+    )
+}
+
+/// A command the session refused, in the contract: `list` names the body's
+/// array, `robots` its entries' robots (to name the entry at fault).
+fn command_error(handle: &SessionHandle, e: CommandError, list: &str, robots: &[usize]) -> ApiError {
+    let id = |r: usize| handle.robots.id(r).to_owned();
+    // The last entry about `robot` is the one that put it where it is.
+    let entry = |robot: usize| robots.iter().rposition(|&r| r == robot);
+    let message = e.to_string();
+    match e {
+        CommandError::TooManyOpenTasks { .. } => ApiError::unprocessable("too_many_tasks", list, message),
+        CommandError::Session(SessionError::Jump { robot, from, to }) => {
+            let (from, to) = (
+                describe(&handle.grid, crate::core::grid::Cell(from)),
+                describe(&handle.grid, crate::core::grid::Cell(to)),
+            );
+            let field = entry(robot).map_or(list.to_owned(), |i| format!("{list}[{i}].at"));
+            ApiError::unprocessable(
+                "jump",
+                field,
+                format!(
+                    "robot `{}` cannot reach {to} from {from} in one move; set `moved_by_hand` if it was moved",
+                    id(robot)
+                ),
+            )
+        }
+        CommandError::Session(SessionError::Collision { first, second, cell }) => {
+            let field = entry(second).or_else(|| entry(first)).map_or(list.to_owned(), |i| format!("{list}[{i}].at"));
+            ApiError::unprocessable(
+                "collision",
+                field,
+                format!(
+                    "robots `{}` and `{}` would both stand on {}",
+                    id(first),
+                    id(second),
+                    describe(&handle.grid, crate::core::grid::Cell(cell))
+                ),
+            )
+        }
+        // The parser checks robots and cells first: these are bugs if reached.
+        CommandError::Session(other) => ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", other.to_string()),
+    }
+}
+
+async fn control(
+    state: Arc<AppState>,
+    id: Result<Path<String>, PathRejection>,
+    command: fn(tokio::sync::oneshot::Sender<()>) -> Command,
+    ended_is_fine: bool,
+) -> Response {
+    answer(
+        async {
+            let handle = find(&state, id)?;
+            if handle.ask(command).await.is_err() && !ended_is_fine {
+                return Err(ended());
+            }
+            Ok(Json(latest_state(&handle)).into_response())
+        }
+        .await,
+    )
+}
+
+pub async fn pause(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
+    control(state, id, Command::Pause, false).await
+}
+
+pub async fn resume(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
+    control(state, id, Command::Resume, false).await
+}
+
+/// Ends the session; ending an ended one answers its final state again.
+pub async fn end(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
+    control(state, id, Command::End, true).await
+}

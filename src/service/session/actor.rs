@@ -1,0 +1,249 @@
+//! The thread that runs one session: it owns the planner's [`Session`],
+//! takes commands between steps, steps on the session's clock, checks every
+//! step with the core validator, and publishes what happened to the
+//! session's [`EventLog`]. One thread per session, so a step never waits for
+//! another session, a plan, or the async runtime.
+
+use crate::core::grid::Cell;
+use crate::core::validator::StepChecker;
+use crate::planner::lifelong::tasks::Errands;
+use crate::planner::lifelong::{PositionReport, Session, SessionError, StepReport};
+use crate::service::request::session::{Clock, SessionSpec};
+use crate::service::session::events::{EndReason, SessionEvent, Snapshot, Status};
+use crate::service::session::log::EventLog;
+use crate::service::session::SessionHandle;
+use crate::service::state::AppState;
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::oneshot;
+
+/// The longest the thread waits before it looks at shutdown and idleness again.
+const POLL: Duration = Duration::from_millis(100);
+
+type Reply<T> = oneshot::Sender<T>;
+
+/// What a client asks of a running session.
+pub enum Command {
+    /// Per robot, its goal or None; the reply lists the tasks given back.
+    Goals(Vec<(usize, Option<Cell>)>, Reply<Result<Vec<usize>, CommandError>>),
+    Tasks(Vec<Errands>, Reply<Result<std::ops::Range<usize>, CommandError>>),
+    Positions(Vec<PositionReport>, Reply<Result<(), CommandError>>),
+    Pause(Reply<()>),
+    Resume(Reply<()>),
+    End(Reply<()>),
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CommandError {
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    #[error("{posted} tasks would make {total} open; a session holds at most {max}")]
+    TooManyOpenTasks { posted: usize, total: usize, max: usize },
+}
+
+pub struct Actor {
+    pub state: Arc<AppState>,
+    pub handle: Arc<SessionHandle>,
+    pub session: Session,
+    pub commands: Receiver<Command>,
+    /// Positions as the last step event left them, to send only moves.
+    pub published: Vec<Cell>,
+    pub checker: StepChecker,
+    pub status: Status,
+    pub goals_reached: u64,
+    pub overruns: u64,
+}
+
+impl Actor {
+    fn spec(&self) -> &SessionSpec {
+        &self.handle.spec
+    }
+
+    fn log(&self) -> &EventLog {
+        &self.handle.log
+    }
+
+    /// Runs until the session ends; every path out publishes `ended`.
+    pub fn run(mut self) {
+        let period = Duration::from_secs_f64(self.spec().step_seconds);
+        let idle_limit = self.state.settings.sessions.idle_timeout_seconds;
+        let mut due = Instant::now() + period;
+        let reason = loop {
+            if self.state.shutdown.is_begun() {
+                break EndReason::ShuttingDown;
+            }
+            if idle_limit > 0.0 && self.log().idle_seconds() > idle_limit {
+                break EndReason::Idle;
+            }
+            let wait = match (self.status, self.spec().clock) {
+                (Status::Running, Clock::Fast) => Duration::ZERO,
+                (Status::Running, Clock::Realtime) => due.saturating_duration_since(Instant::now()).min(POLL),
+                _ => POLL,
+            };
+            match self.commands.recv_timeout(wait) {
+                Ok(command) => {
+                    if let Some(reason) = self.apply(command) {
+                        break reason;
+                    }
+                    continue;
+                }
+                Err(RecvTimeoutError::Disconnected) => break EndReason::Ended,
+                Err(RecvTimeoutError::Timeout) => {}
+            }
+            if self.status != Status::Running || Instant::now() < due && self.spec().clock == Clock::Realtime {
+                continue;
+            }
+            // The next step is due one period after this one was; an
+            // overrun does not bring a burst of steps to catch up.
+            due = (due + period).max(Instant::now());
+            if let Some(reason) = self.step() {
+                break reason;
+            }
+        };
+        self.end(reason, None);
+    }
+
+    /// Applies a command between steps; Some when it ends the session.
+    fn apply(&mut self, command: Command) -> Option<EndReason> {
+        self.log().touch();
+        let t = self.session.t();
+        match command {
+            // Each reply goes after the publish, so that a client reading the
+            // state once answered sees what its command did.
+            Command::Goals(goals, reply) => {
+                let result = (|| {
+                    let mut released = Vec::new();
+                    for (robot, goal) in goals {
+                        released.extend(self.session.set_goal(robot, goal)?);
+                    }
+                    Ok(released)
+                })();
+                self.publish(Vec::new());
+                let _ = reply.send(result);
+            }
+            Command::Tasks(tasks, reply) => {
+                let max = self.state.settings.sessions.max_open_tasks;
+                let total = self.session.open_tasks() + tasks.len();
+                let result = if total > max {
+                    Err(CommandError::TooManyOpenTasks { posted: tasks.len(), total, max })
+                } else {
+                    self.session.post_tasks(tasks).map_err(CommandError::from)
+                };
+                self.publish(Vec::new());
+                let _ = reply.send(result);
+            }
+            Command::Positions(reports, reply) => {
+                let result = self.session.report_positions(&reports).map_err(CommandError::from);
+                self.publish(Vec::new());
+                let _ = reply.send(result);
+            }
+            Command::Pause(reply) => {
+                if self.status == Status::Running {
+                    self.status = Status::Paused;
+                    self.publish(vec![SessionEvent::Paused { t }]);
+                }
+                let _ = reply.send(());
+            }
+            Command::Resume(reply) => {
+                if self.status == Status::Paused {
+                    self.status = Status::Running;
+                    self.publish(vec![SessionEvent::Resumed { t }]);
+                }
+                let _ = reply.send(());
+            }
+            Command::End(reply) => {
+                self.end(EndReason::Ended, None);
+                let _ = reply.send(());
+                return Some(EndReason::Ended);
+            }
+        }
+        None
+    }
+
+    /// One step; Some when the session ends with it.
+    fn step(&mut self) -> Option<EndReason> {
+        let before = self.session.positions().to_vec();
+        let report = self.session.step();
+        let t = report.t;
+        if let Err(v) = self.checker.check(self.session.grid(), t, &before, self.session.positions()) {
+            tracing::error!(session = %self.handle.id, violation = %v, "a session step failed the validator");
+            self.end(EndReason::Failed, Some(format!("step {t} failed the validator: {v}")));
+            return Some(EndReason::Failed);
+        }
+        let events = self.events_of(&report);
+        let metrics = &self.state.metrics;
+        metrics.session_step_duration.observe(report.seconds);
+        metrics.session_tasks_done.inc_by(report.finished.len() as u64);
+        metrics.session_goals_reached.inc_by(report.reached.len() as u64);
+        self.goals_reached += report.reached.len() as u64;
+        if report.overran {
+            self.overruns += 1;
+            metrics.session_overruns.inc();
+        }
+        self.publish(events);
+        let horizon = self.spec().horizon;
+        (horizon.is_some_and(|h| t as u64 >= h)).then_some(EndReason::Horizon)
+    }
+
+    fn events_of(&mut self, report: &StepReport) -> Vec<SessionEvent> {
+        let t = report.t;
+        let positions = self.session.positions();
+        let moved: Vec<(usize, Cell)> = positions
+            .iter()
+            .zip(&self.published)
+            .enumerate()
+            .filter(|(_, (now, then))| now != then)
+            .map(|(r, (&now, _))| (r, now))
+            .collect();
+        self.published.copy_from_slice(positions);
+        let mut events = vec![SessionEvent::Step { t, seconds: report.seconds, moved }];
+        events.extend(report.reached.iter().map(|&robot| SessionEvent::GoalReached { t, robot, at: positions[robot] }));
+        events.extend(report.finished.iter().map(|&(robot, task)| SessionEvent::TaskDone { t, robot, task }));
+        events.extend(report.assigned.iter().map(|&(robot, task)| SessionEvent::TaskAssigned { t, robot, task }));
+        if report.overran {
+            events.push(SessionEvent::Overrun { t, seconds: report.seconds, budget: self.spec().step_seconds });
+        }
+        events
+    }
+
+    fn end(&mut self, reason: EndReason, message: Option<String>) {
+        if matches!(self.status, Status::Ended(_)) {
+            return;
+        }
+        self.status = Status::Ended(reason);
+        let t = self.session.t();
+        let tasks_done = self.session.tasks_finished();
+        self.state.metrics.sessions_ended.with_label_values(&[reason.as_str()]).inc();
+        self.publish(vec![SessionEvent::Ended { t, reason, tasks_done, message }]);
+        tracing::info!(session = %self.handle.id, reason = reason.as_str(), t, tasks_done, "session ended");
+    }
+
+    /// Serializes `events` once and publishes them with a fresh snapshot.
+    pub(super) fn publish(&self, events: Vec<SessionEvent>) {
+        let (grid, robots) = (self.session.grid(), &self.handle.robots);
+        let logged =
+            events.iter().map(|e| (e.t(), e.name(), Arc::<str>::from(e.to_json(grid, robots).to_string()))).collect();
+        self.log().publish(logged, self.snapshot());
+    }
+
+    pub fn snapshot(&self) -> Snapshot {
+        snapshot_of(&self.session, self.status, self.goals_reached, self.overruns)
+    }
+}
+
+/// The fleet as `session` has it now (the log sets `seq`).
+pub fn snapshot_of(session: &Session, status: Status, goals_reached: u64, overruns: u64) -> Snapshot {
+    Snapshot {
+        seq: 0,
+        t: session.t(),
+        status,
+        positions: session.positions().to_vec(),
+        work: (0..session.num_robots()).map(|r| session.work(r)).collect(),
+        tasks_known: session.tasks_known(),
+        tasks_open: session.open_tasks(),
+        tasks_done: session.tasks_finished(),
+        goals_reached,
+        overruns,
+    }
+}

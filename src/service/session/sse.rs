@@ -1,0 +1,80 @@
+//! A session's event stream for one client. A new client, or one whose
+//! `Last-Event-ID` has left the event window, first gets a `snapshot` event
+//! (the whole fleet; its id is the last event it includes); a client within
+//! the window gets exactly the events it missed. The stream ends after the
+//! `ended` event, and counts as a client for the idle timeout while it lives.
+
+use crate::service::session::log::{Since, WatchGuard};
+use crate::service::session::SessionHandle;
+use axum::response::sse::{Event, KeepAlive, Sse};
+use futures_util::stream::{self, Stream};
+use std::collections::VecDeque;
+use std::convert::Infallible;
+use std::sync::Arc;
+use std::time::Duration;
+
+pub fn response(
+    handle: Arc<SessionHandle>,
+    resume_after: Option<u64>,
+    keepalive: Duration,
+) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
+    Sse::new(stream(handle, resume_after)).keep_alive(KeepAlive::new().interval(keepalive).text("keep-alive"))
+}
+
+struct Follow {
+    handle: Arc<SessionHandle>,
+    _guard: WatchGuard,
+    latest: tokio::sync::watch::Receiver<u64>,
+    /// The last event sent (or included in the snapshot sent).
+    after: u64,
+    pending: VecDeque<Event>,
+    done: bool,
+}
+
+fn stream(handle: Arc<SessionHandle>, resume_after: Option<u64>) -> impl Stream<Item = Result<Event, Infallible>> {
+    let guard = handle.log.watch();
+    let latest = handle.log.subscribe();
+    let mut follow = Follow { handle, _guard: guard, latest, after: 0, pending: VecDeque::new(), done: false };
+    match resume_after {
+        Some(after) if matches!(follow.handle.log.since(after), Since::Events(_)) => follow.after = after,
+        _ => follow.send_snapshot(),
+    }
+    stream::unfold(follow, |mut f| async move {
+        loop {
+            if let Some(e) = f.pending.pop_front() {
+                return Some((Ok(e), f));
+            }
+            if f.done {
+                return None;
+            }
+            match f.handle.log.since(f.after) {
+                Since::TooOld => f.send_snapshot(),
+                Since::Events(events) if events.is_empty() => {
+                    // Wait for the next publish; a closed channel cannot happen
+                    // while the handle (which owns the log) is held.
+                    if f.latest.changed().await.is_err() {
+                        return None;
+                    }
+                }
+                Since::Events(events) => {
+                    for e in events {
+                        f.after = e.seq;
+                        f.done |= e.name == "ended";
+                        f.pending.push_back(Event::default().id(e.seq.to_string()).event(e.name).data(&*e.data));
+                    }
+                }
+            }
+        }
+    })
+}
+
+impl Follow {
+    fn send_snapshot(&mut self) {
+        let snapshot = self.handle.log.snapshot();
+        let data = snapshot.to_json(&self.handle.grid, &self.handle.robots).to_string();
+        self.after = snapshot.seq;
+        // An ended session's snapshot includes its `ended` event: nothing follows.
+        self.done = matches!(snapshot.status, crate::service::session::events::Status::Ended(_));
+        self.pending.push_back(Event::default().id(snapshot.seq.to_string()).event("snapshot").data(data));
+    }
+}

@@ -1,0 +1,399 @@
+//! Fleet sessions over HTTP against a real server: every streamed step
+//! rebuilt from the deltas and checked by the core validator, goals, tasks,
+//! position reports, pause/resume/end, `Last-Event-ID` resume inside and
+//! beyond the window, each bad input's contract error, overload, idleness,
+//! shutdown and auth.
+
+use crate::helpers::*;
+use futures_util::StreamExt;
+use himap::core::grid::{Cell, Coord, Grid};
+use himap::core::validator::StepChecker;
+use serde_json::{json, Value};
+use std::collections::HashMap;
+use std::time::Duration;
+
+async fn post(app: &TestApp, path: &str, body: &Value) -> reqwest::Response {
+    app.send_raw("POST", path, &[("content-type", "application/json")], body.to_string()).await
+}
+
+async fn create(app: &TestApp, body: &Value) -> Value {
+    let r = post(app, "/sessions", body).await;
+    assert_eq!(r.status(), 201, "{}", r.text().await.unwrap_or_default());
+    r.json().await.expect("the state is JSON")
+}
+
+async fn state(app: &TestApp, id: &str) -> Value {
+    let r = app.get(&format!("/sessions/{id}")).await;
+    assert_eq!(r.status(), 200);
+    r.json().await.expect("JSON")
+}
+
+/// Polls the session's state until `pred` holds (60 s at most).
+async fn wait_state(app: &TestApp, id: &str, pred: impl Fn(&Value) -> bool) -> Value {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let s = state(app, id).await;
+        if pred(&s) {
+            return s;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "the session never got there: {}", s["status"]);
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// Events until (and including) `ended`, or until `until` says stop; 60 s at most.
+async fn read_events(
+    events: &mut Events,
+    until: impl Fn(&eventsource_stream::Event) -> bool,
+) -> Vec<eventsource_stream::Event> {
+    let mut out = Vec::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+    while let Ok(Some(e)) = tokio::time::timeout_at(deadline, events.next()).await {
+        let last = e.event == "ended" || until(&e);
+        out.push(e);
+        if last {
+            break;
+        }
+    }
+    out
+}
+
+fn robot(id: &str, x: i32, y: i32) -> Value {
+    json!({"id": id, "at": xy(x, y)})
+}
+
+fn task(errands: &[(i32, i32)]) -> Value {
+    json!({"errands": errands.iter().map(|&(x, y)| xy(x, y)).collect::<Vec<_>>()})
+}
+
+/// The free cells of `rows_10()` in reading order, skipping the wall row.
+fn free_cells() -> Vec<(i32, i32)> {
+    (0..10).filter(|&y| y != 5).flat_map(|y| (0..10).map(move |x| (x, y))).collect()
+}
+
+fn grid_10() -> Grid {
+    let rows = rows_10();
+    let passable = rows.iter().flat_map(|r| r.chars().map(|c| c == '.')).collect();
+    Grid::new(10, 10, passable).expect("grid")
+}
+
+/// The fleet as a client rebuilds it: positions by robot id.
+struct Fleet {
+    grid: Grid,
+    ids: Vec<String>,
+    at: Vec<Cell>,
+}
+
+impl Fleet {
+    fn from_state(grid: Grid, state: &Value) -> Fleet {
+        let robots = state["robots"].as_array().expect("robots");
+        let ids = robots.iter().map(|r| r["id"].as_str().expect("id").to_owned()).collect();
+        let at = robots.iter().map(|r| grid.cell(coord(r)).expect("on the map")).collect();
+        Fleet { grid, ids, at }
+    }
+
+    /// Applies a step's deltas and returns the new positions.
+    fn apply(&mut self, step: &Value) -> Vec<Cell> {
+        let index: HashMap<&str, usize> = self.ids.iter().enumerate().map(|(i, id)| (id.as_str(), i)).collect();
+        let moved = &step["moved"];
+        let robots = moved["robots"].as_array().expect("moved.robots");
+        for (k, id) in robots.iter().enumerate() {
+            let c = Coord::new(moved["x"][k].as_i64().unwrap() as i32, moved["y"][k].as_i64().unwrap() as i32);
+            self.at[index[id.as_str().unwrap()]] = self.grid.cell(c).expect("on the map");
+        }
+        self.at.clone()
+    }
+}
+
+#[tokio::test]
+async fn a_fast_session_does_its_tasks_and_every_streamed_step_is_valid() {
+    let app = spawn_greedy(|s| s.sessions.event_window_steps = 1000, Duration::ZERO).await;
+    let cells = free_cells();
+    let robots: Vec<Value> = (0..6).map(|i| robot(&format!("r{i}"), i, 0)).collect();
+    // 30 tasks of two errands each, spread over both halves of the map.
+    let tasks: Vec<Value> = (0..30).map(|k| task(&[cells[(k * 37 + 11) % 90], cells[(k * 53 + 70) % 90]])).collect();
+    let body = json!({"map": {"rows": rows_10()}, "robots": robots, "tasks": tasks,
+        "options": {"clock": "fast", "horizon": 300, "seed": 1}});
+    let created = create(&app, &body).await;
+    assert_eq!((created["status"].as_str(), created["t"].as_u64()), (Some("running"), Some(0)));
+    let id = created["id"].as_str().unwrap().to_owned();
+    let mut fleet = Fleet::from_state(grid_10(), &created);
+
+    // From the first event on (the window holds the whole run).
+    let mut events = app.get_sse(&format!("/sessions/{id}/events"), Some("0")).await;
+    let events = read_events(&mut events, |_| false).await;
+    let mut checker = StepChecker::new(&fleet.grid);
+    let (mut steps, mut done, mut last_id) = (0, 0, 0u64);
+    for e in &events {
+        let seq: u64 = e.id.parse().expect("every event has a numeric id");
+        assert_eq!(seq, last_id + 1, "ids count up by one");
+        last_id = seq;
+        let d = data(e);
+        match e.event.as_str() {
+            "step" => {
+                steps += 1;
+                let before = fleet.at.clone();
+                let after = fleet.apply(&d);
+                checker.check(&fleet.grid, steps, &before, &after).unwrap_or_else(|v| panic!("step {steps}: {v}"));
+                assert_eq!(d["t"].as_u64(), Some(steps as u64));
+            }
+            "task_done" => done += 1,
+            "task_assigned" | "ended" => {}
+            other => panic!("unexpected event {other}"),
+        }
+    }
+    let ended = data(events.last().expect("events"));
+    assert_eq!(ended["reason"], "horizon");
+    assert_eq!((steps, ended["tasks_done"].as_u64()), (300, Some(done)));
+    assert_eq!(done, 30, "six robots finish thirty tasks in 300 steps on a 10x10 map");
+
+    let last = state(&app, &id).await;
+    assert_eq!((last["status"].as_str(), last["ended_reason"].as_str()), (Some("ended"), Some("horizon")));
+    assert_eq!((last["t"].as_u64(), last["tasks"]["done"].as_u64()), (Some(300), Some(30)));
+    assert_eq!(last["last_event_id"].as_u64(), Some(last_id));
+    let at_end = Fleet::from_state(grid_10(), &last);
+    assert_eq!(at_end.at, fleet.at, "the deltas add up to the final state");
+    assert!(app.metric("himap_session_tasks_done_total").await >= 30.0);
+    assert_eq!(app.metric("himap_sessions_ended_total{reason=\"horizon\"}").await, 1.0);
+    assert_eq!(app.metric("himap_live_sessions").await, 0.0);
+}
+
+#[tokio::test]
+async fn goals_reports_pause_resume_and_end_drive_a_realtime_session() {
+    let app = spawn_greedy(|_| {}, Duration::ZERO).await;
+    let body = json!({"map": {"rows": rows_10()}, "robots": [robot("a", 0, 0), robot("b", 9, 0), robot("c", 0, 9)],
+        "options": {"clock": "realtime", "step_seconds": 0.02}});
+    let id = create(&app, &body).await["id"].as_str().unwrap().to_owned();
+    let path = |tail: &str| format!("/sessions/{id}{tail}");
+    let mut events = app.get_sse(&path("/events"), None).await;
+
+    let r = post(&app, &path("/goals"), &json!({"goals": [{"robot": "a", "goal": xy(9, 9)}]})).await;
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.json::<Value>().await.unwrap()["released_tasks"], json!([]));
+    let seen = read_events(&mut events, |e| e.event == "goal_reached").await;
+    assert_eq!(seen[0].event, "snapshot", "a new client starts from the snapshot");
+    let reached = data(seen.last().unwrap());
+    assert_eq!((reached["robot"].as_str(), coord(&reached["at"])), (Some("a"), Coord::new(9, 9)));
+
+    // A report further than one move must say the robot was moved by hand.
+    let jump = json!({"positions": [{"robot": "b", "at": xy(5, 9)}]});
+    let (status, e) = contract_error(post(&app, &path("/positions"), &jump).await).await.unwrap();
+    assert_eq!((status, e["code"].as_str(), e["field"].as_str()), (422, Some("jump"), Some("positions[0].at")));
+    let by_hand = json!({"positions": [{"robot": "b", "at": xy(5, 9), "moved_by_hand": true}]});
+    assert_eq!(post(&app, &path("/positions"), &by_hand).await.status(), 200);
+    let robots = state(&app, &id).await["robots"].clone();
+    assert_eq!(coord(&robots[1]), Coord::new(5, 9), "the session plans on from the report");
+    let a_at = robots[0].clone();
+
+    // Two robots in one cell: refused, naming both, nothing moved.
+    let onto_a = json!({"positions": [{"robot": "c", "at": {"x": a_at["x"], "y": a_at["y"]}, "moved_by_hand": true}]});
+    let (status, e) = contract_error(post(&app, &path("/positions"), &onto_a).await).await.unwrap();
+    assert_eq!((status, e["code"].as_str(), e["field"].as_str()), (422, Some("collision"), Some("positions[0].at")));
+    let message = e["message"].as_str().unwrap();
+    assert!(message.contains("`a`") && message.contains("`c`"), "{message}");
+    assert_eq!(coord(&state(&app, &id).await["robots"][2]), Coord::new(0, 9));
+
+    // Paused, the clock stops; resumed, it runs again.
+    let paused = post(&app, &path("/pause"), &json!({})).await.json::<Value>().await.unwrap();
+    assert_eq!(paused["status"], "paused");
+    let t = paused["t"].as_u64().unwrap();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(state(&app, &id).await["t"].as_u64(), Some(t), "no step while paused");
+    assert_eq!(post(&app, &path("/resume"), &json!({})).await.json::<Value>().await.unwrap()["status"], "running");
+    wait_state(&app, &id, |s| s["t"].as_u64() > Some(t)).await;
+
+    let r = app.send_raw("DELETE", &path(""), &[], "").await;
+    assert_eq!(r.status(), 200);
+    let last = r.json::<Value>().await.unwrap();
+    assert_eq!((last["status"].as_str(), last["ended_reason"].as_str()), (Some("ended"), Some("ended")));
+    let tail = read_events(&mut events, |_| false).await;
+    let names: Vec<&str> = tail.iter().map(|e| e.event.as_str()).collect();
+    assert!(names.contains(&"paused") && names.contains(&"resumed"), "{names:?}");
+    assert_eq!(names.last(), Some(&"ended"));
+
+    // Ended: readable, no longer commandable; ending again is fine.
+    for (route, body) in
+        [("/goals", json!({"goals": []})), ("/tasks", json!({"tasks": [task(&[(1, 1)])]})), ("/pause", json!({}))]
+    {
+        let (status, e) = contract_error(post(&app, &path(route), &body).await).await.unwrap();
+        assert_eq!((status, e["code"].as_str()), (409, Some("session_ended")), "{route}");
+    }
+    assert_eq!(app.send_raw("DELETE", &path(""), &[], "").await.status(), 200);
+    assert_eq!(state(&app, &id).await["status"], "ended");
+}
+
+#[tokio::test]
+async fn a_goal_takes_a_robot_off_its_task_and_posted_tasks_are_taken_by_free_robots() {
+    let app = spawn_greedy(|_| {}, Duration::ZERO).await;
+    let body = json!({"map": {"rows": rows_10()}, "robots": [robot("a", 0, 0)],
+        "tasks": [task(&[(9, 9)])], "options": {"clock": "realtime", "step_seconds": 0.05}});
+    let created = create(&app, &body).await;
+    let id = created["id"].as_str().unwrap().to_owned();
+    assert_eq!(created["robots"][0]["work"], json!({"kind": "task", "task": 0, "errand": xy(9, 9)}));
+    let r = post(&app, &format!("/sessions/{id}/goals"), &json!({"goals": [{"robot": "a", "goal": xy(0, 1)}]})).await;
+    assert_eq!(r.json::<Value>().await.unwrap()["released_tasks"], json!([0]), "the task goes back to the pool");
+    let s = state(&app, &id).await;
+    assert_eq!((s["robots"][0]["work"]["kind"].as_str(), s["tasks"]["open"].as_u64()), (Some("goal"), Some(1)));
+    // Once it reaches its goal it is free, and takes the open tasks again.
+    let r = post(&app, &format!("/sessions/{id}/tasks"), &json!({"tasks": [task(&[(1, 1), (2, 2)])]})).await;
+    assert_eq!(r.json::<Value>().await.unwrap()["task_ids"], json!([1]));
+    let s = wait_state(&app, &id, |s| s["robots"][0]["work"]["kind"] == "task").await;
+    assert_eq!(s["tasks"]["known"].as_u64(), Some(2));
+    wait_state(&app, &id, |s| s["tasks"]["done"].as_u64() == Some(2)).await;
+}
+
+#[tokio::test]
+async fn last_event_id_resumes_inside_the_window_and_gets_a_snapshot_beyond_it() {
+    let app = spawn_greedy(|s| s.sessions.event_window_steps = 5, Duration::ZERO).await;
+    let body = json!({"map": {"rows": rows_10()}, "robots": [robot("a", 0, 0), robot("b", 9, 9)],
+        "tasks": [task(&[(9, 0)]), task(&[(0, 9)])], "options": {"clock": "fast", "horizon": 100}});
+    let id = create(&app, &body).await["id"].as_str().unwrap().to_owned();
+    let last = wait_state(&app, &id, |s| s["status"] == "ended").await;
+    let last_id = last["last_event_id"].as_u64().unwrap();
+    let path = format!("/sessions/{id}/events");
+
+    let after = (last_id - 3).to_string();
+    let resumed = read_events(&mut app.get_sse(&path, Some(&after)).await, |_| false).await;
+    let ids: Vec<u64> = resumed.iter().map(|e| e.id.parse().unwrap()).collect();
+    assert_eq!(ids, [last_id - 2, last_id - 1, last_id], "exactly the missed events");
+    assert_eq!(resumed.last().unwrap().event, "ended");
+
+    let old = read_events(&mut app.get_sse(&path, Some("1")).await, |_| false).await;
+    assert_eq!(old.len(), 1, "one snapshot, and an ended session's stream closes");
+    assert_eq!((old[0].event.as_str(), old[0].id.parse::<u64>().ok()), ("snapshot", Some(last_id)));
+    assert_eq!(data(&old[0])["status"], "ended");
+
+    let r = app.send_raw("GET", &path, &[("accept", "text/event-stream"), ("last-event-id", "seven")], "").await;
+    let (status, e) = contract_error(r).await.unwrap();
+    assert_eq!(
+        (status, e["code"].as_str(), e["field"].as_str()),
+        (400, Some("invalid_last_event_id"), Some("Last-Event-ID"))
+    );
+}
+
+#[tokio::test]
+async fn each_bad_input_is_a_contract_error_naming_its_field() {
+    let app = spawn_greedy(
+        |s| {
+            s.sessions.max_robots = 3;
+            s.sessions.max_map_side = 12;
+            s.sessions.max_open_tasks = 2;
+        },
+        Duration::ZERO,
+    )
+    .await;
+    let map = json!({"rows": rows_10()});
+    let two = json!([robot("a", 0, 0), robot("b", 1, 0)]);
+    let cases = [
+        (json!({"map": map, "robots": [robot("a", 0, 0), robot("a", 1, 0)]}), "duplicate_robot_id", "robots[1].id"),
+        (json!({"map": map, "robots": [robot("a", 0, 0), robot("b", 0, 0)]}), "duplicate_start", "robots[1].at"),
+        (json!({"map": map, "robots": [robot("a", 3, 5)]}), "on_obstacle", "robots[0].at"),
+        (json!({"map": map, "robots": [robot("a", 10, 0)]}), "off_map", "robots[0].at"),
+        (
+            json!({"map": map, "robots": (0..4).map(|i| robot(&i.to_string(), i, 0)).collect::<Vec<_>>()}),
+            "too_many_robots",
+            "robots",
+        ),
+        (json!({"map": {"rows": vec![".".repeat(13); 2]}, "robots": [robot("a", 0, 0)]}), "map_too_large", "map.rows"),
+        (
+            json!({"map": map, "robots": two, "tasks": [task(&[(1, 1)]), task(&[(2, 2)]), task(&[(3, 3)])]}),
+            "too_many_tasks",
+            "tasks",
+        ),
+        (json!({"map": map, "robots": two, "tasks": [task(&[(1, 1), (4, 5)])]}), "on_obstacle", "tasks[0].errands[1]"),
+        (json!({"map": map, "robots": two, "options": {"mode": "shielded"}}), "unsupported_mode", "options.mode"),
+        (
+            json!({"map": map, "robots": two, "options": {"step_seconds": 0.001}}),
+            "invalid_step_seconds",
+            "options.step_seconds",
+        ),
+    ];
+    for (body, code, field) in cases {
+        let (status, e) = contract_error(post(&app, "/sessions", &body).await).await.unwrap();
+        assert_eq!((status, e["code"].as_str(), e["field"].as_str()), (422, Some(code), Some(field)), "{body}");
+    }
+    // What does not fit the schema is a 400, as for `POST /plan`.
+    let (status, e) =
+        contract_error(post(&app, "/sessions", &json!({"map": map, "robots": two, "colour": 1})).await).await.unwrap();
+    assert_eq!((status, e["code"].as_str(), e["field"].as_str()), (400, Some("unknown_field"), Some("colour")));
+    let r = app.send_raw("POST", "/sessions", &[("content-type", "text/plain")], "{}").await;
+    assert_eq!(contract_error(r).await.unwrap().0, 415);
+
+    let id = create(&app, &json!({"map": map, "robots": two, "options": {"step_seconds": 0.05}})).await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let path = |tail: &str| format!("/sessions/{id}{tail}");
+    let commands = [
+        ("/goals", json!({"goals": [{"robot": "z", "goal": xy(1, 1)}]}), "unknown_robot", "goals[0].robot"),
+        ("/goals", json!({"goals": [{"robot": "a", "goal": xy(-1, 1)}]}), "off_map", "goals[0].goal"),
+        ("/goals", json!({"goals": [{"robot": "a", "goal": xy(2, 5)}]}), "on_obstacle", "goals[0].goal"),
+        ("/tasks", json!({"tasks": [task(&[(1, 1)]), task(&[(1, 1)]), task(&[(1, 1)])]}), "too_many_tasks", "tasks"),
+        ("/tasks", json!({"tasks": [{"errands": []}]}), "no_errands", "tasks[0].errands"),
+        ("/positions", json!({"positions": [{"robot": "a", "at": xy(1, 0)}]}), "collision", "positions[0].at"),
+        ("/positions", json!({"positions": [{"robot": "b", "at": xy(1, 5)}]}), "on_obstacle", "positions[0].at"),
+        ("/positions", json!({"positions": [{"robot": "b", "at": xy(3, 0)}]}), "jump", "positions[0].at"),
+    ];
+    for (route, body, code, field) in commands {
+        let (status, e) = contract_error(post(&app, &path(route), &body).await).await.unwrap();
+        assert_eq!((status, e["code"].as_str(), e["field"].as_str()), (422, Some(code), Some(field)), "{route} {body}");
+    }
+    // One task fits; the next two would make three open.
+    assert_eq!(post(&app, &path("/tasks"), &json!({"tasks": [task(&[(1, 1)])]})).await.status(), 200);
+
+    for unknown in ["/sessions/00000000-0000-0000-0000-000000000000", "/sessions/not-a-uuid"] {
+        let (status, e) = contract_error(app.get(unknown).await).await.unwrap();
+        assert_eq!(
+            (status, e["code"].as_str(), e["field"].as_str()),
+            (404, Some("not_found"), Some("id")),
+            "{unknown}"
+        );
+    }
+    let r = post(&app, "/sessions/00000000-0000-0000-0000-000000000000/tasks", &json!({"tasks": []})).await;
+    assert_eq!(contract_error(r).await.unwrap().0, 404);
+}
+
+#[tokio::test]
+async fn sessions_beyond_the_limit_are_overloaded_and_an_idle_one_ends() {
+    let app = spawn_greedy(
+        |s| {
+            s.sessions.max_live = 1;
+            s.sessions.idle_timeout_seconds = 0.3;
+        },
+        Duration::ZERO,
+    )
+    .await;
+    let body = json!({"map": {"rows": rows_10()}, "robots": [robot("a", 0, 0)], "options": {"step_seconds": 0.05}});
+    create(&app, &body).await;
+    let (status, e) = contract_error(post(&app, "/sessions", &body).await).await.unwrap();
+    assert_eq!((status, e["code"].as_str()), (503, Some("overloaded")));
+    // Nobody asks and nobody follows: it ends by itself, and frees its place.
+    app.wait_for_metric("himap_sessions_ended_total{reason=\"idle\"}", Duration::from_secs(30), |v| v == 1.0).await;
+    create(&app, &body).await;
+}
+
+#[tokio::test]
+async fn shutdown_ends_a_session_and_its_stream_says_why() {
+    let mut app = spawn_greedy(|_| {}, Duration::ZERO).await;
+    let body = json!({"map": {"rows": rows_10()}, "robots": [robot("a", 0, 0)], "options": {"step_seconds": 0.05}});
+    let id = create(&app, &body).await["id"].as_str().unwrap().to_owned();
+    let mut events = app.get_sse(&format!("/sessions/{id}/events"), None).await;
+    assert_eq!(read_events(&mut events, |e| e.event == "snapshot").await[0].event, "snapshot");
+    app.trigger_stop();
+    let tail = read_events(&mut events, |_| false).await;
+    let ended = tail.last().expect("the stream ends with an event");
+    assert_eq!((ended.event.as_str(), data(ended)["reason"].as_str()), ("ended", Some("shutting_down")));
+}
+
+#[tokio::test]
+async fn session_routes_need_the_token() {
+    let app =
+        spawn_greedy(|s| s.server.auth_token = himap::service::config::Secret::new("s3cret"), Duration::ZERO).await;
+    let body = json!({"map": {"rows": rows_10()}, "robots": [robot("a", 0, 0)]});
+    let r = app.client.post(app.url("/sessions")).json(&body).send().await.unwrap();
+    let (status, e) = contract_error(r).await.unwrap();
+    assert_eq!((status, e["code"].as_str()), (401, Some("unauthorized")));
+    let r = app.client.get(app.url("/sessions/00000000-0000-0000-0000-000000000000/events")).send().await.unwrap();
+    assert_eq!(r.status(), 401);
+    assert_eq!(post(&app, "/sessions", &body).await.status(), 201, "with the token");
+}
