@@ -6,8 +6,9 @@
 use himap::core::formats::lorr_result::{self, RunTimes};
 use himap::core::generator::{generate_map, map_rng, MapStyle};
 use himap::core::lifelong::replay;
+use himap::core::validator::StepChecker;
 use himap::core::{Cell, Grid};
-use himap::planner::lifelong::{run, SessionError, SessionOptions};
+use himap::planner::lifelong::{run, PositionReport, Session, SessionError, SessionOptions, Work};
 use proptest::prelude::*;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -59,6 +60,82 @@ proptest! {
         let json = lorr_result::to_json(&grid, &tasks, &record.run, &record.finished, &RunTimes::default());
         let back = lorr_result::from_json(&json.to_string(), &grid).expect("reads back");
         prop_assert_eq!(back.positions, record.run.positions);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// A controller's commands between steps (goals set and cleared, tasks
+    /// posted, positions reported by move or by hand, some of them
+    /// colliding) never lead to a conflict: a report that would put two
+    /// robots on one cell, or jump without saying so, is refused and changes
+    /// nothing, and every step passes the validator's check.
+    #[test]
+    fn no_sequence_of_goals_tasks_and_reports_yields_a_conflict(
+        seed in any::<u64>(),
+        size in 8u32..16,
+        density in 0.05f64..0.5,
+    ) {
+        let grid = Arc::new(generate_map(size, 0.2, MapStyle::Connected, &mut map_rng(seed, 1)).expect("a map"));
+        let robots = ((grid.free_count() as f64 * density) as usize).clamp(2, grid.free_count() - 1);
+        let (starts, tasks) = stream(&grid, seed, robots, 20);
+        let free: Vec<Cell> = grid.passable_cells().collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
+        let options = SessionOptions { seed, ..Default::default() };
+        let mut session = Session::new(grid.clone(), &starts, tasks, 10, options).expect("a session");
+        session.prepare();
+        let mut checker = StepChecker::new(&grid);
+        let mut finished = 0;
+        for _ in 0..80 {
+            match rng.random_range(0..4) {
+                0 => {
+                    let robot = rng.random_range(0..robots);
+                    let goal = rng.random_bool(0.8).then(|| free[rng.random_range(0..free.len())]);
+                    session.set_goal(robot, goal).expect("a free cell");
+                    prop_assert_eq!(session.work(robot) == Work::Idle, goal.is_none());
+                }
+                1 => {
+                    let posted = (0..rng.random_range(1..4))
+                        .map(|_| (0..rng.random_range(1..3)).map(|_| free[rng.random_range(0..free.len())]).collect())
+                        .collect();
+                    session.post_tasks(posted).expect("free cells");
+                }
+                2 => {
+                    let before = session.positions().to_vec();
+                    let reports: Vec<PositionReport> = (0..rng.random_range(1..4))
+                        .map(|_| {
+                            let robot = rng.random_range(0..robots);
+                            let by_hand = rng.random_bool(0.3);
+                            let at = if by_hand || rng.random_bool(0.2) {
+                                free[rng.random_range(0..free.len())]
+                            } else {
+                                let near: Vec<Cell> = grid.neighbors(before[robot]).chain([before[robot]]).collect();
+                                near[rng.random_range(0..near.len())]
+                            };
+                            PositionReport { robot, at, by_hand }
+                        })
+                        .collect();
+                    match session.report_positions(&reports) {
+                        Ok(()) => prop_assert!(checker.check_initial(&grid, session.positions()).is_ok()),
+                        Err(e) => {
+                            prop_assert!(matches!(e, SessionError::Collision { .. } | SessionError::Jump { .. }), "{e}");
+                            prop_assert_eq!(session.positions(), &before[..], "a refused report changes nothing");
+                        }
+                    }
+                }
+                _ => {}
+            }
+            let before = session.positions().to_vec();
+            let report = session.step();
+            let checked = checker.check(&grid, report.t, &before, session.positions());
+            prop_assert!(checked.is_ok(), "{:?}", checked.err());
+            for &robot in &report.reached {
+                prop_assert!(!matches!(session.work(robot), Work::Goal(_)), "a reached goal is cleared");
+            }
+            finished += report.finished.len();
+        }
+        prop_assert_eq!(finished, session.tasks_finished());
     }
 }
 
