@@ -397,3 +397,91 @@ async fn session_routes_need_the_token() {
     assert_eq!(r.status(), 401);
     assert_eq!(post(&app, "/sessions", &body).await.status(), 201, "with the token");
 }
+
+/// A 40 x 40 warehouse-like floor: shelves of three cells on every fourth row.
+fn shelves_40() -> Vec<String> {
+    (0..40).map(|y| (0..40).map(|x| if y % 4 == 2 && x % 5 != 0 { '@' } else { '.' }).collect()).collect()
+}
+
+fn shelf_free_cells() -> Vec<(i32, i32)> {
+    let rows = shelves_40();
+    (0..40)
+        .flat_map(|y| (0..40).map(move |x| (x, y)))
+        .filter(|&(x, y)| rows[y as usize].as_bytes()[x as usize] == b'.')
+        .collect()
+}
+
+/// A long session keeps its memory bounded: 60 000 fast steps of 200
+/// robots, tasks posted while they run, one stream client that falls
+/// behind and catches up from snapshots; the server's RSS (a child `himap
+/// serve`, so the figure is the server's alone) grows by less than 16 MiB
+/// from step 6 000 to the end.
+#[test]
+fn a_long_session_keeps_its_memory_bounded() {
+    use crate::engine::{model, serve, ChildServer};
+    let server =
+        ChildServer::start(serve(&[("HIMAP_MODEL__PATH", model().0.to_str().unwrap()), ("HIMAP_LOG__FORMAT", "json")]));
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let client = reqwest::Client::builder().no_proxy().build().unwrap();
+        let free = shelf_free_cells();
+        let robots: Vec<Value> = (0..200).map(|i| robot(&format!("r{i}"), free[i * 6].0, free[i * 6].1)).collect();
+        let batch = |k: usize| -> Vec<Value> {
+            (0..300).map(|j| task(&[free[(k * 300 + j) * 7 % free.len()], free[(k * 300 + j) * 13 % free.len()]])).collect()
+        };
+        let horizon = 60_000;
+        let body = json!({"map": {"rows": shelves_40()}, "robots": robots, "tasks": batch(0),
+            "options": {"clock": "fast", "horizon": horizon, "seed": 5}});
+        let r = client.post(server.url("/sessions")).json(&body).send().await.unwrap();
+        assert_eq!(r.status(), 201);
+        let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+        let r = client.get(server.url(&format!("/sessions/{id}/events"))).header("accept", "text/event-stream").send().await.unwrap();
+        let follower = tokio::spawn(async move {
+            let mut events = events(r);
+            let (mut last_seq, mut snapshots, mut steps) = (0u64, 0, 0);
+            while let Some(e) = events.next().await {
+                let seq: u64 = e.id.parse().unwrap();
+                assert!(seq >= last_seq, "ids never go back: {last_seq} then {seq}");
+                last_seq = seq;
+                snapshots += (e.event == "snapshot") as usize;
+                steps += (e.event == "step") as usize;
+                if e.event == "ended" {
+                    break;
+                }
+            }
+            (snapshots, steps)
+        });
+        // The controller: more tasks whenever the open pool runs low.
+        let (mut at_start, mut posted) = (None, 1);
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(600);
+        let state = loop {
+            assert!(tokio::time::Instant::now() < deadline, "the session did not end");
+            let state: Value = client.get(server.url(&format!("/sessions/{id}"))).send().await.unwrap().json().await.unwrap();
+            if state["status"] == "ended" {
+                break state;
+            }
+            if at_start.is_none() && state["t"].as_u64() >= Some(horizon / 10) {
+                at_start = Some(server.rss_bytes());
+            }
+            if state["tasks"]["open"].as_u64() < Some(300) {
+                let r = client.post(server.url(&format!("/sessions/{id}/tasks"))).json(&json!({"tasks": batch(posted)})).send().await.unwrap();
+                assert!(matches!(r.status().as_u16(), 200 | 409), "{}", r.text().await.unwrap_or_default());
+                posted += 1;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        };
+        let end = server.rss_bytes();
+        let (snapshots, steps) = follower.await.unwrap();
+        assert_eq!((state["ended_reason"].as_str(), state["t"].as_u64()), (Some("horizon"), Some(horizon)));
+        let done = state["tasks"]["done"].as_u64().unwrap();
+        let start = at_start.expect("the early sample was taken");
+        eprintln!(
+            "session soak: RSS {} MiB at step {}, {} MiB at the end; {done} tasks, {posted} batches; the client saw {steps} steps, {snapshots} snapshots",
+            start >> 20,
+            horizon / 10,
+            end >> 20
+        );
+        assert!(done > 5000, "{done} tasks done");
+        assert!(end < start + (16 << 20), "RSS grew from {start} to {end} bytes");
+    });
+}
