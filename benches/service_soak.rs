@@ -17,13 +17,15 @@
 //! the server reports no live plan and no running search is the cancellation
 //! latency. Traffic goes to 127.0.0.1 only; every loop is bounded.
 
+#[path = "common/server.rs"]
+mod server;
+
 use eventsource_stream::Eventsource;
 use futures_util::StreamExt;
 use himap::core::formats::map::write_map;
 use himap::core::generator::{generate_agents, generate_map, map_rng, scenario_rng, MapStyle};
 use serde_json::{json, Value};
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use server::Server;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -72,55 +74,6 @@ fn generated_body(i: u64, mode: &str) -> Value {
 #[path = "../tests/common/mod.rs"]
 mod common;
 use common::{dcc64_body, hard_search_body};
-
-struct Server {
-    child: Child,
-    addr: String,
-}
-
-impl Server {
-    fn start(retained: usize, concurrency: usize) -> Server {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_himap"))
-            .arg("serve")
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .env_remove("RUST_LOG")
-            .env("HIMAP_SERVER__LISTEN", "127.0.0.1:0")
-            .env("HIMAP_LOG__FORMAT", "json")
-            .env("HIMAP_LOG__LEVEL", "warn,himap::service::startup=info")
-            .env("HIMAP_PLANS__MAX_RETAINED", retained.to_string())
-            .env("HIMAP_LIMITS__MAX_LIVE_PLANS", (concurrency + 2).to_string())
-            .env("HIMAP_LIMITS__SEARCH_SECONDS", "3")
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("target/release/himap serve starts");
-        let mut lines = BufReader::new(child.stderr.take().expect("stderr")).lines();
-        let addr = loop {
-            let line = lines.next().expect("the server logs its address").expect("log line");
-            let v: Value = serde_json::from_str(&line).unwrap_or_default();
-            if v["fields"]["message"] == "listening" {
-                break v["fields"]["addr"].as_str().expect("addr").to_string();
-            }
-        };
-        // Keep draining the log so the server never blocks on a full pipe.
-        std::thread::spawn(move || for _ in lines.map_while(Result::ok) {});
-        Server { child, addr }
-    }
-
-    fn rss_mib(&self) -> f64 {
-        let statm = std::fs::read_to_string(format!("/proc/{}/statm", self.child.id())).unwrap_or_default();
-        let pages: f64 = statm.split_whitespace().nth(1).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
-        // SAFETY: sysconf has no preconditions.
-        pages * unsafe { libc::sysconf(libc::_SC_PAGESIZE) } as f64 / (1 << 20) as f64
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 async fn metric(client: &reqwest::Client, addr: &str, series: &str) -> f64 {
     let text = client.get(format!("http://{addr}/metrics")).send().await.unwrap().text().await.unwrap();
@@ -201,7 +154,11 @@ async fn cancellation_latency(client: &reqwest::Client, addr: &str, mode: &str) 
 #[tokio::main(flavor = "current_thread")]
 async fn main() {
     let o = parse_args();
-    let server = Server::start(o.retained, o.concurrency);
+    let server = Server::start(&[
+        ("HIMAP_PLANS__MAX_RETAINED", o.retained.to_string()),
+        ("HIMAP_LIMITS__MAX_LIVE_PLANS", (o.concurrency + 2).to_string()),
+        ("HIMAP_LIMITS__SEARCH_SECONDS", "3".to_string()),
+    ]);
     let addr = server.addr.clone();
     let client = reqwest::Client::builder().no_proxy().build().expect("client");
     tokio::time::sleep(Duration::from_millis(500)).await;

@@ -4,6 +4,7 @@
 //! JSON mapping, unknown fields rejected.
 
 use crate::helpers::*;
+use futures_util::StreamExt;
 use prost_reflect::{DescriptorPool, DynamicMessage, ReflectMessage};
 use serde_json::{json, Value};
 use std::time::Duration;
@@ -84,4 +85,72 @@ async fn a_failed_plans_error_event_decodes_too() {
     assert_eq!(last.event, "error");
     decode(&pool, "Error", &data(last));
     decode(&pool, "PlanEvent", &json!({"error": data(last)}));
+}
+
+#[tokio::test]
+async fn a_sessions_bodies_answers_and_events_decode_into_the_schema() {
+    let pool = pool();
+    let app = spawn_greedy(|s| s.sessions.event_window_steps = 1000, Duration::ZERO).await;
+    let post = |path: String, body: Value| {
+        let app = &app;
+        async move {
+            app.send_raw("POST", &path, &[("content-type", "application/json")], body.to_string())
+                .await
+                .json::<Value>()
+                .await
+                .unwrap()
+        }
+    };
+    let body = json!({"map": {"rows": rows_10()},
+        "robots": [{"id": "a", "at": xy(0, 0)}, {"id": "b", "at": xy(9, 0)}],
+        "tasks": [{"errands": [xy(9, 9), xy(0, 9)]}],
+        "options": {"mode": "pibt", "step_seconds": 0.02, "clock": "realtime", "horizon": 400, "seed": 2, "start_paused": true}});
+    decode(&pool, "SessionRequest", &body);
+    let created = post("/sessions".into(), body).await;
+    decode(&pool, "SessionState", &created);
+    let id = created["id"].as_str().unwrap().to_owned();
+    let path = |tail: &str| format!("/sessions/{id}{tail}");
+    decode(&pool, "SessionState", &post(path("/resume"), json!({})).await);
+
+    let goals = json!({"goals": [{"robot": "b", "goal": xy(9, 9)}]});
+    decode(&pool, "GoalsRequest", &goals);
+    decode(&pool, "GoalsReply", &post(path("/goals"), goals).await);
+    let tasks = json!({"tasks": [{"errands": [xy(1, 1)]}]});
+    decode(&pool, "TasksRequest", &tasks);
+    decode(&pool, "TasksReply", &post(path("/tasks"), tasks).await);
+    let reports = json!({"positions": [{"robot": "a", "at": xy(0, 0), "moved_by_hand": false}]});
+    decode(&pool, "PositionsRequest", &reports);
+    decode(&pool, "PositionsReply", &post(path("/positions"), reports).await);
+    decode(&pool, "SessionState", &post(path("/pause"), json!({})).await);
+    decode(&pool, "SessionState", &post(path("/resume"), json!({})).await);
+    decode(&pool, "SessionState", &app.get(&path("")).await.json::<Value>().await.unwrap());
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    decode(&pool, "SessionState", &app.send_raw("DELETE", &path(""), &[], "").await.json::<Value>().await.unwrap());
+
+    // Every event from the first, and the snapshot a new client gets.
+    let mut names = std::collections::BTreeSet::new();
+    for last_event_id in ["0", ""] {
+        let mut events = app.get_sse(&path("/events"), Some(last_event_id)).await;
+        while let Ok(Some(e)) = tokio::time::timeout(Duration::from_secs(30), events.next()).await {
+            let message = match e.event.as_str() {
+                "snapshot" => "SessionState",
+                "step" => "SessionStep",
+                "task_assigned" | "task_done" => "TaskEvent",
+                "goal_reached" => "GoalReached",
+                "overrun" => "Overrun",
+                "paused" | "resumed" => "SessionMark",
+                "ended" => "SessionEnded",
+                other => panic!("unexpected event {other}"),
+            };
+            decode(&pool, message, &data(&e));
+            decode(&pool, "SessionEvent", &json!({ e.event.clone(): data(&e) }));
+            names.insert(e.event.clone());
+            if e.event == "ended" || (e.event == "snapshot" && data(&e)["status"] == "ended") {
+                break;
+            }
+        }
+    }
+    for expected in ["snapshot", "step", "task_assigned", "paused", "resumed", "ended"] {
+        assert!(names.contains(expected), "no `{expected}` event among {names:?}");
+    }
 }
