@@ -21,6 +21,7 @@ use eventsource_stream::Eventsource;
 use futures_util::StreamExt;
 use himap::core::formats::lorr::LorrProblem;
 use himap::core::Grid;
+use himap::service::plan_view::MapRows;
 use serde_json::{json, Value};
 use server::Server;
 use std::path::PathBuf;
@@ -73,23 +74,6 @@ fn xy(grid: &Grid, cell: himap::core::Cell) -> Value {
     json!({"x": c.x, "y": c.y})
 }
 
-fn rows(grid: &Grid) -> Vec<String> {
-    (0..grid.height())
-        .map(|y| {
-            (0..grid.width())
-                .map(|x| {
-                    let cell = grid.cell(himap::core::Coord::new(x as i32, y as i32)).expect("on the map");
-                    if grid.is_passable(cell) {
-                        '.'
-                    } else {
-                        '@'
-                    }
-                })
-                .collect()
-        })
-        .collect()
-}
-
 fn task_json(grid: &Grid, errands: &[himap::core::Cell]) -> Value {
     json!({"errands": errands.iter().map(|&c| xy(grid, c)).collect::<Vec<_>>()})
 }
@@ -140,7 +124,7 @@ async fn main() {
     let robots: Vec<Value> =
         problem.starts.iter().enumerate().map(|(i, &c)| json!({"id": format!("r{i}"), "at": xy(&grid, c)})).collect();
     let first: Vec<Value> = problem.tasks[..pool].iter().map(|t| task_json(&grid, t)).collect();
-    let body = json!({"map": {"rows": rows(&grid)}, "robots": robots, "tasks": first,
+    let body = json!({"map": {"rows": MapRows::of(&grid).rows}, "robots": robots, "tasks": first,
         "options": {"clock": o.clock, "step_seconds": o.step_seconds, "horizon": o.steps, "seed": 0, "start_paused": true}});
     let created = Instant::now();
     let r = client.post(format!("http://{}/sessions", server.addr)).json(&body).send().await.expect("create");

@@ -59,11 +59,17 @@ impl PlanInstance {
     }
 
     pub fn document(&self, plan_id: Uuid) -> InstanceDocument<'_> {
-        let g = &self.grid;
+        InstanceDocument { plan_id, map: MapRows::of(&self.grid), agents: &self.agents }
+    }
+}
+
+impl MapRows {
+    /// A grid as the `rows` form of a request's map.
+    pub fn of(g: &crate::core::grid::Grid) -> MapRows {
         let rows = (0..g.height())
             .map(|y| (0..g.width()).map(|x| if g.is_passable(Cell(y * g.width() + x)) { '.' } else { '@' }).collect())
             .collect();
-        InstanceDocument { plan_id, map: MapRows { width: g.width(), height: g.height(), rows }, agents: &self.agents }
+        MapRows { width: g.width(), height: g.height(), rows }
     }
 }
 

@@ -145,6 +145,58 @@ fn the_view_page_of_a_running_plan_loads_its_steps_then_resumes_the_stream_after
     drop(events);
 }
 
+/// The session view follows a live session: it joins paused (the first
+/// snapshot), follows the steps once resumed, and at the end draws every
+/// robot where the server's final state has it, in its colour.
+#[test]
+fn the_session_view_follows_a_live_session_to_its_end() {
+    let Some(browser) = browser() else { return };
+    let rt = runtime();
+    let app = rt.block_on(spawn_app(test_settings(), Arc::new(GreedySource::new(Duration::ZERO))));
+    let robots: Vec<serde_json::Value> =
+        (0..6).map(|i| serde_json::json!({"id": format!("r{i}"), "at": helpers::xy(i, 0)})).collect();
+    let tasks: Vec<serde_json::Value> =
+        (0..12).map(|k| serde_json::json!({"errands": [helpers::xy(k % 10, 9), helpers::xy(9 - k % 10, 1)]})).collect();
+    let body = serde_json::json!({"map": {"rows": helpers::rows_10()}, "robots": robots, "tasks": tasks,
+        "options": {"step_seconds": 0.05, "horizon": 60, "start_paused": true}});
+    let created: serde_json::Value = rt.block_on(async {
+        let r = app.client.post(app.url("/sessions")).json(&body).send().await.expect("create");
+        assert_eq!(r.status(), 201);
+        r.json().await.expect("state")
+    });
+    let id = created["id"].as_str().expect("id").to_owned();
+    let page = browser.new_page().expect("a tab");
+    page.navigate(&app.url(&format!("/sessions/{id}/view"))).expect("the session page loads");
+    let joined = page.wait_for(
+        "window.__session && window.__session.snapshots > 0 && window.__session.state",
+        Duration::from_secs(10),
+    );
+    assert_eq!(joined.expect("the page got the snapshot"), "paused");
+    rt.block_on(async {
+        let r = app.client.post(app.url(&format!("/sessions/{id}/resume"))).send().await.expect("resume");
+        assert_eq!(r.status(), 200);
+    });
+    page.wait_for("window.__session.state === 'ended' && window.__session.drawnT === 60", Duration::from_secs(30))
+        .expect("the page followed the session to its end");
+    assert_eq!(page.eval("window.__session.steps").expect("eval"), 60, "every step arrived as a step event");
+    let last: serde_json::Value =
+        rt.block_on(async { app.get(&format!("/sessions/{id}")).await.json().await.expect("state") });
+    let drawn = page.eval("window.__session.drawn()").expect("eval");
+    let layout = page.eval("window.__session.layout()").expect("eval");
+    let shot = page::Screenshot::decode(&page.screenshot().expect("a screenshot")).expect("a PNG");
+    let cell = layout["cell"].as_f64().expect("cell");
+    // Ids are written across a robot's middle when cells are large; sample above them then.
+    let dy = if cell >= 14.0 { -0.28 } else { 0.0 };
+    for (i, robot) in last["robots"].as_array().expect("robots").iter().enumerate() {
+        let (x, y) = (robot["x"].as_f64().expect("x"), robot["y"].as_f64().expect("y"));
+        let at = (drawn[i][0].as_str(), drawn[i][1].as_f64(), drawn[i][2].as_f64());
+        assert_eq!(at, (robot["id"].as_str(), Some(x), Some(y)), "robot {i} is drawn where the session has it");
+        let px = layout["left"].as_f64().unwrap() + (x + 0.5) * cell;
+        let py = layout["top"].as_f64().unwrap() + (y + 0.5 + dy) * cell;
+        shot.expect(px as u32, py as u32, himap::render::palette::agent(i), &format!("robot {i}")).expect("its colour");
+    }
+}
+
 /// The 800-robot warehouse case 000 (map text, scenario text), when the shared benchmarks are there.
 fn warehouse_800() -> Option<(String, String)> {
     let dir = common::shared_benchmark("warehouse-10-20-10-2-2")?.join("agents-0800");

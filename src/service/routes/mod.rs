@@ -6,8 +6,8 @@
 //! | `GET /plans/{id}` | `plans.rs` |
 //! | `GET /plans` | `plan_list.rs` |
 //! | `GET /plans/{id}/instance` | `instance.rs` |
-//! | `POST /sessions`, `GET`/`DELETE /sessions/{id}`, `GET /sessions/{id}/events`, `POST /sessions/{id}/{goals,tasks,positions,pause,resume}` | `sessions.rs` |
-//! | `GET /`, `GET /plans/{id}/view`, `GET /viewer/{file}` | `view.rs` (the viewer page, no token: it holds no plan data) |
+//! | `POST /sessions`, `GET`/`DELETE /sessions/{id}`, `GET /sessions/{id}/{events,map}`, `POST /sessions/{id}/{goals,tasks,positions,pause,resume}` | `sessions.rs` |
+//! | `GET /`, `GET /plans/{id}/view`, `GET /sessions/{id}/view`, `GET /viewer/{file}` | `view.rs` (the viewer page, no token: it holds no plan data) |
 //! | `GET /v1/model`, `GET /v1/models` | `model.rs` |
 //! | `GET /healthz`, `GET /readyz` | `health.rs` |
 //! | `GET /metrics` | `metrics.rs` |
@@ -51,6 +51,7 @@ pub fn api_router(state: Arc<AppState>, with_ops: bool) -> Router {
         .route("/sessions", post(sessions::create))
         .route("/sessions/{id}", get(sessions::read).delete(sessions::end))
         .route("/sessions/{id}/events", get(sessions::events))
+        .route("/sessions/{id}/map", get(sessions::map))
         .route("/sessions/{id}/goals", post(sessions::goals))
         .route("/sessions/{id}/tasks", post(sessions::tasks))
         .route("/sessions/{id}/positions", post(sessions::positions))
@@ -74,6 +75,7 @@ fn view_routes() -> Router<Arc<AppState>> {
     Router::new()
         .route("/", get(view::start_page))
         .route("/plans/{id}/view", get(view::view_page))
+        .route("/sessions/{id}/view", get(view::session_page))
         .route("/viewer/{file}", get(view::asset))
 }
 

@@ -6,6 +6,7 @@
 //! |---|---|
 //! | `POST /sessions` | 201, the session's state (`Location: /sessions/{id}`) |
 //! | `GET /sessions/{id}` | the state: status, step, counts, every robot |
+//! | `GET /sessions/{id}/map` | its map: `{width, height, rows}` (for the viewer) |
 //! | `GET /sessions/{id}/events` | SSE: `snapshot`, then `step`, `task_assigned`, `task_done`, `goal_reached`, `overrun`, `paused`, `resumed`, `ended` |
 //! | `POST /sessions/{id}/goals` | `{released_tasks}` |
 //! | `POST /sessions/{id}/tasks` | `{task_ids}` |
@@ -112,6 +113,10 @@ fn ended() -> ApiError {
 
 pub async fn read(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
     answer(find(&state, id).map(|h| Json(latest_state(&h)).into_response()))
+}
+
+pub async fn map(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
+    answer(find(&state, id).map(|h| Json(crate::service::plan_view::MapRows::of(&h.grid)).into_response()))
 }
 
 pub async fn events(

@@ -1,5 +1,5 @@
-//! The viewer's routes: its page at `/` (the start view) and at
-//! `/plans/{id}/view`, and its files at `/viewer/{file}`. They are served
+//! The viewer's routes: its page at `/` (the start view), at
+//! `/plans/{id}/view` and at `/sessions/{id}/view`, and its files at `/viewer/{file}`. They are served
 //! without the bearer token, since a browser cannot attach one to a page
 //! load and they carry no plan data: the page fetches every plan, list and
 //! instance from the API routes with the token the user gives it.
@@ -19,6 +19,14 @@ pub async fn start_page() -> Response {
 /// plan id), the plan itself by the page's own API call.
 pub async fn view_page(id: Result<Path<String>, PathRejection>) -> Response {
     match super::plan_id(id) {
+        Ok(_) => page(),
+        Err(e) => e.into_response(),
+    }
+}
+
+/// The page for one session, as [`view_page`] for a plan.
+pub async fn session_page(id: Result<Path<String>, PathRejection>) -> Response {
+    match super::path_id(id, "session") {
         Ok(_) => page(),
         Err(e) => e.into_response(),
     }

@@ -44,6 +44,7 @@ pub const ASSETS: &[Asset] = &[
     asset!("player.js", JS),
     asset!("draw.js", JS),
     asset!("view.js", JS),
+    asset!("session.js", JS),
 ];
 
 /// The page of both views.

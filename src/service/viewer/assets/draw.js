@@ -31,7 +31,8 @@ export class Renderer {
     this.map = instance.map;
     this.agents = instance.agents;
     this.colours = this.agents.map((_, i) => `rgb(${agentColour(i).join(',')})`);
-    this.goals = new Int16Array(this.agents.flatMap((a) => [a.goal.x, a.goal.y]));
+    // A session's robots have no fixed goal (`goal: null`): none is drawn.
+    this.goals = new Int16Array(this.agents.flatMap((a) => (a.goal ? [a.goal.x, a.goal.y] : [-1, -1])));
     this.cell = 1; // CSS pixels per cell
     this.background = document.createElement('canvas');
     this.drawn = new Float32Array(2 * this.agents.length); // last drawn positions, in cells
@@ -76,7 +77,8 @@ export class Renderer {
       }
     });
     g.lineWidth = Math.max(0.12, 1 / this.scale);
-    this.agents.forEach((_, i) => {
+    this.agents.forEach((a, i) => {
+      if (!a.goal) return;
       g.strokeStyle = this.colours[i];
       g.strokeRect(this.goals[2 * i] + 0.2, this.goals[2 * i + 1] + 0.2, 0.6, 0.6);
     });
