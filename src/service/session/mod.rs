@@ -64,6 +64,9 @@ pub enum StartError {
     Thread(String),
 }
 
+/// A started session and its state before the first step, or why it did not start.
+pub type Started = Result<(Arc<SessionHandle>, Arc<Snapshot>), StartError>;
+
 pub struct SessionHub {
     sessions: Mutex<HashMap<Uuid, Arc<SessionHandle>>>,
     live: Arc<Semaphore>,
@@ -92,11 +95,7 @@ impl SessionHub {
     /// Starts a session: its planner session is built (first tables
     /// included) on its own thread, which then runs it. Returns once it is
     /// built, with its state before the first step, or why it could not be.
-    pub async fn start(
-        &self,
-        state: Arc<AppState>,
-        request: CreateSession,
-    ) -> Result<(Arc<SessionHandle>, Arc<Snapshot>), StartError> {
+    pub async fn start(&self, state: Arc<AppState>, request: CreateSession) -> Started {
         self.purge();
         let permit = self.live.clone().try_acquire_owned().map_err(|_| StartError::Overloaded)?;
         let (commands, receiver) = mpsc::channel();
@@ -127,7 +126,7 @@ fn run_thread(
     commands: Sender<Command>,
     receiver: mpsc::Receiver<Command>,
     _permit: OwnedSemaphorePermit,
-    built: oneshot::Sender<Result<(Arc<SessionHandle>, Arc<Snapshot>), StartError>>,
+    built: oneshot::Sender<Started>,
 ) {
     let CreateSession { grid, robots, starts, tasks, spec } = request;
     let options = SessionOptions {
