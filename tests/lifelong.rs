@@ -117,7 +117,7 @@ proptest! {
                         })
                         .collect();
                     match session.report_positions(&reports) {
-                        Ok(()) => prop_assert!(checker.check_initial(&grid, session.positions()).is_ok()),
+                        Ok(_) => prop_assert!(checker.check_initial(&grid, session.positions()).is_ok()),
                         Err(e) => {
                             prop_assert!(matches!(e, SessionError::Collision { .. } | SessionError::Jump { .. }), "{e}");
                             prop_assert_eq!(session.positions(), &before[..], "a refused report changes nothing");

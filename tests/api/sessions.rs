@@ -353,6 +353,44 @@ async fn each_bad_input_is_a_contract_error_naming_its_field() {
     assert_eq!(contract_error(r).await.unwrap().0, 404);
 }
 
+/// A map in two parts that no path joins: columns 0-1 and 3-4.
+fn split_map() -> Value {
+    json!({"rows": ["..@..", "..@..", "..@.."]})
+}
+
+#[tokio::test]
+async fn nothing_is_asked_across_parts_of_the_map_that_no_path_joins() {
+    let app = spawn_greedy(|_| {}, Duration::ZERO).await;
+    let robots = json!([robot("a", 0, 0), robot("b", 4, 0)]);
+    let split = json!({"map": split_map(), "robots": robots, "tasks": [task(&[(0, 2)]), task(&[(1, 1), (3, 1)])]});
+    let (status, e) = contract_error(post(&app, "/sessions", &split).await).await.unwrap();
+    assert_eq!(
+        (status, e["code"].as_str(), e["field"].as_str()),
+        (422, Some("unreachable_errand"), Some("tasks[1].errands"))
+    );
+
+    // Each robot takes the task on its own side, although the other is nearer by Manhattan distance.
+    let body = json!({"map": split_map(), "robots": robots, "tasks": [task(&[(3, 0)]), task(&[(1, 2)])],
+        "options": {"step_seconds": 0.05, "start_paused": true}});
+    let created = create(&app, &body).await;
+    assert_eq!(created["robots"][0]["work"]["task"], 1);
+    assert_eq!(created["robots"][1]["work"]["task"], 0);
+    let id = created["id"].as_str().unwrap().to_owned();
+    let goal = json!({"goals": [{"robot": "a", "goal": xy(1, 1)}, {"robot": "b", "goal": xy(1, 1)}]});
+    let (status, e) = contract_error(post(&app, &format!("/sessions/{id}/goals"), &goal).await).await.unwrap();
+    assert_eq!(
+        (status, e["code"].as_str(), e["field"].as_str()),
+        (422, Some("unreachable_goal"), Some("goals[1].goal"))
+    );
+    // Carried to the other side by hand, a robot drops the task it can no longer reach.
+    let carried = json!({"positions": [{"robot": "a", "at": xy(3, 2), "moved_by_hand": true}]});
+    let r = post(&app, &format!("/sessions/{id}/positions"), &carried).await;
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.json::<Value>().await.unwrap(), json!({"accepted": 1, "dropped_work": ["a"]}));
+    let s = state(&app, &id).await;
+    assert_eq!((s["robots"][0]["work"]["kind"].as_str(), s["tasks"]["open"].as_u64()), (Some("idle"), Some(1)));
+}
+
 #[tokio::test]
 async fn sessions_beyond_the_limit_are_overloaded_and_an_idle_one_ends() {
     let app = spawn_greedy(

@@ -7,7 +7,7 @@
 use crate::core::goal_tables::{GoalTable, GoalTables};
 use crate::core::grid::{Cell, Grid};
 use crate::planner::lifelong::hold_table;
-use crate::planner::lifelong::tasks::{Errands, TaskBoard};
+use crate::planner::lifelong::tasks::{Errands, Regions, TaskBoard};
 use std::sync::Arc;
 
 /// Tasks finished in `steps` steps with no robot ever in another's way.
@@ -19,7 +19,7 @@ pub fn congestion_free_tasks(
     steps: usize,
     table_cache_bytes: usize,
 ) -> usize {
-    let mut board = TaskBoard::new(&grid, tasks, pool_size, starts.len());
+    let mut board = TaskBoard::new(&grid, Regions::of(&grid), tasks, pool_size, starts.len());
     let mut at = starts.to_vec();
     board.assign_free(&grid, &at, |_| false);
     let mut tables = GoalTables::new(grid.clone(), table_cache_bytes);

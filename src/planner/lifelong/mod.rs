@@ -32,7 +32,7 @@ use crate::core::lifelong::LifelongRun;
 use crate::solvers::pibt::{DistancePreference, Pibt};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tasks::{Errands, Progress, TaskBoard};
+use tasks::{Errands, Progress, Regions, TaskBoard};
 use thiserror::Error;
 
 /// How a session plans.
@@ -61,6 +61,10 @@ pub enum SessionError {
     SharedStart { first: usize, second: usize, cell: u32 },
     #[error("task {task} has no errand, or one off the map's free cells")]
     BadTask { task: usize },
+    #[error("task {task}'s errands lie in parts of the map that no path joins")]
+    SplitTask { task: usize },
+    #[error("robot {robot} cannot reach location {cell} from where it stands: no path joins them")]
+    Unreachable { robot: usize, cell: u32 },
     #[error("there is no robot {robot}")]
     UnknownRobot { robot: usize },
     #[error("robot {robot}: location {cell} is not a free cell of the map")]
@@ -112,6 +116,7 @@ pub struct Session {
     grid: Arc<Grid>,
     positions: Vec<Cell>,
     board: TaskBoard,
+    regions: Regions,
     /// Per robot: its controller's goal, if any (then it holds no task).
     goal_of: Vec<Option<Cell>>,
     cache: GoalTables,
@@ -136,12 +141,10 @@ impl Session {
         options: SessionOptions,
     ) -> Result<Session, SessionError> {
         check_starts(&grid, starts)?;
-        let free = |c: &Cell| c.index() < grid.num_cells() && grid.is_passable(*c);
-        if let Some(task) = tasks.iter().position(|t| t.is_empty() || !t.iter().all(free)) {
-            return Err(SessionError::BadTask { task });
-        }
+        let regions = Regions::of(&grid);
+        check_tasks(&grid, &regions, &tasks)?;
         let n = starts.len();
-        let mut board = TaskBoard::new(&grid, tasks, pool_size, n);
+        let mut board = TaskBoard::new(&grid, regions.clone(), tasks, pool_size, n);
         board.assign_free(&grid, starts, |_| false);
         let cache = GoalTables::new(grid.clone(), options.table_cache_bytes);
         let cells = grid.num_cells() as f64 + 1.0;
@@ -151,6 +154,7 @@ impl Session {
             grid,
             positions: starts.to_vec(),
             board,
+            regions,
             goal_of: vec![None; n],
             cache,
             table_of: vec![None; n],
@@ -225,6 +229,9 @@ impl Session {
             if !self.is_free_cell(cell) {
                 return Err(SessionError::OffFreeCell { robot, cell: cell.0 });
             }
+            if !self.regions.connected(&[self.positions[robot], cell]) {
+                return Err(SessionError::Unreachable { robot, cell: cell.0 });
+            }
         }
         let released = self.board.release(robot);
         self.goal_of[robot] = goal;
@@ -234,17 +241,17 @@ impl Session {
     /// Adds tasks, open at once; free robots take them at the end of the
     /// next step. Returns their ids. All or none: a bad task adds nothing.
     pub fn post_tasks(&mut self, tasks: Vec<Errands>) -> Result<std::ops::Range<usize>, SessionError> {
-        if let Some(task) = tasks.iter().position(|t| t.is_empty() || !t.iter().all(|&c| self.is_free_cell(c))) {
-            return Err(SessionError::BadTask { task });
-        }
+        check_tasks(&self.grid, &self.regions, &tasks)?;
         Ok(self.board.post(&self.grid, tasks))
     }
 
     /// Puts robots where their controller says they are, all or none: each
     /// on a free cell, at most one move from where it was unless moved by
     /// hand, and no two robots on one cell afterwards. A robot reported
-    /// twice takes its last report.
-    pub fn report_positions(&mut self, reports: &[PositionReport]) -> Result<(), SessionError> {
+    /// twice takes its last report. A robot moved by hand into a part of the
+    /// map its goal or task is not in drops that work (its task goes back to
+    /// the open pool); those robots are returned.
+    pub fn report_positions(&mut self, reports: &[PositionReport]) -> Result<Vec<usize>, SessionError> {
         let mut next = self.positions.clone();
         for report in reports {
             let PositionReport { robot, at, by_hand } = *report;
@@ -265,7 +272,20 @@ impl Session {
             other => other,
         })?;
         self.positions = next;
-        Ok(())
+        let mut dropped = Vec::new();
+        for report in reports {
+            let robot = report.robot;
+            let target = match self.work(robot) {
+                Work::Idle => continue,
+                Work::Goal(cell) | Work::Task { errand: cell, .. } => cell,
+            };
+            if !self.regions.connected(&[self.positions[robot], target]) && !dropped.contains(&robot) {
+                self.goal_of[robot] = None;
+                self.board.release(robot);
+                dropped.push(robot);
+            }
+        }
+        Ok(dropped)
     }
 
     fn is_free_cell(&self, cell: Cell) -> bool {
@@ -349,6 +369,20 @@ fn hold_table(held: &mut Option<(Cell, GoalTable)>, errand: Cell, cache: &mut Go
     };
     *held = table.map(|t| (errand, t));
     held.is_some()
+}
+
+/// Every task has errands, all on free cells of one part of the map.
+fn check_tasks(grid: &Grid, regions: &Regions, tasks: &[Errands]) -> Result<(), SessionError> {
+    let free = |c: &Cell| c.index() < grid.num_cells() && grid.is_passable(*c);
+    for (task, errands) in tasks.iter().enumerate() {
+        if errands.is_empty() || !errands.iter().all(free) {
+            return Err(SessionError::BadTask { task });
+        }
+        if !regions.connected(errands) {
+            return Err(SessionError::SplitTask { task });
+        }
+    }
+    Ok(())
 }
 
 fn check_starts(grid: &Grid, starts: &[Cell]) -> Result<(), SessionError> {

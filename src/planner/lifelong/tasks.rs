@@ -6,6 +6,7 @@
 
 use crate::core::grid::{Cell, Grid};
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 /// One task's errands, to be reached in order.
 pub type Errands = Vec<Cell>;
@@ -19,13 +20,37 @@ pub enum Progress {
     Finished { task: usize },
 }
 
-/// A task as the board keeps it: its errands, and for the assignment rule
-/// its first errand's (x, y) and the Manhattan length through the rest, so
-/// that a candidate costs one subtraction pair.
+/// Which connected part of the map each free cell is in: a robot can reach
+/// only the errands in its own part.
+#[derive(Clone, Debug)]
+pub struct Regions(Arc<[u32]>);
+
+impl Regions {
+    pub fn of(grid: &Grid) -> Regions {
+        let (label, _) = grid.components();
+        Regions(label.into_iter().map(|l| l.unwrap_or(u32::MAX)).collect())
+    }
+
+    /// The part `cell` is in (`u32::MAX` for an obstacle).
+    pub fn of_cell(&self, cell: Cell) -> u32 {
+        self.0[cell.index()]
+    }
+
+    /// Every cell of `cells` in one part.
+    pub fn connected(&self, cells: &[Cell]) -> bool {
+        cells.windows(2).all(|w| self.of_cell(w[0]) == self.of_cell(w[1]))
+    }
+}
+
+/// A task as the board keeps it: its errands, the part of the map they are
+/// in, and for the assignment rule its first errand's (x, y) and the
+/// Manhattan length through the rest, so that a candidate costs one
+/// subtraction pair.
 #[derive(Clone, Debug)]
 struct Task {
     id: usize,
     errands: Errands,
+    region: u32,
     first: (u32, u32),
     inner: u32,
 }
@@ -34,6 +59,7 @@ struct Task {
 /// a finished task is dropped, so a session's board stays bounded however
 /// long it runs.
 pub struct TaskBoard {
+    regions: Regions,
     /// The session's first tasks not yet revealed, in order.
     hidden: VecDeque<Task>,
     /// Revealed tasks that no robot holds and that are not finished.
@@ -47,10 +73,17 @@ pub struct TaskBoard {
 
 impl TaskBoard {
     /// `pool_size` tasks open at first, in file order; task ids are indices
-    /// in `tasks`. Every task must have at least one errand on `grid`.
-    pub fn new(grid: &Grid, tasks: Vec<Errands>, pool_size: usize, robots: usize) -> TaskBoard {
-        let mut board =
-            TaskBoard { hidden: VecDeque::new(), open: Vec::new(), holding: vec![None; robots], known: 0, finished: 0 };
+    /// in `tasks`. Every task must have at least one errand on `grid`, all
+    /// in one of `regions`.
+    pub fn new(grid: &Grid, regions: Regions, tasks: Vec<Errands>, pool_size: usize, robots: usize) -> TaskBoard {
+        let mut board = TaskBoard {
+            regions,
+            hidden: VecDeque::new(),
+            open: Vec::new(),
+            holding: vec![None; robots],
+            known: 0,
+            finished: 0,
+        };
         let mut all = board.make(grid, tasks);
         board.open = all.drain(..pool_size.min(all.len())).collect();
         board.hidden = all.into();
@@ -77,7 +110,8 @@ impl TaskBoard {
             .enumerate()
             .map(|(i, errands)| {
                 let inner = errands.windows(2).map(|w| manhattan(xy(w[0]), xy(w[1]))).sum();
-                Task { id: from + i, first: xy(errands[0]), inner, errands }
+                let region = self.regions.of_cell(errands[0]);
+                Task { id: from + i, first: xy(errands[0]), region, inner, errands }
             })
             .collect()
     }
@@ -119,7 +153,8 @@ impl TaskBoard {
     /// greedy rule, with Manhattan standing in for the map distance so that
     /// 10 000 free robots at the first step cost no table per open task).
     /// Robots are served in index order; those `busy` says are busy (a
-    /// controller's goal) are not free. Returns the `(robot, task)` pairs.
+    /// controller's goal) are not free, and a robot takes only tasks in its
+    /// own part of the map. Returns the `(robot, task)` pairs.
     pub fn assign_free(
         &mut self,
         grid: &Grid,
@@ -136,8 +171,10 @@ impl TaskBoard {
             }
             let at = grid.coord(position);
             let from = (at.x as u32, at.y as u32);
+            let region = self.regions.of_cell(position);
             let cost = |t: &Task| (manhattan(from, t.first) + t.inner, t.id);
-            let best = (0..self.open.len()).min_by_key(|&i| cost(&self.open[i]));
+            let best =
+                (0..self.open.len()).filter(|&i| self.open[i].region == region).min_by_key(|&i| cost(&self.open[i]));
             if let Some(i) = best {
                 let task = self.open.swap_remove(i);
                 made.push((robot, task.id));
@@ -180,7 +217,7 @@ mod tests {
     fn free_robots_take_the_nearest_open_task_and_finished_ones_make_room() {
         let g = Grid::new(5, 1, vec![true; 5]).unwrap();
         let tasks = vec![vec![Cell(4)], vec![Cell(1), Cell(0)], vec![Cell(2)]];
-        let mut board = TaskBoard::new(&g, tasks, 2, 2);
+        let mut board = TaskBoard::new(&g, Regions::of(&g), tasks, 2, 2);
         // Robot 0 on cell 0: task 1 costs 1 + 1, task 0 costs 4.
         let made = board.assign_free(&g, &[Cell(0), Cell(3)], |_| false);
         assert_eq!(made, [(0, 1), (1, 0)]);
@@ -196,7 +233,7 @@ mod tests {
     #[test]
     fn posted_tasks_open_at_once_and_a_released_task_starts_over() {
         let g = Grid::new(5, 1, vec![true; 5]).unwrap();
-        let mut board = TaskBoard::new(&g, vec![vec![Cell(4)]], 0, 2);
+        let mut board = TaskBoard::new(&g, Regions::of(&g), vec![vec![Cell(4)]], 0, 2);
         assert_eq!(board.open_count(), 0, "the file's task waits for a finished one");
         assert_eq!(board.post(&g, vec![vec![Cell(1), Cell(2)]]), 1..2);
         assert_eq!(board.assign_free(&g, &[Cell(0), Cell(3)], |r| r == 0), [(1, 1)], "robot 0 is busy");
@@ -204,5 +241,15 @@ mod tests {
         assert_eq!(board.release(1), Some(1));
         assert_eq!(board.assign_free(&g, &[Cell(0), Cell(3)], |_| false), [(0, 1)]);
         assert_eq!(board.next_errand(0), Some(Cell(1)), "from its first errand again");
+    }
+
+    #[test]
+    fn a_robot_takes_only_tasks_in_its_part_of_the_map() {
+        // Two corridors split by a wall: cells 0-2 and 4-6.
+        let g = Grid::new(7, 1, vec![true, true, true, false, true, true, true]).unwrap();
+        let mut board = TaskBoard::new(&g, Regions::of(&g), vec![vec![Cell(4)], vec![Cell(0)]], 2, 2);
+        // Robot 0 on cell 2: both tasks are 2 away, and task 0 would win the
+        // tie, but it is behind the wall.
+        assert_eq!(board.assign_free(&g, &[Cell(2), Cell(6)], |_| false), [(0, 1), (1, 0)]);
     }
 }

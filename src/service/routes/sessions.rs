@@ -10,7 +10,7 @@
 //! | `GET /sessions/{id}/events` | SSE: `snapshot`, then `step`, `task_assigned`, `task_done`, `goal_reached`, `overrun`, `paused`, `resumed`, `ended` |
 //! | `POST /sessions/{id}/goals` | `{released_tasks}` |
 //! | `POST /sessions/{id}/tasks` | `{task_ids}` |
-//! | `POST /sessions/{id}/positions` | `{accepted}` |
+//! | `POST /sessions/{id}/positions` | `{accepted, dropped_work}` |
 //! | `POST /sessions/{id}/pause`, `/resume` | the state |
 //! | `DELETE /sessions/{id}` | the final state |
 //!
@@ -58,14 +58,18 @@ async fn admit(state: &Arc<AppState>, headers: &HeaderMap, body: Body) -> Result
     let bytes = read_body(headers, body, limits.body_limit_bytes).await?;
     let seed = rand::random::<u32>() as u64;
     let request = parse::parse_create(&bytes, limits, seed).map_err(|e| ("invalid", e))?;
+    let internal =
+        |e: &dyn std::fmt::Display| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string());
     let (handle, first) = state.sessions.start(state.clone(), request).await.map_err(|e| match e {
         StartError::Overloaded => {
             let mut e = ApiError::overloaded(state.settings.limits.retry_after_seconds);
             e.body.message = "the server runs as many sessions as it is configured for; retry later".into();
             ("overloaded", e)
         }
-        // The parser refuses what the session would: a bug if reached.
-        other => ("unavailable", ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", other.to_string())),
+        // Tasks the parser cannot judge (which parts of the map join); the
+        // rest it refuses before the session would, so those are bugs.
+        StartError::Session(e) => ("invalid", task_error(&e, "tasks").unwrap_or_else(|| internal(&e))),
+        other => ("unavailable", internal(&other)),
     })?;
     tracing::info!(session = %handle.id, robots = handle.robots.len(), "session started");
     // The state before the first step (a fast session may be far on by now).
@@ -167,8 +171,9 @@ pub async fn goals(
             let handle = find(&state, id)?;
             let bytes = command_body(&state, &handle, &headers, body).await?;
             let goals = parse::parse_goals(&bytes, &handle.grid, &handle.robots)?;
+            let robots: Vec<usize> = goals.iter().map(|&(r, _)| r).collect();
             let released = handle.ask(|r| Command::Goals(goals, r)).await.map_err(|_| ended())?;
-            let released = released.map_err(|e| command_error(&handle, e, "goals", &[]))?;
+            let released = released.map_err(|e| command_error(&handle, e, "goals", &robots))?;
             Ok(Json(json!({"released_tasks": released})).into_response())
         }
         .await,
@@ -208,8 +213,9 @@ pub async fn positions(
             let robots: Vec<usize> = reports.iter().map(|r| r.robot).collect();
             let accepted = reports.len();
             let result = handle.ask(|r| Command::Positions(reports, r)).await.map_err(|_| ended())?;
-            result.map_err(|e| command_error(&handle, e, "positions", &robots))?;
-            Ok(Json(json!({"accepted": accepted})).into_response())
+            let dropped = result.map_err(|e| command_error(&handle, e, "positions", &robots))?;
+            let dropped: Vec<&str> = dropped.into_iter().map(|r| handle.robots.id(r)).collect();
+            Ok(Json(json!({"accepted": accepted, "dropped_work": dropped})).into_response())
         }
         .await,
     )
@@ -218,6 +224,11 @@ pub async fn positions(
 /// A command the session refused, in the contract: `list` names the body's
 /// array, `robots` its entries' robots (to name the entry at fault).
 fn command_error(handle: &SessionHandle, e: CommandError, list: &str, robots: &[usize]) -> ApiError {
+    if let CommandError::Session(e) = &e {
+        if let Some(answer) = task_error(e, list) {
+            return answer;
+        }
+    }
     let id = |r: usize| handle.robots.id(r).to_owned();
     // The last entry about `robot` is the one that put it where it is.
     let entry = |robot: usize| robots.iter().rposition(|&r| r == robot);
@@ -239,6 +250,15 @@ fn command_error(handle: &SessionHandle, e: CommandError, list: &str, robots: &[
                 ),
             )
         }
+        CommandError::Session(SessionError::Unreachable { robot, cell }) => {
+            let field = entry(robot).map_or(list.to_owned(), |i| format!("{list}[{i}].goal"));
+            let at = describe(&handle.grid, crate::core::grid::Cell(cell));
+            ApiError::unprocessable(
+                "unreachable_goal",
+                field,
+                format!("robot `{}` cannot reach {at}: no path joins it to where the robot stands", id(robot)),
+            )
+        }
         CommandError::Session(SessionError::Collision { first, second, cell }) => {
             let field = entry(second).or_else(|| entry(first)).map_or(list.to_owned(), |i| format!("{list}[{i}].at"));
             ApiError::unprocessable(
@@ -254,6 +274,18 @@ fn command_error(handle: &SessionHandle, e: CommandError, list: &str, robots: &[
         }
         // The parser checks robots and cells first: these are bugs if reached.
         CommandError::Session(other) => ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", other.to_string()),
+    }
+}
+
+/// A task the session refused (create or post), naming it in `list`.
+fn task_error(e: &SessionError, list: &str) -> Option<ApiError> {
+    match *e {
+        SessionError::SplitTask { task } => Some(ApiError::unprocessable(
+            "unreachable_errand",
+            format!("{list}[{task}].errands"),
+            format!("task {task}'s errands lie in parts of the map that no path joins"),
+        )),
+        _ => None,
     }
 }
 

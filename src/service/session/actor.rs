@@ -28,7 +28,8 @@ pub enum Command {
     /// Per robot, its goal or None; the reply lists the tasks given back.
     Goals(Vec<(usize, Option<Cell>)>, Reply<Result<Vec<usize>, CommandError>>),
     Tasks(Vec<Errands>, Reply<Result<std::ops::Range<usize>, CommandError>>),
-    Positions(Vec<PositionReport>, Reply<Result<(), CommandError>>),
+    /// The reply lists the robots whose goal or task was dropped (moved out of its reach).
+    Positions(Vec<PositionReport>, Reply<Result<Vec<usize>, CommandError>>),
     Pause(Reply<()>),
     Resume(Reply<()>),
     End(Reply<()>),
