@@ -242,6 +242,8 @@ enum Body {
 struct Case {
     method: &'static str,
     path: String,
+    /// The valid body the mutations start from.
+    base: Value,
     content_type: Option<&'static str>,
     accept: Option<&'static str>,
     last_event_id: Option<String>,
@@ -273,6 +275,7 @@ fn case() -> impl Strategy<Value = Case> {
         .prop_map(|(method, content_type, accept, body)| Case {
             method,
             path: "/plan".into(),
+            base: base_body(),
             content_type,
             accept,
             last_event_id: None,
@@ -308,6 +311,7 @@ fn case() -> impl Strategy<Value = Case> {
         .prop_map(|(method, path, last_event_id, accept)| Case {
             method,
             path,
+            base: Value::Null,
             content_type: None,
             accept,
             last_event_id,
@@ -316,11 +320,11 @@ fn case() -> impl Strategy<Value = Case> {
     prop_oneof![6 => plan_route, 1 => other_route]
 }
 
-fn body_bytes(body: &Body) -> Vec<u8> {
+fn body_bytes(base: &Value, body: &Body) -> Vec<u8> {
     match body {
         Body::Bytes(b) => b.clone(),
         Body::Mutated(mutations) => {
-            let mut tree = J::from_value(&base_body());
+            let mut tree = J::from_value(base);
             for m in mutations {
                 apply(&mut tree, m);
             }
@@ -347,8 +351,15 @@ async fn check(app: &TestApp, case: &Case) -> Result<u16, String> {
             headers.push(("last-event-id", id.as_str()));
         }
     }
-    let reply = app.send_raw(case.method, &case.path, &headers, body_bytes(&case.body)).await;
+    let reply = app.send_raw(case.method, &case.path, &headers, body_bytes(&case.base, &case.body)).await;
     let status = reply.status().as_u16();
+    if status == 201 && case.path == "/sessions" {
+        // A session that got through: end it, so the next ones find room.
+        let created: Value = reply.json().await.map_err(|e| format!("201 without a JSON state: {e}"))?;
+        let id = created["id"].as_str().ok_or(format!("201 without an id: {created}"))?;
+        let ended = app.send_raw("DELETE", &format!("/sessions/{id}"), &[], "").await.status().as_u16();
+        return (ended == 200).then_some(status).ok_or(format!("ending a fuzzed session: {ended}"));
+    }
     if reply.status().is_success() {
         let read = tokio::time::timeout(Duration::from_secs(20), reply.bytes()).await;
         return match read {
@@ -401,5 +412,91 @@ fn hostile_requests_get_a_2xx_or_the_error_contract() {
         assert_eq!(r.status(), 200);
         let doc: Value = r.json().await.expect("a plan document");
         assert_eq!(doc["summary"]["outcome"], "solved", "{doc}");
+    });
+}
+
+/// Valid session bodies to mutate: a create, and a command of each kind for
+/// the live session `id`.
+fn session_bases(id: &str) -> Vec<(String, Value)> {
+    let map = json!({"rows": ["......", "..@@..", "......", "......"]});
+    vec![
+        (
+            "/sessions".into(),
+            json!({
+                "map": map,
+                "robots": [{"id": "a", "at": {"x": 0, "y": 0}}, {"id": "b", "at": {"x": 5, "y": 0}}],
+                "tasks": [{"errands": [{"x": 5, "y": 3}, {"x": 0, "y": 3}]}],
+                "options": {"mode": "pibt", "step_seconds": 0.05, "clock": "fast", "horizon": 50, "seed": 1, "start_paused": false}
+            }),
+        ),
+        (
+            format!("/sessions/{id}/goals"),
+            json!({"goals": [{"robot": "a", "goal": {"x": 5, "y": 3}}, {"robot": "b", "goal": null}]}),
+        ),
+        (
+            format!("/sessions/{id}/tasks"),
+            json!({"tasks": [{"errands": [{"x": 1, "y": 2}]}, {"errands": [{"x": 4, "y": 0}, {"x": 0, "y": 2}]}]}),
+        ),
+        (
+            format!("/sessions/{id}/positions"),
+            json!({"positions": [{"robot": "a", "at": {"x": 0, "y": 1}, "moved_by_hand": true}]}),
+        ),
+    ]
+}
+
+/// The session routes under the same fire: mutated creates and commands to
+/// one live session. Every reply is a 2xx or the contract, and afterwards the
+/// live session still runs and takes a good command.
+#[test]
+fn hostile_session_requests_get_a_2xx_or_the_error_contract() {
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("runtime");
+    let app = rt.block_on(spawn_greedy(|s| s.sessions.idle_timeout_seconds = 0.0, Duration::ZERO));
+    let live = json!({"map": {"rows": ["......", "..@@..", "......", "......"]},
+        "robots": [{"id": "a", "at": {"x": 0, "y": 0}}, {"id": "b", "at": {"x": 5, "y": 0}}],
+        "options": {"step_seconds": 0.02}});
+    let id = rt.block_on(async {
+        let r = app.send_raw("POST", "/sessions", &[("content-type", "application/json")], live.to_string()).await;
+        assert_eq!(r.status(), 201);
+        r.json::<Value>().await.expect("state")["id"].as_str().expect("id").to_owned()
+    });
+    let bases = session_bases(&id);
+    let cases = (prop::sample::select(bases), body()).prop_map(|((path, base), body)| Case {
+        method: "POST",
+        path,
+        base,
+        content_type: Some("application/json"),
+        accept: None,
+        last_event_id: None,
+        body,
+    });
+    let config = Config { cases: CASES / 2, failure_persistence: None, ..Config::default() };
+    let mut runner = TestRunner::new(config);
+    let seen = std::sync::Mutex::new(std::collections::BTreeMap::<u16, usize>::new());
+    let result = runner.run(&cases, |case| {
+        let status = rt.block_on(check(&app, &case)).map_err(TestCaseError::fail)?;
+        *seen.lock().expect("tally").entry(status).or_default() += 1;
+        Ok(())
+    });
+    if let Err(e) = result {
+        panic!("{e}");
+    }
+    let seen = seen.into_inner().expect("tally");
+    eprintln!("session fuzz cases by status: {seen:?}");
+    for status in [200, 201, 400, 422] {
+        assert!(seen.contains_key(&status), "no case answered {status}: {seen:?}");
+    }
+    rt.block_on(async {
+        let state: Value = app.get(&format!("/sessions/{id}")).await.json().await.expect("state");
+        assert_eq!(state["status"], "running", "{state}");
+        let goal = json!({"goals": [{"robot": "a", "goal": null}]});
+        let r = app
+            .send_raw(
+                "POST",
+                &format!("/sessions/{id}/goals"),
+                &[("content-type", "application/json")],
+                goal.to_string(),
+            )
+            .await;
+        assert_eq!(r.status(), 200);
     });
 }
