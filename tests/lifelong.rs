@@ -92,7 +92,7 @@ proptest! {
                 0 => {
                     let robot = rng.random_range(0..robots);
                     let goal = rng.random_bool(0.8).then(|| free[rng.random_range(0..free.len())]);
-                    session.set_goal(robot, goal).expect("a free cell");
+                    session.set_goals(&[(robot, goal)]).expect("a free cell on a connected map");
                     prop_assert_eq!(session.work(robot) == Work::Idle, goal.is_none());
                 }
                 1 => {

@@ -21,26 +21,28 @@ pub enum Resume {
 
 /// A `Last-Event-ID` that is not an id this server sends.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("`{0}` is not a step number")]
+#[error("`{0}` is not an event id")]
 pub struct BadLastEventId(pub String);
 
+/// Longest header value echoed back in a message.
+const ECHO_LIMIT: usize = 100;
+
+impl BadLastEventId {
+    /// The 400 in the contract, echoing (the start of) what was sent.
+    pub fn into_api_error(self) -> crate::service::error::ApiError {
+        let shown: String = self.0.chars().take(ECHO_LIMIT).collect();
+        crate::service::error::ApiError::invalid_last_event_id(&format!("`{shown}`"))
+    }
+}
+
 impl Resume {
-    /// From a `Last-Event-ID` header value: none or an empty one (the SSE
-    /// spec's "no id yet") starts over; a step number resumes after it.
-    /// Anything else is an error rather than a silent full replay, which a
-    /// client that garbled its id would otherwise take for a resumed stream.
+    /// From a `Last-Event-ID` header value ([`event_number`]): none or an
+    /// empty one starts over; a step number resumes after it.
     pub fn from_last_event_id(value: Option<&str>) -> Result<Resume, BadLastEventId> {
-        let Some(text) = value.map(str::trim) else {
-            return Ok(Resume::FromStart);
-        };
-        if text.is_empty() {
-            return Ok(Resume::FromStart);
+        match event_number(value.unwrap_or_default())? {
+            None => Ok(Resume::FromStart),
+            Some(n) => u32::try_from(n).map(Resume::AfterStep).map_err(|_| BadLastEventId(n.to_string())),
         }
-        // Digits only: u32's parser would also take a leading `+`, which no id we send has.
-        if !text.bytes().all(|b| b.is_ascii_digit()) {
-            return Err(BadLastEventId(text.to_owned()));
-        }
-        text.parse::<u32>().map(Resume::AfterStep).map_err(|_| BadLastEventId(text.to_owned()))
     }
 
     fn wants(self, event: &PlanEvent) -> bool {
@@ -51,6 +53,22 @@ impl Resume {
             (Resume::AfterStep(_), _) => true,
         }
     }
+}
+
+/// The number in a `Last-Event-ID` value (an id this server sends: digits
+/// only); None for an empty one (the SSE spec's "no id yet"). Anything else
+/// is an error rather than a silent full replay, which a client that garbled
+/// its id would otherwise take for a resumed stream.
+pub fn event_number(value: &str) -> Result<Option<u64>, BadLastEventId> {
+    let text = value.trim();
+    if text.is_empty() {
+        return Ok(None);
+    }
+    // Digits only: the integer parser would also take a leading `+`, which no id we send has.
+    if !text.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(BadLastEventId(text.to_owned()));
+    }
+    text.parse().map(Some).map_err(|_| BadLastEventId(text.to_owned()))
 }
 
 /// One SSE event: the event name, the step number as id for steps, JSON data.

@@ -3,7 +3,7 @@
 //! wall-clock budget per step.
 //!
 //! A robot's work is a task from the board, a goal its controller gave it
-//! ([`Session::set_goal`]), or nothing (it waits where it stands, movable).
+//! ([`Session::set_goals`]), or nothing (it waits where it stands, movable).
 //! Between steps the controller may post tasks, set goals and report where
 //! robots really are ([`Session::report_positions`]).
 //!
@@ -218,14 +218,16 @@ impl Session {
         }
     }
 
-    /// Gives robot `r` its controller's goal (None: idle). A task it held
-    /// goes back to the open pool, to be started over by whoever takes it;
-    /// that task is returned.
-    pub fn set_goal(&mut self, robot: usize, goal: Option<Cell>) -> Result<Option<usize>, SessionError> {
-        if robot >= self.positions.len() {
-            return Err(SessionError::UnknownRobot { robot });
-        }
-        if let Some(cell) = goal {
+    /// Gives each robot its controller's goal (None: idle), all or none:
+    /// every goal a free cell the robot can reach. A task a robot held goes
+    /// back to the open pool, to be started over by whoever takes it; those
+    /// tasks are returned. A robot named twice takes its last goal.
+    pub fn set_goals(&mut self, goals: &[(usize, Option<Cell>)]) -> Result<Vec<usize>, SessionError> {
+        for &(robot, goal) in goals {
+            if robot >= self.positions.len() {
+                return Err(SessionError::UnknownRobot { robot });
+            }
+            let Some(cell) = goal else { continue };
             if !self.is_free_cell(cell) {
                 return Err(SessionError::OffFreeCell { robot, cell: cell.0 });
             }
@@ -233,8 +235,11 @@ impl Session {
                 return Err(SessionError::Unreachable { robot, cell: cell.0 });
             }
         }
-        let released = self.board.release(robot);
-        self.goal_of[robot] = goal;
+        let mut released = Vec::new();
+        for &(robot, goal) in goals {
+            released.extend(self.board.release(robot));
+            self.goal_of[robot] = goal;
+        }
         Ok(released)
     }
 

@@ -205,9 +205,6 @@ fn path_id(id: Result<Path<String>, PathRejection>, what: &str) -> Result<Uuid, 
     Uuid::parse_str(&id).map_err(|_| ApiError::not_found(format!("`{id}` is not a {what} id")).with_field("id"))
 }
 
-/// Longest header value echoed back in a message.
-const ECHO_LIMIT: usize = 100;
-
 /// The one `Last-Event-ID` value as text, if the request has one (400 for
 /// two, or one that is not text); each stream parses its own ids.
 fn last_event_id(headers: &axum::http::HeaderMap) -> Result<Option<&str>, ApiError> {

@@ -42,8 +42,5 @@ pub async fn get_plan(
 /// Where an SSE client resumes, from its `Last-Event-ID` (400 if it is not one of ours).
 fn resume(headers: &HeaderMap) -> Result<Resume, ApiError> {
     let text = super::last_event_id(headers)?;
-    Resume::from_last_event_id(text).map_err(|e| {
-        let shown: String = e.0.chars().take(super::ECHO_LIMIT).collect();
-        ApiError::invalid_last_event_id(&format!("`{shown}`"))
-    })
+    Resume::from_last_event_id(text).map_err(sse::BadLastEventId::into_api_error)
 }

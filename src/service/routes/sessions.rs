@@ -129,22 +129,13 @@ pub async fn events(
     headers: HeaderMap,
 ) -> Response {
     answer((|| {
-        let after = match super::last_event_id(&headers)?.map(str::trim) {
-            None | Some("") => None,
-            Some(text) if text.bytes().all(|b| b.is_ascii_digit()) => {
-                Some(text.parse::<u64>().map_err(|_| bad_id(text))?)
-            }
-            Some(text) => return Err(bad_id(text)),
-        };
+        let text = super::last_event_id(&headers)?.unwrap_or_default();
+        let after =
+            crate::service::sse::event_number(text).map_err(crate::service::sse::BadLastEventId::into_api_error)?;
         let handle = find(&state, id)?;
         let keepalive = state.settings.keepalive();
         Ok(crate::service::session::sse::response(handle, after, keepalive).into_response())
     })())
-}
-
-fn bad_id(text: &str) -> ApiError {
-    let shown: String = text.chars().take(super::ECHO_LIMIT).collect();
-    ApiError::invalid_last_event_id(&format!("`{shown}`"))
 }
 
 /// Reads a command's body against the session's limits.

@@ -113,13 +113,7 @@ impl Actor {
             // Each reply goes after the publish, so that a client reading the
             // state once answered sees what its command did.
             Command::Goals(goals, reply) => {
-                let result = (|| {
-                    let mut released = Vec::new();
-                    for (robot, goal) in goals {
-                        released.extend(self.session.set_goal(robot, goal)?);
-                    }
-                    Ok(released)
-                })();
+                let result = self.session.set_goals(&goals).map_err(CommandError::from);
                 self.publish(Vec::new());
                 let _ = reply.send(result);
             }
