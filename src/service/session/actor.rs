@@ -21,6 +21,9 @@ use tokio::sync::oneshot;
 /// The longest the thread waits before it looks at shutdown and idleness again.
 const POLL: Duration = Duration::from_millis(100);
 
+/// Commands applied at most between two steps (the rest wait for the next gap).
+const COMMANDS_PER_STEP: usize = 64;
+
 type Reply<T> = oneshot::Sender<T>;
 
 /// What a client asks of a running session.
@@ -70,16 +73,34 @@ impl Actor {
         let period = Duration::from_secs_f64(self.spec().step_seconds);
         let idle_limit = self.state.settings.sessions.idle_timeout_seconds;
         let mut due = Instant::now() + period;
-        let reason = loop {
+        let reason = 'run: loop {
             if self.state.shutdown.is_begun() {
                 break EndReason::ShuttingDown;
             }
             if idle_limit > 0.0 && self.log().idle_seconds() > idle_limit {
                 break EndReason::Idle;
             }
-            let wait = match (self.status, self.spec().clock) {
-                (Status::Running, Clock::Fast) => Duration::ZERO,
-                (Status::Running, Clock::Realtime) => due.saturating_duration_since(Instant::now()).min(POLL),
+            // The commands waiting now, a bounded number, so that a flood of
+            // them cannot hold the next step back.
+            for _ in 0..COMMANDS_PER_STEP {
+                let Ok(command) = self.commands.try_recv() else { break };
+                if let Some(reason) = self.apply(command) {
+                    break 'run reason;
+                }
+            }
+            let now = Instant::now();
+            let clock = self.spec().clock;
+            if self.status == Status::Running && (clock == Clock::Fast || now >= due) {
+                // The next step is one period after this one starts: a late
+                // step does not bring a burst of steps to catch up.
+                due = due.max(now) + period;
+                if let Some(reason) = self.step() {
+                    break reason;
+                }
+                continue;
+            }
+            let wait = match (self.status, clock) {
+                (Status::Running, _) => due.saturating_duration_since(now).min(POLL),
                 _ => POLL,
             };
             match self.commands.recv_timeout(wait) {
@@ -87,19 +108,9 @@ impl Actor {
                     if let Some(reason) = self.apply(command) {
                         break reason;
                     }
-                    continue;
                 }
                 Err(RecvTimeoutError::Disconnected) => break EndReason::Ended,
                 Err(RecvTimeoutError::Timeout) => {}
-            }
-            if self.status != Status::Running || Instant::now() < due && self.spec().clock == Clock::Realtime {
-                continue;
-            }
-            // The next step is due one period after this one was; an
-            // overrun does not bring a burst of steps to catch up.
-            due = (due + period).max(Instant::now());
-            if let Some(reason) = self.step() {
-                break reason;
             }
         };
         self.end(reason, None);
