@@ -138,17 +138,20 @@ pub async fn events(
     })())
 }
 
-/// Reads a command's body against the session's limits.
-async fn command_body(
+/// The session a command names and the command's body, read against the
+/// session limits; 409 once the session has ended.
+async fn command_request(
     state: &AppState,
-    handle: &SessionHandle,
+    id: Result<Path<String>, PathRejection>,
     headers: &HeaderMap,
     body: Body,
-) -> Result<axum::body::Bytes, ApiError> {
+) -> Result<(Arc<SessionHandle>, axum::body::Bytes), ApiError> {
+    let handle = find(state, id)?;
     if handle.log.ended_at().is_some() {
         return Err(ended());
     }
-    read_body(headers, body, state.settings.sessions.body_limit_bytes).await.map_err(|(_, e)| e)
+    let bytes = read_body(headers, body, state.settings.sessions.body_limit_bytes).await.map_err(|(_, e)| e)?;
+    Ok((handle, bytes))
 }
 
 pub async fn goals(
@@ -159,8 +162,7 @@ pub async fn goals(
 ) -> Response {
     answer(
         async {
-            let handle = find(&state, id)?;
-            let bytes = command_body(&state, &handle, &headers, body).await?;
+            let (handle, bytes) = command_request(&state, id, &headers, body).await?;
             let goals = parse::parse_goals(&bytes, &handle.grid, &handle.robots)?;
             let robots: Vec<usize> = goals.iter().map(|&(r, _)| r).collect();
             let released = handle.ask(|r| Command::Goals(goals, r)).await.map_err(|_| ended())?;
@@ -179,8 +181,7 @@ pub async fn tasks(
 ) -> Response {
     answer(
         async {
-            let handle = find(&state, id)?;
-            let bytes = command_body(&state, &handle, &headers, body).await?;
+            let (handle, bytes) = command_request(&state, id, &headers, body).await?;
             let tasks = parse::parse_tasks(&bytes, &handle.grid, &state.settings.sessions)?;
             let ids = handle.ask(|r| Command::Tasks(tasks, r)).await.map_err(|_| ended())?;
             let ids = ids.map_err(|e| command_error(&handle, e, "tasks", &[]))?;
@@ -198,8 +199,7 @@ pub async fn positions(
 ) -> Response {
     answer(
         async {
-            let handle = find(&state, id)?;
-            let bytes = command_body(&state, &handle, &headers, body).await?;
+            let (handle, bytes) = command_request(&state, id, &headers, body).await?;
             let reports = parse::parse_positions(&bytes, &handle.grid, &handle.robots)?;
             let robots: Vec<usize> = reports.iter().map(|r| r.robot).collect();
             let accepted = reports.len();
