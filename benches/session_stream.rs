@@ -214,7 +214,8 @@ async fn main() {
             .expect("JSON");
         let t = s["t"].as_u64().unwrap_or(0) as usize;
         if t >= next_sample {
-            rss.push((t, server.rss_mib()));
+            let tables = s["goal_tables"]["bytes"].as_f64().unwrap_or(f64::NAN) / (1 << 20) as f64;
+            rss.push((t, server.rss_mib(), tables));
             next_sample = t + 100;
         }
         if s["status"] == "ended" {
@@ -223,7 +224,8 @@ async fn main() {
         tokio::time::sleep(Duration::from_millis(500)).await;
     };
     let wall = started.elapsed().as_secs_f64();
-    rss.push((state["t"].as_u64().unwrap_or(0) as usize, server.rss_mib()));
+    let tables = state["goal_tables"]["bytes"].as_f64().unwrap_or(f64::NAN) / (1 << 20) as f64;
+    rss.push((state["t"].as_u64().unwrap_or(0) as usize, server.rss_mib(), tables));
     let mut seen = Vec::new();
     for f in followers {
         seen.push(f.await.expect("a follower"));
@@ -253,6 +255,6 @@ async fn main() {
             quantile(&s.gaps, 1.0)
         );
     }
-    let samples: Vec<String> = rss.iter().map(|(t, m)| format!("{t}:{m:.0}")).collect();
-    println!("server RSS MiB by step: {}", samples.join(" "));
+    let samples: Vec<String> = rss.iter().map(|(t, m, g)| format!("{t}:{m:.0}/{g:.0}")).collect();
+    println!("server RSS / goal-table cache MiB by step: {}", samples.join(" "));
 }

@@ -97,6 +97,17 @@ pub enum Work {
     },
 }
 
+/// The goal-table cache of a session, for its state and its memory.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TableUse {
+    /// Tables in the cache now.
+    pub cached: usize,
+    /// Their bytes.
+    pub bytes: usize,
+    /// Tables computed so far (cache misses).
+    pub computed: u64,
+}
+
 /// What one step did.
 #[derive(Clone, Debug, Default)]
 pub struct StepReport {
@@ -206,6 +217,11 @@ impl Session {
     /// Tasks the session knows (the file's and those posted).
     pub fn tasks_known(&self) -> usize {
         self.board.known()
+    }
+
+    pub fn table_use(&self) -> TableUse {
+        let c = &self.cache;
+        TableUse { cached: c.len(), bytes: c.len() * c.table_bytes(), computed: c.computed() }
     }
 
     pub fn work(&self, robot: usize) -> Work {

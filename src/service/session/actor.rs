@@ -251,5 +251,6 @@ pub fn snapshot_of(session: &Session, status: Status, goals_reached: u64, overru
         tasks_done: session.tasks_finished(),
         goals_reached,
         overruns,
+        tables: session.table_use(),
     }
 }

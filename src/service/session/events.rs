@@ -8,7 +8,7 @@
 //! where a few hundred robots move costs a few kilobytes a step.
 
 use crate::core::grid::{Cell, Grid};
-use crate::planner::lifelong::Work;
+use crate::planner::lifelong::{TableUse, Work};
 use crate::service::request::session::RobotIndex;
 use serde_json::{json, Value};
 use std::sync::Arc;
@@ -147,6 +147,7 @@ pub struct Snapshot {
     pub tasks_done: usize,
     pub goals_reached: u64,
     pub overruns: u64,
+    pub tables: TableUse,
 }
 
 impl Snapshot {
@@ -173,6 +174,7 @@ impl Snapshot {
             "tasks": {"known": self.tasks_known, "open": self.tasks_open, "done": self.tasks_done},
             "goals_reached": self.goals_reached,
             "overruns": self.overruns,
+            "goal_tables": {"cached": self.tables.cached, "bytes": self.tables.bytes, "computed": self.tables.computed},
             "robots": robots,
         })
     }

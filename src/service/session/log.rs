@@ -156,6 +156,7 @@ mod tests {
             tasks_done: 0,
             goals_reached: 0,
             overruns: 0,
+            tables: Default::default(),
         }
     }
 
