@@ -59,10 +59,6 @@ pub struct RobotIndex {
 }
 
 impl RobotIndex {
-    pub fn ids(&self) -> &[String] {
-        &self.ids
-    }
-
     pub fn id(&self, robot: usize) -> &str {
         &self.ids[robot]
     }

@@ -93,11 +93,6 @@ impl EventLog {
         Since::Events(inner.window.iter().filter(|e| e.seq > after).cloned().collect())
     }
 
-    /// The next seq to be given (the events so far are `1..next_seq()`).
-    pub fn next_seq(&self) -> u64 {
-        lock(&self.inner).next_seq
-    }
-
     pub fn subscribe(&self) -> watch::Receiver<u64> {
         self.latest.subscribe()
     }
@@ -167,7 +162,6 @@ mod tests {
             log.publish(vec![(t, "step", Arc::from("{}")), (t, "task_done", Arc::from("{}"))], snapshot(t));
         }
         assert_eq!(log.snapshot().seq, 10, "the snapshot includes the last event");
-        assert_eq!(log.next_seq(), 11);
         let Since::Events(recent) = log.since(6) else { panic!("seq 6 (step 3) is in the window") };
         assert_eq!(recent.iter().map(|e| e.seq).collect::<Vec<_>>(), [7, 8, 9, 10]);
         assert!(matches!(log.since(2), Since::TooOld), "step 1's events have left the window");

@@ -87,11 +87,6 @@ impl SessionHub {
         handle
     }
 
-    /// Sessions running now.
-    pub fn live(&self) -> usize {
-        lock(&self.sessions).values().filter(|h| h.log.ended_at().is_none()).count()
-    }
-
     /// Starts a session: its planner session is built (first tables
     /// included) on its own thread, which then runs it. Returns once it is
     /// built, with its state before the first step, or why it could not be.
