@@ -21,6 +21,7 @@ use eventsource_stream::Eventsource;
 use futures_util::StreamExt;
 use himap::core::formats::lorr::LorrProblem;
 use himap::core::Grid;
+use himap::planner::eval::quantile;
 use himap::service::plan_view::MapRows;
 use serde_json::{json, Value};
 use server::Server;
@@ -89,15 +90,6 @@ struct Seen {
     gaps: Vec<f64>,
     /// The server's own step times (the events' `seconds`).
     step_seconds: Vec<f64>,
-}
-
-fn quantile(values: &[f64], q: f64) -> f64 {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
@@ -237,14 +229,16 @@ async fn main() {
         state["tasks"]["done"],
         state["overruns"]
     );
-    let server_steps = &seen[0].step_seconds;
+    let mut server_steps = seen[0].step_seconds.clone();
+    server_steps.sort_by(f64::total_cmp);
     println!(
         "server step seconds: p50 {:.4}, p99 {:.4}, max {:.4}",
-        quantile(server_steps, 0.5),
-        quantile(server_steps, 0.99),
-        quantile(server_steps, 1.0)
+        quantile(&server_steps, 0.5),
+        quantile(&server_steps, 0.99),
+        quantile(&server_steps, 1.0)
     );
-    for (k, s) in seen.iter().enumerate() {
+    for (k, s) in seen.iter_mut().enumerate() {
+        s.gaps.sort_by(f64::total_cmp);
         println!(
             "client {k}: {} steps, {:.1} KiB per step (after a {:.0} KiB snapshot), gap between steps p50 {:.3} s, p99 {:.3} s, max {:.3} s",
             s.steps,

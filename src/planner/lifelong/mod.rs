@@ -310,7 +310,7 @@ impl Session {
     }
 
     fn is_free_cell(&self, cell: Cell) -> bool {
-        cell.index() < self.grid.num_cells() && self.grid.is_passable(cell)
+        is_free(&self.grid, cell)
     }
 
     /// One timestep for every robot.
@@ -392,11 +392,15 @@ fn hold_table(held: &mut Option<(Cell, GoalTable)>, errand: Cell, cache: &mut Go
     held.is_some()
 }
 
+/// A cell of `grid` (checked before it is looked up) that is not an obstacle.
+fn is_free(grid: &Grid, cell: Cell) -> bool {
+    cell.index() < grid.num_cells() && grid.is_passable(cell)
+}
+
 /// Every task has errands, all on free cells of one part of the map.
 fn check_tasks(grid: &Grid, regions: &Regions, tasks: &[Errands]) -> Result<(), SessionError> {
-    let free = |c: &Cell| c.index() < grid.num_cells() && grid.is_passable(*c);
     for (task, errands) in tasks.iter().enumerate() {
-        if errands.is_empty() || !errands.iter().all(free) {
+        if errands.is_empty() || !errands.iter().all(|&c| is_free(grid, c)) {
             return Err(SessionError::BadTask { task });
         }
         if !regions.connected(errands) {
@@ -409,7 +413,7 @@ fn check_tasks(grid: &Grid, regions: &Regions, tasks: &[Errands]) -> Result<(), 
 fn check_starts(grid: &Grid, starts: &[Cell]) -> Result<(), SessionError> {
     let mut seen = vec![u32::MAX; grid.num_cells()];
     for (robot, &c) in starts.iter().enumerate() {
-        if c.index() >= grid.num_cells() || !grid.is_passable(c) {
+        if !is_free(grid, c) {
             return Err(SessionError::StartOffMap { robot, cell: c.0 });
         }
         if seen[c.index()] != u32::MAX {

@@ -109,6 +109,8 @@ impl Actor {
                         break reason;
                     }
                 }
+                // The handle this actor holds keeps a sender alive, so this
+                // cannot happen while it runs; were it to, nobody could reach it.
                 Err(RecvTimeoutError::Disconnected) => break EndReason::Ended,
                 Err(RecvTimeoutError::Timeout) => {}
             }

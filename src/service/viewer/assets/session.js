@@ -4,13 +4,11 @@
 // connection it reconnects with `Last-Event-ID`, so the server sends the
 // events it missed (or a fresh snapshot when it has fallen out of the
 // window). `window.__session` exposes what was drawn, for the browser test.
-import { api, ApiFailure, describe } from './api.js';
-import { events } from './sse.js';
+import { api, describe } from './api.js';
+import { follow } from './sse.js';
 import { Renderer } from './draw.js';
 
 const $ = (id) => document.getElementById(id);
-const MAX_RETRIES = 5;
-const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
 export async function showSession(sessionId) {
   $('session').hidden = false;
@@ -22,7 +20,12 @@ export async function showSession(sessionId) {
   });
   try {
     v.map = await (await api(`/sessions/${sessionId}/map`)).json();
-    await v.follow();
+    await follow({
+      path: `/sessions/${sessionId}/events`,
+      // An ended session's stream may end with its snapshot alone.
+      isFinal: () => v.state === 'ended',
+      onEvent: (ev) => v.onEvent(ev),
+    });
   } catch (error) {
     v.fail(describe(error));
   }
@@ -44,29 +47,6 @@ class SessionView {
     this.tasksDone = 0;
     this.endedReason = null;
     this.dirty = false;
-  }
-
-  async follow() {
-    let last = null;
-    let failures = 0;
-    for (;;) {
-      try {
-        const headers = { accept: 'text/event-stream' };
-        if (last !== null) headers['last-event-id'] = String(last);
-        const stream = events(await api(`/sessions/${this.sessionId}/events`, { headers }));
-        for await (const ev of stream) {
-          failures = 0;
-          if (ev.id !== null) last = Number(ev.id);
-          this.onEvent(ev);
-          if (this.state === 'ended') return;
-        }
-      } catch (error) {
-        if (error instanceof ApiFailure && error.status !== 503) throw error;
-      }
-      failures += 1;
-      if (failures > MAX_RETRIES) throw new Error(`lost the session's stream after ${MAX_RETRIES} reconnects`);
-      await sleep(Math.min(4000, 250 * 2 ** failures));
-    }
   }
 
   onEvent(ev) {

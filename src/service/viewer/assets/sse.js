@@ -1,8 +1,9 @@
 // Server-sent events read from a fetch() body (the WHATWG wire format: `event`,
 // `data`, `id` fields, blank line ends an event, `:` comments), because
 // EventSource cannot send the Authorization header. `follow` keeps a plan's
-// stream going: on a dropped connection it reconnects with `Last-Event-ID`
-// set to the last step it saw, so the server resumes after that step.
+// or a session's stream going: on a dropped connection it reconnects with
+// `Last-Event-ID` set to the last event id it saw, so the server resumes
+// after that event.
 import { api, ApiFailure } from './api.js';
 
 // Async iterator of {event, data, id} from a text/event-stream response.
@@ -43,11 +44,21 @@ export async function* events(response) {
 const MAX_RETRIES = 5;
 const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
-// Follows a plan to its final event. `stream` is an already open iterator (the
-// POST's), or null to open GET /plans/{id}; `after` is the last step already
-// held (null: none). Calls onEvent for each event and onConnect(lastEventId)
-// for each GET it opens. Resolves after `done` or `error`.
-export async function follow({ planId, stream = null, after = null, onEvent, onConnect = () => {} }) {
+// Follows a stream to its final event: a plan's (`planId`: GET /plans/{id},
+// final on `done` or `error`) or any other (`path`, and `isFinal(ev)` called
+// after each event). `stream` is an already open iterator (the POST's), or
+// null to open one; `after` is the last event id already held (null: none).
+// Calls onEvent for each event and onConnect(lastEventId) for each GET it
+// opens. Resolves after the final event.
+export async function follow({
+  planId = null,
+  path = `/plans/${planId}`,
+  isFinal = (ev) => ev.event === 'done' || ev.event === 'error',
+  stream = null,
+  after = null,
+  onEvent,
+  onConnect = () => {},
+}) {
   let last = after;
   let failures = 0;
   for (;;) {
@@ -56,13 +67,13 @@ export async function follow({ planId, stream = null, after = null, onEvent, onC
         const headers = { accept: 'text/event-stream' };
         if (last !== null) headers['last-event-id'] = String(last);
         onConnect(last);
-        stream = events(await api(`/plans/${planId}`, { headers }));
+        stream = events(await api(path, { headers }));
       }
       for await (const ev of stream) {
         failures = 0;
         if (ev.id !== null) last = Number(ev.id);
         onEvent(ev);
-        if (ev.event === 'done' || ev.event === 'error') return;
+        if (isFinal(ev)) return;
       }
     } catch (error) {
       // A refusal other than "busy" will not change on retry.
@@ -70,7 +81,7 @@ export async function follow({ planId, stream = null, after = null, onEvent, onC
     }
     stream = null;
     failures += 1;
-    if (failures > MAX_RETRIES) throw new Error(`lost the plan's stream after ${MAX_RETRIES} reconnects`);
+    if (failures > MAX_RETRIES) throw new Error(`lost the stream after ${MAX_RETRIES} reconnects`);
     await sleep(Math.min(4000, 250 * 2 ** failures));
   }
 }
