@@ -111,8 +111,9 @@ impl SessionEvent {
                 }
                 json!({"t": t, "seconds": seconds, "moved": {"robots": ids, "x": xs, "y": ys}})
             }
-            SessionEvent::TaskAssigned { t, robot, task } => json!({"t": t, "robot": id(*robot), "task": task}),
-            SessionEvent::TaskDone { t, robot, task } => json!({"t": t, "robot": id(*robot), "task": task}),
+            SessionEvent::TaskAssigned { t, robot, task } | SessionEvent::TaskDone { t, robot, task } => {
+                json!({"t": t, "robot": id(*robot), "task": task})
+            }
             SessionEvent::GoalReached { t, robot, at } => json!({"t": t, "robot": id(*robot), "at": xy(grid, *at)}),
             SessionEvent::Overrun { t, seconds, budget } => json!({"t": t, "seconds": seconds, "budget": budget}),
             SessionEvent::Paused { t } | SessionEvent::Resumed { t } => json!({"t": t}),
