@@ -6,7 +6,7 @@
 mod common;
 
 use common::paper;
-use himap::core::distance::DistanceTable;
+use himap::core::distance::GoalDistances;
 use himap::core::formats::{map::write_map, scen::write_scen};
 use himap::core::generator::{generate_agents, generate_map, map_rng, scenario_for, scenario_rng, MapStyle};
 use himap::core::{Action, Cell, Instance, PlanMetrics, Solution};
@@ -149,13 +149,7 @@ fn dataset_round_trips_and_counts_samples() {
     let (instance, solution) = load(&folders[0], &root.join("solutions"), "000");
     let mut batch = ObservationBatch::new(paper(9));
     let positions = configuration(&instance, &solution, 0);
-    let world = World {
-        grid: instance.grid(),
-        positions: &positions,
-        goals: instance.goals(),
-        distances: instance.distances(),
-        drawn_as_obstacles: &[],
-    };
+    let world = World { targets: &instance, positions: &positions, drawn_as_obstacles: &[] };
     encoder.encode(&world, &[0, 1, 2], &mut batch);
     for row in 0..3 {
         let (map, vector, action) = unpack_sample(&stored, row);
@@ -286,14 +280,8 @@ fn augmented_samples_match(kind: ObservationKind) {
         let positions: Vec<Cell> = configuration(&instance, &solution, t).into_iter().map(&to).collect();
         let goals: Vec<Cell> = instance.goals().iter().map(|&g| to(g)).collect();
         let finished: Vec<bool> = arrival.iter().map(|&a| a <= t).collect();
-        let distances = DistanceTable::new(&grid, &goals);
-        let world = World {
-            grid: &grid,
-            positions: &positions,
-            goals: &goals,
-            distances: &distances,
-            drawn_as_obstacles: &finished,
-        };
+        let targets = GoalDistances::new(&grid, &goals);
+        let world = World { targets: &targets, positions: &positions, drawn_as_obstacles: &finished };
         let mut batch = ObservationBatch::new(spec);
         encoder.encode(&world, &[agent], &mut batch);
         let (map, vector, action) = unpack_sample(&stored, i);

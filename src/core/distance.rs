@@ -74,6 +74,34 @@ impl DistanceTable {
     }
 }
 
+/// Goals on a map with their BFS table, on their own (no instance around
+/// them): the plain [`Targets`], for the encoder's and the dataset's checks.
+pub struct GoalDistances<'a> {
+    grid: &'a Grid,
+    goals: &'a [Cell],
+    table: DistanceTable,
+}
+
+impl<'a> GoalDistances<'a> {
+    pub fn new(grid: &'a Grid, goals: &'a [Cell]) -> GoalDistances<'a> {
+        GoalDistances { grid, goals, table: DistanceTable::new(grid, goals) }
+    }
+}
+
+impl Targets for GoalDistances<'_> {
+    fn grid(&self) -> &Grid {
+        self.grid
+    }
+
+    fn goals(&self) -> &[Cell] {
+        self.goals
+    }
+
+    fn cost_to_go(&self, agent: usize, cell: Cell) -> u32 {
+        self.table.get(agent, cell)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -29,12 +29,11 @@ use crate::core::generator::{mix_seed, scenario_for, SetSpec};
 use crate::core::{Cell, Coord, Instance, IoError, PlanMetrics, Solution};
 use crate::pipeline::label::Expert;
 use crate::pipeline::PipelineError;
-use crate::planner::{Episode, EpisodeError, Mode, PlanSettings, PlannerOptions};
-use crate::policy::observation::ObservationBatch;
+use crate::planner::{Episode, Mode, PlanSettings, PlannerOptions, RunError, StepBuffers};
 use crate::policy::train::dataset::{build, sources, DatasetOptions, Manifest};
 use crate::policy::train::trainer::{run as train, EpochLog, RunOptions, BEST_MODEL};
 use crate::policy::train::TrainConfig;
-use crate::policy::{BatchPolicy, ModelFile, PolicyError, Precision, TorchPolicy};
+use crate::policy::{BatchPolicy, ModelFile, Precision, TorchPolicy};
 use crate::solvers::eecbs::EecbsConfig;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -464,15 +463,6 @@ struct PlanCost {
     arrival: Vec<Option<usize>>,
 }
 
-/// Why a rollout could not go on (a bug, not a finding).
-#[derive(Debug, thiserror::Error)]
-enum RolloutError {
-    #[error(transparent)]
-    Episode(#[from] EpisodeError),
-    #[error(transparent)]
-    Policy(#[from] PolicyError),
-}
-
 fn rollout(
     instance: Arc<Instance>,
     policy: &mut TorchPolicy,
@@ -480,11 +470,10 @@ fn rollout(
     config: &AggregateConfig,
     expert: &(dyn Fn(&Instance) -> Option<Solution> + Sync),
     seed: u64,
-) -> Result<Found, RolloutError> {
+) -> Result<Found, RunError> {
     let spec = policy.spec();
     let mut episode = Episode::new(instance.clone(), options.clone(), spec, seed)?;
-    let mut batch = ObservationBatch::new(spec);
-    let mut logits = Vec::new();
+    let mut buffers = StepBuffers::new(spec);
     let mut found = Found { robots: instance.num_agents(), ..Found::default() };
     let mut last: Option<Check> = None;
     let mut windows = 0;
@@ -505,7 +494,7 @@ fn rollout(
                 if done {
                     break;
                 }
-                step_policy(&mut episode, policy, &mut batch, &mut logits)?;
+                step_policy(&mut episode, policy, &mut buffers)?;
                 continue;
             }
             found.checks += 1;
@@ -535,25 +524,14 @@ fn rollout(
                 break;
             }
         }
-        step_policy(&mut episode, policy, &mut batch, &mut logits)?;
+        step_policy(&mut episode, policy, &mut buffers)?;
     }
     Ok(found)
 }
 
 /// The policy's answer for the episode's current step, applied.
-fn step_policy(
-    episode: &mut Episode,
-    policy: &mut TorchPolicy,
-    batch: &mut ObservationBatch,
-    logits: &mut Vec<f32>,
-) -> Result<(), RolloutError> {
-    batch.clear(policy.spec());
-    logits.clear();
-    if episode.observe(batch) > 0 {
-        policy.logits(batch, logits)?;
-    }
-    episode.apply(logits)?;
-    Ok(())
+fn step_policy(episode: &mut Episode, policy: &mut TorchPolicy, buffers: &mut StepBuffers) -> Result<(), RunError> {
+    episode.step_with(Some(policy), buffers).map(drop)
 }
 
 /// The triggers of the window from `last` to `now` (only short-of-goal for

@@ -1,13 +1,20 @@
-//! One episode: an instance planned step by step as a plain state machine
+//! One episode: agents planned step by step as a plain state machine
 //! (observe → apply) that never touches tch, so a synchronous driver, an async
-//! service task or a test can drive it with logits from anywhere.
+//! service task, a lifelong session or a test can drive it with logits from
+//! anywhere. The planner's one step: a one-shot plan is an episode whose
+//! goals never change ([`Fixed`]); a lifelong session drives one whose goals
+//! it changes between steps ([`Open`], [`Episode::steer`]).
 
-use crate::core::{Action, Cell, Coord, Instance, PlanMetrics, Solution, StepChecker, Violation};
+use crate::core::distance::Targets;
+use crate::core::goal_tables::{FreeCells, GoalTable};
+use crate::core::{Action, Cell, Coord, Grid, Instance, PlanMetrics, Solution, StepChecker, Violation};
+use crate::planner::aim::{Aim, Fixed, Open};
 use crate::planner::conflicts::ConflictResolver;
 use crate::planner::options::{PlannerOptions, PolicyOrder, ShieldOptions, StepRule};
 use crate::planner::shield::{PolicyPreference, Progress, ShieldStats};
 use crate::planner::techniques::{allowed_actions, choose, masked_softmax};
 use crate::policy::observation::{Encoder, ObservationBatch, ObservationError, ObservationSpec, World};
+use crate::policy::BatchPolicy;
 use crate::solvers::guidance::Guidance;
 use crate::solvers::lacam::LacamConfig;
 use crate::solvers::pibt::Pibt;
@@ -31,6 +38,10 @@ pub enum EpisodeError {
     /// A planner bug caught by the validator's step check before emitting.
     #[error("planner produced an invalid step: {0}")]
     InvalidStep(Violation),
+    /// The paper's correction freezes agents on their goals for good, which
+    /// goals that change cannot have.
+    #[error("goals that change need a shielded step (the `shielded` or `pibt` mode)")]
+    OpenNeedsShield,
 }
 
 /// What one step produced.
@@ -49,15 +60,16 @@ pub struct StepOutcome {
     pub done: bool,
 }
 
-pub struct Episode {
-    instance: Arc<Instance>,
+pub struct Episode<A: Aim = Fixed> {
+    aim: A,
     options: PlannerOptions,
     step_limit: usize,
     rng: ChaCha8Rng,
     encoder: Encoder,
     resolver: ConflictResolver,
     checker: StepChecker,
-    /// Positions per agent and time step (`paths[agent][t]`).
+    /// Positions per agent, oldest first: the whole plan for fixed goals
+    /// (`paths[agent][t]`), the last `history` steps and now for open ones.
     paths: Vec<Vec<Cell>>,
     positions: Vec<Cell>,
     /// Frozen on the goal and drawn as an obstacle (technique 3 on).
@@ -70,6 +82,14 @@ pub struct Episode {
     /// The shielded step's state (None: the paper's conflict correction).
     shield: Option<Shield>,
     search: SearchControl,
+    /// At most this many policy rows a step (None: every acting agent); the
+    /// others take PIBT's shortest-path order.
+    row_limit: Option<usize>,
+    /// Where the next capped step's rows start among the agents due rows,
+    /// so that the cap rotates over them.
+    row_offset: usize,
+    /// Goals or positions changed since `acting` was worked out.
+    stale: bool,
 }
 
 /// How the episode's fallback searches are run and bounded. The default runs
@@ -117,21 +137,127 @@ struct Shield {
 /// The most one episode spends on its guide paths before the first step.
 const GUIDANCE_SECONDS: f64 = 1.0;
 
-impl Episode {
-    /// `spec` is the policy's observation; `seed` fixes the sampling.
+impl Episode<Fixed> {
+    /// A one-shot plan of `instance`. `spec` is the policy's observation;
+    /// `seed` fixes the sampling.
     pub fn new(
         instance: Arc<Instance>,
         options: PlannerOptions,
         spec: ObservationSpec,
         seed: u64,
     ) -> Result<Episode, EpisodeError> {
+        let step_limit = options.step_limit(instance.grid());
+        let starts = instance.starts().to_vec();
+        let mut ep = Episode::start(Fixed(instance.clone()), &starts, options, spec, seed, step_limit)?;
+        if let Some(shield) = ep.shield.as_mut() {
+            let passes = shield.options.guidance_passes;
+            shield.guidance = (passes > 0)
+                .then(|| Guidance::spread(&instance, &starts, passes, &Budget::seconds(GUIDANCE_SECONDS)).ok())
+                .flatten();
+        }
+        Ok(ep)
+    }
+
+    pub fn instance(&self) -> &Arc<Instance> {
+        &self.aim.0
+    }
+
+    /// The plan so far (the whole plan once done).
+    pub fn solution(&self) -> Solution {
+        Solution::from_cells(self.aim.grid(), &self.paths)
+    }
+
+    /// The plan's metrics, non-arrived agents costing the step limit.
+    pub fn metrics(&self) -> PlanMetrics {
+        PlanMetrics::compute(&self.aim.0, &self.solution(), Some(self.step_limit))
+    }
+
+    /// Drives the episode to the end with a policy in this thread (tests, or a
+    /// single plan without an engine).
+    pub fn run_with(&mut self, policy: &mut dyn BatchPolicy) -> Result<(), RunError> {
+        self.run_to_end(Some(policy))
+    }
+
+    /// Drives the episode to the end; a step with no acting rows (PIBT alone,
+    /// a fallback plan) needs no policy, any other step fails without one.
+    pub fn run_to_end(&mut self, mut policy: Option<&mut dyn BatchPolicy>) -> Result<(), RunError> {
+        let mut buffers = StepBuffers::new(self.spec());
+        while !self.done {
+            self.step_with(policy.as_deref_mut(), &mut buffers)?;
+        }
+        Ok(())
+    }
+}
+
+impl Episode<Open> {
+    /// An episode whose goals its driver sets between steps
+    /// ([`Episode::steer`]), every agent parked where it starts. It never
+    /// ends by itself. `free` numbers the map's free cells as the goal
+    /// tables it is given do.
+    pub fn open(
+        grid: Arc<Grid>,
+        free: FreeCells,
+        starts: &[Cell],
+        options: PlannerOptions,
+        spec: ObservationSpec,
+        seed: u64,
+    ) -> Result<Episode<Open>, EpisodeError> {
+        if options.step.shield().is_none() {
+            return Err(EpisodeError::OpenNeedsShield);
+        }
+        Episode::start(Open::parked(grid, free, starts), starts, options, spec, seed, usize::MAX)
+    }
+
+    /// The goals of the moment.
+    pub fn aim(&self) -> &Open {
+        &self.aim
+    }
+
+    /// Points `agent` at `goal`, by `table` (None: parked on `goal`, which
+    /// should then be where it stands).
+    pub fn steer(&mut self, agent: usize, goal: Cell, table: Option<GoalTable>) {
+        if self.aim.set(agent, goal, table) {
+            let now = self.aim.cost_to_go(agent, self.positions[agent]);
+            if let Some(shield) = self.shield.as_mut() {
+                shield.progress.retarget(agent, now);
+            }
+            self.stale = true;
+        }
+    }
+
+    /// Puts agents where their driver says they are (a teleport, not a
+    /// step: the caller has checked the cells). Their recent trail, and so
+    /// the re-visit ban, starts over.
+    pub fn place(&mut self, positions: &[Cell]) {
+        for (agent, (&now, &at)) in self.positions.iter().zip(positions).enumerate() {
+            if now != at {
+                self.paths[agent].clear();
+                self.paths[agent].push(at);
+                if let Some(shield) = self.shield.as_mut() {
+                    shield.progress.retarget(agent, self.aim.cost_to_go(agent, at));
+                }
+            }
+        }
+        self.positions.copy_from_slice(positions);
+        self.stale = true;
+    }
+}
+
+impl<A: Aim> Episode<A> {
+    fn start(
+        aim: A,
+        starts: &[Cell],
+        options: PlannerOptions,
+        spec: ObservationSpec,
+        seed: u64,
+        step_limit: usize,
+    ) -> Result<Episode<A>, EpisodeError> {
         let encoder = Encoder::new(spec)?;
         if !(options.temperature > 0.0 && options.temperature.is_finite()) {
             return Err(EpisodeError::Temperature(options.temperature));
         }
-        let grid = instance.grid();
-        let step_limit = options.step_limit(grid);
-        let positions = instance.starts().to_vec();
+        let grid = aim.grid();
+        let positions = starts.to_vec();
         let n = positions.len();
         let shield_rule = match &options.step {
             StepRule::Corrected => None,
@@ -139,15 +265,10 @@ impl Episode {
             StepRule::Pibt(shield) => Some((shield.clone(), None)),
         };
         let shield = shield_rule.map(|(o, order)| Shield {
-            guidance: (o.guidance_passes > 0)
-                .then(|| {
-                    let budget = Budget::seconds(GUIDANCE_SECONDS);
-                    Guidance::spread(&instance, instance.starts(), o.guidance_passes, &budget).ok()
-                })
-                .flatten(),
+            guidance: None,
             options: o,
             order,
-            progress: Progress::new(&instance),
+            progress: Progress::new(&aim, starts),
             priorities: Vec::with_capacity(n),
             probs: vec![None; n],
             first_choice: vec![None; n],
@@ -169,10 +290,13 @@ impl Episode {
             rng: ChaCha8Rng::seed_from_u64(seed),
             step_limit,
             options,
-            instance,
+            aim,
             t: 0,
             done: false,
             search: SearchControl::default(),
+            row_limit: None,
+            row_offset: 0,
+            stale: false,
         };
         ep.after_step();
         Ok(ep)
@@ -180,7 +304,8 @@ impl Episode {
 
     /// Updates who is finished, who acts next and whether the plan has ended.
     fn after_step(&mut self) {
-        let goals = self.instance.goals();
+        self.stale = false;
+        let goals = self.aim.goals();
         let mut all_home = true;
         self.acting.clear();
         // Shielded: who is on its goal now (a pushed agent acts again); no
@@ -202,11 +327,41 @@ impl Episode {
                 self.acting.push(i);
             }
         }
-        self.done = all_home || self.t >= self.step_limit;
+        self.cap_rows();
+        let ends_home = self.aim.instance().is_some();
+        self.done = (all_home && ends_home) || self.t >= self.step_limit;
     }
 
-    pub fn instance(&self) -> &Arc<Instance> {
-        &self.instance
+    /// Keeps at most `row_limit` of the agents due rows, taking the next
+    /// ones in turn each step (shielded only: the rest go by distance).
+    fn cap_rows(&mut self) {
+        let Some(limit) = self.row_limit.filter(|&l| l < self.acting.len() && self.shield.is_some()) else {
+            return;
+        };
+        let due = self.acting.len();
+        let from = self.row_offset % due;
+        self.acting.rotate_left(from);
+        self.acting.truncate(limit);
+        // Row order stays agent order, as uncapped steps have it.
+        self.acting.sort_unstable();
+        self.row_offset = from + limit;
+    }
+
+    /// Sets how many policy rows a step may have at most (None: no cap).
+    /// In the shielded step the agents left out take PIBT's shortest-path
+    /// order this step; a driver short of time for inference caps its rows.
+    /// Ignored by the paper's step, whose agents all need rows.
+    pub fn set_row_limit(&mut self, limit: Option<usize>) {
+        if self.row_limit != limit {
+            self.row_limit = limit;
+            self.stale = true;
+        }
+    }
+
+    fn refresh(&mut self) {
+        if self.stale {
+            self.after_step();
+        }
     }
 
     pub fn options(&self) -> &PlannerOptions {
@@ -235,7 +390,12 @@ impl Episode {
         &self.positions
     }
 
-    /// The agents whose observations `observe` writes, in row order.
+    pub fn grid(&self) -> &Grid {
+        self.aim.grid()
+    }
+
+    /// The agents whose observations `observe` writes, in row order (as of
+    /// the last step or `observe`: goals steered since count from the next).
     pub fn acting_agents(&self) -> &[usize] {
         &self.acting
     }
@@ -243,17 +403,12 @@ impl Episode {
     /// Appends the acting agents' observations to `batch` (which must have this
     /// episode's view) and returns how many rows it wrote; 0 once done.
     pub fn observe(&mut self, batch: &mut ObservationBatch) -> usize {
+        self.refresh();
         if self.done {
             return 0;
         }
         let drawn: &[bool] = if self.options.finished_as_obstacles { &self.finished } else { &[] };
-        let world = World {
-            grid: self.instance.grid(),
-            positions: &self.positions,
-            goals: self.instance.goals(),
-            distances: self.instance.distances(),
-            drawn_as_obstacles: drawn,
-        };
+        let world = World { targets: &self.aim, positions: &self.positions, drawn_as_obstacles: drawn };
         self.encoder.encode(&world, &self.acting, batch);
         self.acting.len()
     }
@@ -261,6 +416,7 @@ impl Episode {
     /// Takes the logits of the rows `observe` wrote (`acting × 5`), chooses and
     /// corrects every agent's action, checks the transition and advances.
     pub fn apply(&mut self, logits: &[f32]) -> Result<StepOutcome, EpisodeError> {
+        self.refresh();
         if self.done {
             return Err(EpisodeError::Done);
         }
@@ -268,18 +424,23 @@ impl Episode {
         if logits.len() != expected {
             return Err(EpisodeError::LogitCount { expected, agents: self.acting.len(), got: logits.len() });
         }
-        let instance = self.instance.clone();
-        let grid = instance.grid();
         let sent_back = if self.shield.is_some() { self.shielded_moves(logits) } else { self.corrected_moves(logits) };
+        let grid = self.aim.grid();
         self.checker.check(grid, self.t + 1, &self.positions, &self.next).map_err(EpisodeError::InvalidStep)?;
         std::mem::swap(&mut self.positions, &mut self.next);
+        // Open goals keep only the trail the re-visit ban reads.
+        let keep = if self.aim.instance().is_some() { usize::MAX } else { self.options.history + 1 };
         for (path, &p) in self.paths.iter_mut().zip(&self.positions) {
+            if path.len() >= keep {
+                path.remove(0);
+            }
             path.push(p);
         }
         self.t += 1;
         self.after_shielded_step();
         self.after_step();
-        let goals = instance.goals();
+        let grid = self.aim.grid();
+        let goals = self.aim.goals();
         Ok(StepOutcome {
             step: self.t,
             positions: self.positions.iter().map(|&c| grid.coord(c)).collect(),
@@ -289,19 +450,37 @@ impl Episode {
         })
     }
 
+    /// One step with a policy in this thread: observe, infer (only when the
+    /// step has rows) and apply. The synchronous drivers' step.
+    pub fn step_with(
+        &mut self,
+        policy: Option<&mut (dyn BatchPolicy + '_)>,
+        buffers: &mut StepBuffers,
+    ) -> Result<StepOutcome, RunError> {
+        buffers.batch.clear(self.spec());
+        buffers.logits.clear();
+        if self.observe(&mut buffers.batch) > 0 {
+            policy.ok_or(RunError::NoPolicy)?.logits(&buffers.batch, &mut buffers.logits)?;
+        }
+        Ok(self.apply(&buffers.logits)?)
+    }
+
+    /// The agent's positions before now, the last `history` of them (the
+    /// cells the re-visit ban forbids).
+    fn recent(&self, agent: usize) -> &[Cell] {
+        let path = &self.paths[agent];
+        let now = path.len() - 1;
+        &path[now.saturating_sub(self.options.history)..now]
+    }
+
     /// The paper's step: sample each acting agent's action, then send agents
     /// back until no conflict remains. Returns how many were sent back.
     fn corrected_moves(&mut self, logits: &[f32]) -> usize {
-        let instance = self.instance.clone();
-        let grid = instance.grid();
         self.next.copy_from_slice(&self.positions);
-        let h = self.options.history;
         for (row, &agent) in self.acting.iter().enumerate() {
+            let grid = self.aim.grid();
             let at = self.positions[agent];
-            let path = &self.paths[agent];
-            // The last H positions before the current one (time t is path[t]).
-            let recent = &path[self.t.saturating_sub(h)..self.t];
-            let allowed = allowed_actions(grid, at, recent);
+            let allowed = allowed_actions(grid, at, self.recent(agent));
             let l = &logits[row * Action::COUNT..(row + 1) * Action::COUNT];
             // Nothing allowed: a forced stay, the only way a banned cell is taken.
             let action = match masked_softmax(l, self.options.temperature, &allowed) {
@@ -318,28 +497,30 @@ impl Episode {
     /// the next configuration of a fallback plan. Returns how many agents did
     /// not get their first choice.
     fn shielded_moves(&mut self, logits: &[f32]) -> usize {
-        let instance = self.instance.clone();
-        let grid = instance.grid();
-        let Some(shield) = self.shield.as_mut() else { return 0 };
+        let Some(mut shield) = self.shield.take() else { return 0 };
+        let overridden = self.shielded_moves_with(&mut shield, logits);
+        self.shield = Some(shield);
+        overridden
+    }
+
+    fn shielded_moves_with(&mut self, shield: &mut Shield, logits: &[f32]) -> usize {
         if let Some(config) = shield.queued.pop_front() {
             self.next.copy_from_slice(&config);
             shield.stats.fallback_steps += 1;
             return 0;
         }
         shield.probs.fill(None);
-        let h = self.options.history;
+        let grid = self.aim.grid();
         for (row, &agent) in self.acting.iter().enumerate() {
             if shield.progress.stuck(agent) >= shield.options.patience {
                 continue; // impatient: the shortest-path order
             }
-            let at = self.positions[agent];
-            let recent = &self.paths[agent][self.t.saturating_sub(h)..self.t];
-            let allowed = allowed_actions(grid, at, recent);
+            let allowed = allowed_actions(grid, self.positions[agent], self.recent(agent));
             let l = &logits[row * Action::COUNT..(row + 1) * Action::COUNT];
             shield.probs[agent] = masked_softmax(l, self.options.temperature, &allowed);
         }
         shield.progress.priorities(&mut shield.priorities);
-        let mut pibt = Pibt::new(&instance);
+        let mut pibt = Pibt::over(&self.aim, &self.positions);
         pibt.set_priorities(&shield.priorities);
         let order = pibt.order();
         shield.first_choice.fill(None);
@@ -359,12 +540,13 @@ impl Episode {
         overridden
     }
 
-    /// Shielded bookkeeping after a step: progress, and the fallback when
-    /// the episode has stalled for a whole window (run now, or marked due).
+    /// Shielded bookkeeping after a step: progress, and (fixed goals only)
+    /// the fallback when the episode has stalled for a whole window (run
+    /// now, or marked due).
     fn after_shielded_step(&mut self) {
         let Some(shield) = self.shield.as_mut() else { return };
-        let instance = &self.instance;
-        shield.progress.update(instance, &self.positions, self.t);
+        shield.progress.update(&self.aim, &self.positions, self.t);
+        let Some(instance) = self.aim.instance() else { return };
         let window = shield.options.stall_window;
         let home = self.positions.as_slice() == instance.goals();
         if window == 0 || home || !shield.queued.is_empty() || self.t >= self.step_limit {
@@ -397,6 +579,7 @@ impl Episode {
     /// `fallback_seconds`, less if the search's stop flag is raised. Returns
     /// the search's error when no plan was found.
     pub fn run_fallback(&mut self) -> Result<(), SolveError> {
+        let Some(instance) = self.aim.instance() else { return Ok(()) };
         let Some(shield) = self.shield.as_mut().filter(|s| s.fallback_due) else { return Ok(()) };
         shield.fallback_due = false;
         shield.stats.fallbacks += 1;
@@ -404,7 +587,7 @@ impl Episode {
         let budget = Budget::seconds(shield.options.fallback_seconds)
             .with_stop(self.search.stop.clone())
             .with_memory(self.search.max_bytes);
-        let result = fallback_plan(&self.instance, &self.positions, seed, &budget);
+        let result = fallback_plan(instance, &self.positions, seed, &budget);
         let outcome = match result {
             Ok(configs) => {
                 shield.queued.extend(configs.into_iter().skip(1));
@@ -435,37 +618,18 @@ impl Episode {
     pub fn shield_stats(&self) -> Option<&ShieldStats> {
         self.shield.as_ref().map(|s| &s.stats)
     }
+}
 
-    /// The plan so far (the whole plan once done).
-    pub fn solution(&self) -> Solution {
-        Solution::from_cells(self.instance.grid(), &self.paths)
-    }
+/// The observation batch and logits a synchronous driver reuses from step
+/// to step.
+pub struct StepBuffers {
+    batch: ObservationBatch,
+    logits: Vec<f32>,
+}
 
-    /// The plan's metrics, non-arrived agents costing the step limit.
-    pub fn metrics(&self) -> PlanMetrics {
-        PlanMetrics::compute(&self.instance, &self.solution(), Some(self.step_limit))
-    }
-
-    /// Drives the episode to the end with a policy in this thread (tests, or a
-    /// single plan without an engine).
-    pub fn run_with(&mut self, policy: &mut dyn crate::policy::BatchPolicy) -> Result<(), RunError> {
-        self.run_to_end(Some(policy))
-    }
-
-    /// Drives the episode to the end; a step with no acting rows (PIBT alone,
-    /// a fallback plan) needs no policy, any other step fails without one.
-    pub fn run_to_end(&mut self, mut policy: Option<&mut dyn crate::policy::BatchPolicy>) -> Result<(), RunError> {
-        let mut batch = ObservationBatch::new(self.spec());
-        let mut logits = Vec::new();
-        while !self.done {
-            batch.clear(self.spec());
-            logits.clear();
-            if self.observe(&mut batch) > 0 {
-                policy.as_deref_mut().ok_or(RunError::NoPolicy)?.logits(&batch, &mut logits)?;
-            }
-            self.apply(&logits)?;
-        }
-        Ok(())
+impl StepBuffers {
+    pub fn new(spec: ObservationSpec) -> StepBuffers {
+        StepBuffers { batch: ObservationBatch::new(spec), logits: Vec::new() }
     }
 }
 

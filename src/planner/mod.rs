@@ -30,6 +30,7 @@
 //! an episode's rows may share a forward pass with different neighbours from
 //! run to run; oneDNN may then round differently in the last bits, which can
 //! flip a sample that falls exactly on a probability boundary.
+pub mod aim;
 pub mod conflicts;
 pub mod engine;
 pub mod episode;
@@ -41,7 +42,7 @@ pub mod shield;
 pub mod techniques;
 
 pub use engine::{Engine, EngineConfig, EngineError, EngineStats, Inferred};
-pub use episode::{Episode, EpisodeError, SearchControl, StepOutcome};
+pub use episode::{Episode, EpisodeError, RunError, SearchControl, StepBuffers, StepOutcome};
 pub use options::{
     default_step_limit, step_limit, Mode, PlanSettings, PlannerOptions, PolicyOrder, ShieldOptions, StepRule,
     DEFAULT_MODE,

@@ -17,7 +17,7 @@
 //! from the current configuration (see [`crate::planner::Episode`]).
 
 use crate::core::distance::Targets;
-use crate::core::{Action, Cell, Instance};
+use crate::core::{Action, Cell};
 use crate::planner::options::PolicyOrder;
 use crate::solvers::guidance::Guidance;
 use crate::solvers::pibt::Preference;
@@ -57,21 +57,20 @@ pub struct Progress {
 }
 
 impl Progress {
-    pub fn new(instance: &Instance) -> Progress {
-        let d = instance.distances();
-        let cells = instance.grid().num_cells() as f64 + 1.0;
-        let best: Vec<u32> = (0..instance.num_agents()).map(|a| d.get(a, instance.starts()[a])).collect();
+    /// Progress of agents standing on `starts`.
+    pub fn new(targets: &dyn Targets, starts: &[Cell]) -> Progress {
+        let cells = targets.grid().num_cells() as f64 + 1.0;
+        let best: Vec<u32> = starts.iter().enumerate().map(|(a, &c)| targets.cost_to_go(a, c)).collect();
         let tie = best.iter().map(|&b| b as f64 / cells).collect();
         let best_total = best.iter().map(|&b| b as u64).sum();
         Progress { stuck: vec![0; best.len()], away: vec![0; best.len()], best, tie, best_total, best_total_at: 0 }
     }
 
     /// Records the configuration reached at step `t`.
-    pub fn update(&mut self, instance: &Instance, at: &[Cell], t: usize) {
-        let d = instance.distances();
+    pub fn update(&mut self, targets: &dyn Targets, at: &[Cell], t: usize) {
         let mut total = 0u64;
         for (a, &c) in at.iter().enumerate() {
-            let now = d.get(a, c);
+            let now = targets.cost_to_go(a, c);
             total += now as u64;
             self.away[a] = if now == 0 { 0 } else { self.away[a] + 1 };
             if now == 0 {
@@ -89,6 +88,14 @@ impl Progress {
             self.best_total = total;
             self.best_total_at = t;
         }
+    }
+
+    /// `agent` has a new goal, `now` steps away: its best distance starts
+    /// over (its priority does not: it keeps counting the steps since the
+    /// agent was last on a goal).
+    pub fn retarget(&mut self, agent: usize, now: u32) {
+        self.best[agent] = now;
+        self.stuck[agent] = 0;
     }
 
     /// Steps since the sum of distances last reached a new best.
@@ -236,7 +243,7 @@ mod tests {
     fn order_with(order: PolicyOrder) -> Vec<Cell> {
         let grid = std::sync::Arc::new(crate::core::Grid::new(3, 3, vec![true; 9]).unwrap());
         let at = crate::core::Coord::new(1, 1);
-        let instance = Instance::new(grid, &[(at, crate::core::Coord::new(2, 0))]).unwrap();
+        let instance = crate::core::Instance::new(grid, &[(at, crate::core::Coord::new(2, 0))]).unwrap();
         let from = instance.starts()[0];
         let mut p = [0.0f32; Action::COUNT];
         p[Action::Left.index()] = 0.6;

@@ -23,8 +23,8 @@
 //! goal vector `(d_row/|d|, d_col/|d|, |d|)` from the agent to its goal
 //! (Euclidean), `(0, 0, 0)` on the goal, comes with both.
 
-use crate::core::distance::{DistanceTable, UNREACHABLE};
-use crate::core::grid::{Action, Cell, Grid};
+use crate::core::distance::{Targets, UNREACHABLE};
+use crate::core::grid::{Action, Cell};
 use thiserror::Error;
 
 /// Number of the paper's observation channels.
@@ -248,15 +248,14 @@ impl ObservationBatch {
 }
 
 /// The world state one step is encoded from.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy)]
 pub struct World<'a> {
-    pub grid: &'a Grid,
+    /// The map, every agent's goal and its cost-to-go (read by the
+    /// cost-to-go channels only): an instance's, or a lifelong session's
+    /// goals of the moment.
+    pub targets: &'a dyn Targets,
     /// Every agent's cell, agent order.
     pub positions: &'a [Cell],
-    pub goals: &'a [Cell],
-    /// Every agent's BFS distances to its goal (the instance's table); read
-    /// by the cost-to-go channels only.
-    pub distances: &'a DistanceTable,
     /// Agents drawn only as obstacles (finished agents with the technique on).
     /// Empty means none.
     pub drawn_as_obstacles: &'a [bool],
@@ -290,7 +289,7 @@ impl Encoder {
     /// shape must be this encoder's.
     pub fn encode(&mut self, world: &World<'_>, agents: &[usize], out: &mut ObservationBatch) {
         assert_eq!(out.spec(), self.spec, "batch shape differs from the encoder's");
-        let grid = world.grid;
+        let grid = world.targets.grid();
         if self.occupant.len() != grid.num_cells() {
             self.occupant = vec![EMPTY; grid.num_cells()];
         }
@@ -308,15 +307,16 @@ impl Encoder {
     fn encode_one(&self, world: &World<'_>, agent: usize, out: &mut ObservationBatch) {
         let v = self.spec.view as i64;
         let half = v / 2;
-        let grid = world.grid;
+        let grid = world.targets.grid();
+        let goals = world.targets.goals();
         let (w, h) = (grid.width() as i64, grid.height() as i64);
         let (r0, c0) = grid.row_col(world.positions[agent]);
         let (r0, c0) = (r0 as i64, c0 as i64);
-        let (gr, gc) = grid.row_col(world.goals[agent]);
+        let (gr, gc) = grid.row_col(goals[agent]);
         let (gr, gc) = (gr as i64, gc as i64);
         let plane = (v * v) as usize;
         let shorter_moves = self.spec.kind == ObservationKind::CostToGo;
-        let to_goal = world.distances.of_agent(agent);
+        let to_goal = |c: Cell| world.targets.cost_to_go(agent, c);
         let (map, vector) = out.push_zeroed();
         let idx = |ch: usize, lr: i64, lc: i64| ch * plane + (lr * v + lc) as usize;
         for lr in 0..v {
@@ -333,10 +333,10 @@ impl Encoder {
                     continue;
                 }
                 if shorter_moves {
-                    let here = to_goal[cell.index()];
+                    let here = to_goal(cell);
                     if here != UNREACHABLE {
                         for (k, &m) in Action::MOVES.iter().enumerate() {
-                            if grid.step(cell, m).is_some_and(|n| to_goal[n.index()] < here) {
+                            if grid.step(cell, m).is_some_and(|n| to_goal(n) < here) {
                                 map[idx(CH_SHORTER_MOVES + k, lr, lc)] = 1.0;
                             }
                         }
@@ -353,7 +353,7 @@ impl Encoder {
                 }
                 map[idx(CH_POSITIONS, lr, lc)] = 1.0;
                 if occ != agent {
-                    let (or, oc) = grid.row_col(world.goals[occ]);
+                    let (or, oc) = grid.row_col(goals[occ]);
                     let gl_r = (or as i64 - r0 + half).clamp(0, v - 1);
                     let gl_c = (oc as i64 - c0 + half).clamp(0, v - 1);
                     map[idx(CH_OTHER_GOALS, gl_r, gl_c)] = 1.0;
@@ -375,7 +375,9 @@ impl Encoder {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::distance::GoalDistances;
     use crate::core::grid::Coord;
+    use crate::core::grid::Grid;
 
     fn grid(rows: &[&str]) -> Grid {
         let h = rows.len() as u32;
@@ -425,8 +427,8 @@ mod tests {
         let spec = ObservationSpec::new(kind, view).unwrap();
         let mut enc = Encoder::new(spec).unwrap();
         let mut b = ObservationBatch::new(spec);
-        let distances = DistanceTable::new(g, goals);
-        let world = World { grid: g, positions: pos, goals, distances: &distances, drawn_as_obstacles: obst };
+        let targets = GoalDistances::new(g, goals);
+        let world = World { targets: &targets, positions: pos, drawn_as_obstacles: obst };
         enc.encode(&world, agents, &mut b);
         b
     }
@@ -510,8 +512,8 @@ mod tests {
         let spec = ObservationSpec::paper(9).unwrap();
         let mut enc = Encoder::new(spec).unwrap();
         let mut b = ObservationBatch::new(spec);
-        let distances = DistanceTable::new(&g, &goals);
-        let world = World { grid: &g, positions: &pos, goals: &goals, distances: &distances, drawn_as_obstacles: &[] };
+        let targets = GoalDistances::new(&g, &goals);
+        let world = World { targets: &targets, positions: &pos, drawn_as_obstacles: &[] };
         enc.encode(&world, &[0, 1], &mut b);
         let first = b.maps().to_vec();
         let capacity = b.maps.capacity();

@@ -307,13 +307,7 @@ pub fn encode_solution(
             break;
         }
         let drawn: &[bool] = if options.finished_as_obstacles { &finished } else { &[] };
-        let world = World {
-            grid,
-            positions: &positions,
-            goals: instance.goals(),
-            distances: instance.distances(),
-            drawn_as_obstacles: drawn,
-        };
+        let world = World { targets: instance, positions: &positions, drawn_as_obstacles: drawn };
         batch.clear(spec);
         encoder.encode(&world, &acting, &mut batch);
         for (row, &a) in acting.iter().enumerate() {

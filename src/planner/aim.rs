@@ -1,0 +1,106 @@
+//! What an episode steers its agents to: an instance's goals, fixed for the
+//! whole plan ([`Fixed`]), or goals its driver changes between steps, as a
+//! lifelong session hands robots their next errands ([`Open`]).
+//!
+//! Everything the step reads about goals (the encoder's goal channels and
+//! cost-to-go, the shield's progress and priorities, PIBT's preferences)
+//! goes through [`Targets`], so one step serves both.
+
+use crate::core::distance::Targets;
+use crate::core::goal_tables::{FreeCells, GoalTable};
+use crate::core::{Cell, Grid, Instance};
+use std::sync::Arc;
+
+/// The goals of an episode.
+pub trait Aim: Targets + Send {
+    /// The instance whose goals never change, if these are such goals. Only
+    /// then does the plan end once everyone is home, is it kept whole, and
+    /// do the whole-plan techniques apply (guide paths from the starts, the
+    /// stall fallback to search): each needs goals that stay put.
+    fn instance(&self) -> Option<&Arc<Instance>>;
+}
+
+/// An instance's goals: a one-shot plan.
+pub struct Fixed(pub Arc<Instance>);
+
+impl Targets for Fixed {
+    fn grid(&self) -> &Grid {
+        self.0.grid()
+    }
+
+    fn goals(&self) -> &[Cell] {
+        self.0.goals()
+    }
+
+    fn cost_to_go(&self, agent: usize, cell: Cell) -> u32 {
+        self.0.distances().get(agent, cell)
+    }
+}
+
+impl Aim for Fixed {
+    fn instance(&self) -> Option<&Arc<Instance>> {
+        Some(&self.0)
+    }
+}
+
+/// Goals that change: each agent's goal of the moment and its table (shared
+/// per goal cell with every agent heading there). An agent without a table
+/// has its own cell as goal, at cost 0, and every other cell at 1: parked,
+/// it stays unless pushed, and then does not come back.
+pub struct Open {
+    grid: Arc<Grid>,
+    free: FreeCells,
+    goals: Vec<Cell>,
+    tables: Vec<Option<GoalTable>>,
+}
+
+impl Open {
+    /// Every agent parked where it starts.
+    pub fn parked(grid: Arc<Grid>, free: FreeCells, starts: &[Cell]) -> Open {
+        Open { grid, free, goals: starts.to_vec(), tables: vec![None; starts.len()] }
+    }
+
+    /// Whether `agent` already heads for `goal` by its table.
+    pub fn leads_to(&self, agent: usize, goal: Cell) -> bool {
+        self.goals[agent] == goal && self.tables[agent].is_some()
+    }
+
+    /// Points `agent` at `goal` (with its table, or parked there without
+    /// one). Returns whether anything changed.
+    pub(crate) fn set(&mut self, agent: usize, goal: Cell, table: Option<GoalTable>) -> bool {
+        let same_table = match (&self.tables[agent], &table) {
+            (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+            (None, None) => true,
+            _ => false,
+        };
+        if self.goals[agent] == goal && same_table {
+            return false;
+        }
+        self.goals[agent] = goal;
+        self.tables[agent] = table;
+        true
+    }
+}
+
+impl Targets for Open {
+    fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    fn goals(&self) -> &[Cell] {
+        &self.goals
+    }
+
+    fn cost_to_go(&self, agent: usize, cell: Cell) -> u32 {
+        match &self.tables[agent] {
+            Some(table) => self.free.distance(table, cell),
+            None => u32::from(cell != self.goals[agent]),
+        }
+    }
+}
+
+impl Aim for Open {
+    fn instance(&self) -> Option<&Arc<Instance>> {
+        None
+    }
+}
