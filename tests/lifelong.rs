@@ -8,7 +8,7 @@ use himap::core::generator::{generate_map, map_rng, MapStyle};
 use himap::core::lifelong::replay;
 use himap::core::validator::StepChecker;
 use himap::core::{Cell, Grid};
-use himap::planner::lifelong::{run, PositionReport, Session, SessionError, SessionOptions, Work};
+use himap::planner::lifelong::{run, LifelongError, PositionReport, Session, SessionError, SessionOptions, Work};
 use proptest::prelude::*;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -52,7 +52,7 @@ proptest! {
         let (starts, tasks) = stream(&grid, seed, robots, 200);
         let pool = (robots * 3).div_ceil(2);
         let options = SessionOptions { step_seconds: if zero_budget { 0.0 } else { 1.0 }, seed, ..Default::default() };
-        let record = run(grid.clone(), &starts, tasks.clone(), pool, 60, options, &mut |_, _| {}).expect("a session");
+        let record = run(grid.clone(), &starts, tasks.clone(), pool, 60, options, None, &mut |_, _| {}).expect("a session");
         let replayed = replay(&grid, &starts, &tasks, pool, &record.run);
         prop_assert!(replayed.is_ok(), "{:?}", replayed.err());
         prop_assert_eq!(replayed.unwrap().finished, record.finished.clone());
@@ -127,7 +127,7 @@ proptest! {
                 _ => {}
             }
             let before = session.positions().to_vec();
-            let report = session.step();
+            let report = session.step(None).expect("a pibt step needs no policy");
             let checked = checker.check(&grid, report.t, &before, session.positions());
             prop_assert!(checked.is_ok(), "{:?}", checked.err());
             for &robot in &report.reached {
@@ -142,7 +142,7 @@ proptest! {
 #[test]
 fn robots_finish_tasks_when_there_is_room() {
     let (grid, starts, tasks) = problem(7, 16, 10, 300);
-    let record = run(grid.clone(), &starts, tasks.clone(), 15, 200, SessionOptions::default(), &mut |_, _| {}).unwrap();
+    let record = run(grid.clone(), &starts, tasks.clone(), 15, 200, SessionOptions::default(), None, &mut |_, _| {}).unwrap();
     assert!(record.finished.len() >= 40, "{} tasks in 200 steps for 10 robots on 16x16", record.finished.len());
     assert_eq!(record.overruns, 0);
 }
@@ -151,13 +151,13 @@ fn robots_finish_tasks_when_there_is_room() {
 fn bad_starts_and_tasks_are_refused() {
     let (grid, starts, tasks) = problem(3, 10, 4, 10);
     let shared = vec![starts[0], starts[0]];
-    let e = run(grid.clone(), &shared, tasks.clone(), 4, 1, SessionOptions::default(), &mut |_, _| {}).err();
-    assert!(matches!(e, Some(SessionError::SharedStart { first: 0, second: 1, .. })), "{e:?}");
+    let e = run(grid.clone(), &shared, tasks.clone(), 4, 1, SessionOptions::default(), None, &mut |_, _| {}).err();
+    assert!(matches!(e, Some(LifelongError::Session(SessionError::SharedStart { first: 0, second: 1, .. }))), "{e:?}");
     let wall = (0..grid.num_cells() as u32).map(Cell).find(|&c| !grid.is_passable(c)).expect("an obstacle");
     let mut bad = tasks.clone();
     bad[5] = vec![wall];
-    let e = run(grid, &starts, bad, 4, 1, SessionOptions::default(), &mut |_, _| {}).err();
-    assert_eq!(e, Some(SessionError::BadTask { task: 5 }));
+    let e = run(grid, &starts, bad, 4, 1, SessionOptions::default(), None, &mut |_, _| {}).err();
+    assert!(matches!(e, Some(LifelongError::Session(SessionError::BadTask { task: 5 }))), "{e:?}");
 }
 
 fn himap() -> Command {

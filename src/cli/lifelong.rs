@@ -6,7 +6,11 @@ use crate::core::formats::lorr::LorrProblem;
 use crate::core::formats::lorr_result::{self, RunTimes};
 use crate::planner::eval::quantile;
 use crate::planner::lifelong::bound::congestion_free_tasks;
-use crate::planner::lifelong::{self, SessionOptions};
+use crate::cli::planner_args::{load_policy, InferenceArgs};
+use crate::planner::lifelong::{self, SessionOptions, SESSION_MODES};
+use crate::planner::{Mode, PlanSettings};
+use crate::policy::observation::NO_OBSERVATION;
+use crate::policy::BatchPolicy;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -23,9 +27,16 @@ pub struct Args {
     /// Each step's planning budget, in seconds; a step over it counts as an overrun.
     #[arg(long, default_value_t = SessionOptions::default().step_seconds)]
     step_seconds: f64,
-    /// Planner mode; sessions plan in `pibt` (the learned policy's sessions are issue 27's).
-    #[arg(long, default_value = "pibt", value_parser = ["pibt"])]
-    mode: String,
+    /// How each step is planned: PIBT alone, or the learned policy behind
+    /// the PIBT shield (as many robots' rows as the step's budget affords,
+    /// the rest by distance).
+    #[arg(long, default_value = "pibt", value_parser = parse_session_mode)]
+    mode: Mode,
+    /// Model file for `shielded` (the shipped model by default).
+    #[arg(long, default_value = crate::policy::DEFAULT_MODEL)]
+    model: PathBuf,
+    #[command(flatten)]
+    inference: InferenceArgs,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Result file in the LoRR kit's output layout (PlanViz's input).
@@ -40,9 +51,26 @@ pub struct Args {
     quiet: bool,
 }
 
+/// The modes a session plans in.
+fn parse_session_mode(text: &str) -> Result<Mode, String> {
+    match Mode::parse(text) {
+        Some(mode) if SESSION_MODES.contains(&mode) => Ok(mode),
+        _ => Err(format!("expected one of {}", SESSION_MODES.map(Mode::as_str).join(", "))),
+    }
+}
+
 pub fn run(args: Args) -> Result<ExitCode> {
     let problem = LorrProblem::load(&args.problem)?;
-    let options = SessionOptions { step_seconds: args.step_seconds, seed: args.seed, ..SessionOptions::default() };
+    let (mut policy, spec) = if args.mode.uses_model() {
+        let (policy, id, spec) = load_policy(&args.model, &args.inference)?;
+        eprintln!("model {id}, {:?}", args.inference.precision());
+        (Some(policy), spec)
+    } else {
+        (None, NO_OBSERVATION)
+    };
+    let base = SessionOptions::for_mode(args.mode, &PlanSettings::default(), spec)
+        .with_context(|| format!("{} does not plan sessions", args.mode))?;
+    let options = SessionOptions { step_seconds: args.step_seconds, seed: args.seed, ..base };
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(args.steps as u64) };
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {elapsed} elapsed, eta {eta}  {msg}")
@@ -55,6 +83,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         problem.pool_size(),
         args.steps,
         options,
+        policy.as_mut().map(|p| p as &mut dyn BatchPolicy),
         &mut |session, report| {
             bar.inc(1);
             if report.t % 10 == 0 {
@@ -89,6 +118,13 @@ pub fn run(args: Args) -> Result<ExitCode> {
         record.prepare_seconds,
         peak_rss_mib()
     );
+    if args.mode.uses_model() {
+        println!(
+            "policy rows: {:.0} a step on average of {} robots (the rest by distance)",
+            record.policy_rows as f64 / args.steps.max(1) as f64,
+            problem.starts.len()
+        );
+    }
     if args.bound {
         let free = congestion_free_tasks(
             problem.grid.clone(),

@@ -1,8 +1,7 @@
-use crate::cli::planner_args::{InferenceArgs, PlanArgs};
+use crate::cli::planner_args::{load_policy, InferenceArgs, PlanArgs};
 use crate::core::formats::folder::load_instance;
 use crate::core::{PlanMetrics, Solution};
 use crate::planner::{solve_whole, Episode, Mode};
-use crate::policy::{ModelFile, TorchPolicy};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -45,11 +44,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let start = std::time::Instant::now();
     let (solution, described): (Solution, String) = if let Some(options) = settings.for_mode(args.mode) {
         let (mut policy, model_id, spec) = if args.mode.uses_model() {
-            let file =
-                ModelFile::load(&args.model).with_context(|| format!("loading the model {}", args.model.display()))?;
-            crate::policy::torch::set_threads(args.inference.threads());
-            let id = file.meta.model_id.clone();
-            (Some(TorchPolicy::new(&file, args.inference.precision())), id, file.config().observation_spec())
+            let (policy, id, spec) = load_policy(&args.model, &args.inference)?;
+            (Some(policy), id, spec)
         } else {
             (None, "none".to_string(), crate::policy::observation::NO_OBSERVATION)
         };

@@ -1,7 +1,10 @@
 //! Flags shared by `plan` and `eval`: the planner's settings and how inference runs.
 
 use crate::planner::{PlanSettings, PolicyOrder, ShieldOptions};
-use crate::policy::{Precision, PrecisionChoice};
+use crate::policy::observation::ObservationSpec;
+use crate::policy::{ModelFile, Precision, PrecisionChoice, TorchPolicy};
+use anyhow::{Context, Result};
+use std::path::Path;
 
 /// Every planner setting as flags; the defaults are [`PlanSettings::default`].
 #[derive(clap::Args, Clone, Debug)]
@@ -86,4 +89,13 @@ impl InferenceArgs {
     pub fn threads(&self) -> usize {
         self.threads.unwrap_or_else(|| crate::planner::EngineConfig::default().torch_threads).max(1)
     }
+}
+
+/// The policy of the model file at `path`, run as `inference` says, with
+/// its model id and observation.
+pub fn load_policy(path: &Path, inference: &InferenceArgs) -> Result<(TorchPolicy, String, ObservationSpec)> {
+    let file = ModelFile::load(path).with_context(|| format!("loading the model {}", path.display()))?;
+    crate::policy::torch::set_threads(inference.threads());
+    let id = file.meta.model_id.clone();
+    Ok((TorchPolicy::new(&file, inference.precision()), id, file.config().observation_spec()))
 }

@@ -631,6 +631,11 @@ impl StepBuffers {
     pub fn new(spec: ObservationSpec) -> StepBuffers {
         StepBuffers { batch: ObservationBatch::new(spec), logits: Vec::new() }
     }
+
+    /// The policy rows of the last step.
+    pub fn rows(&self) -> usize {
+        self.batch.rows()
+    }
 }
 
 /// A plan from `from` to the goals, as configurations (the first is `from`):

@@ -6,7 +6,6 @@
 
 use crate::core::goal_tables::{GoalTable, GoalTables};
 use crate::core::grid::{Cell, Grid};
-use crate::planner::lifelong::hold_table;
 use crate::planner::lifelong::tasks::{Errands, Regions, TaskBoard};
 use std::sync::Arc;
 
@@ -29,7 +28,9 @@ pub fn congestion_free_tasks(
     for _ in 0..steps {
         for (r, here) in at.iter_mut().enumerate() {
             let Some(errand) = board.next_errand(r) else { continue };
-            hold_table(&mut held[r], errand, &mut tables, true);
+            if held[r].as_ref().is_none_or(|(goal, _)| *goal != errand) {
+                held[r] = Some((errand, tables.cached(errand).unwrap_or_else(|| tables.get(errand))));
+            }
             let Some((_, table)) = &held[r] else { continue };
             let free = tables.free_cells();
             let d = |c: Cell| free.distance(table, c);

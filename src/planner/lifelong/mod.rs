@@ -1,6 +1,8 @@
 //! Lifelong sessions in the grid model: robots that take their next task the
-//! moment they finish one, planned one timestep at a time by PIBT within a
-//! wall-clock budget per step.
+//! moment they finish one, planned one timestep at a time within a
+//! wall-clock budget per step, by the planner's one step ([`Episode`], on
+//! goals the session steers): PIBT alone (`pibt`) or the learned policy
+//! under the PIBT shield (`shielded`).
 //!
 //! A robot's work is a task from the board, a goal its controller gave it
 //! ([`Session::set_goals`]), or nothing (it waits where it stands, movable).
@@ -13,8 +15,11 @@
 //!    bound), computing missing ones only while the step's table share of
 //!    the budget lasts; a robot still without a table waits this step (it
 //!    may be pushed) and gets its table on a later one;
-//! 2. PIBT moves every robot (no vertex or swap conflict by construction);
-//!    robots without a task are parked where they stand, movable;
+//! 2. the episode moves every robot (PIBT: no vertex or swap conflict by
+//!    construction); robots without a task are parked where they stand,
+//!    movable. In `shielded` mode the policy orders the cells of as many
+//!    robots as the step's inference share affords ([`RowBudget`]), the
+//!    rest by distance;
 //! 3. robots on their next errand complete it, robots on their controller's
 //!    goal have reached it; either is then free, and free robots take open
 //!    tasks ([`TaskBoard::assign_free`]).
@@ -25,15 +30,25 @@
 pub mod bound;
 pub mod tasks;
 
-use crate::core::distance::Targets;
-use crate::core::goal_tables::{FreeCells, GoalTable, GoalTables};
+pub mod rows;
+
+use crate::core::goal_tables::GoalTables;
 use crate::core::grid::{Cell, Grid};
 use crate::core::lifelong::LifelongRun;
-use crate::solvers::pibt::{DistancePreference, Pibt};
+use crate::planner::aim::Open;
+use crate::planner::{Episode, EpisodeError, Mode, PlanSettings, PlannerOptions, RunError, StepBuffers};
+use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
+use crate::policy::BatchPolicy;
+use rows::RowBudget;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tasks::{Errands, Progress, Regions, TaskBoard};
 use thiserror::Error;
+
+/// The modes a session plans in: those whose step has a shield (the
+/// paper's correction freezes robots on their goals; whole-plan solvers
+/// need goals that stay put).
+pub const SESSION_MODES: [Mode; 2] = [Mode::Pibt, Mode::Shielded];
 
 /// How a session plans.
 #[derive(Clone, Debug)]
@@ -45,15 +60,41 @@ pub struct SessionOptions {
     /// Memory bound of the goal-table cache, in bytes.
     pub table_cache_bytes: usize,
     pub seed: u64,
+    /// The step: `pibt` or `shielded` options ([`PlanSettings::for_mode`]).
+    /// Goals that change take no guide paths from the starts and no stall
+    /// fallback (both plan towards goals that stay put).
+    pub planner: PlannerOptions,
+    /// The policy's observation (`shielded`; [`NO_OBSERVATION`] for `pibt`).
+    pub spec: ObservationSpec,
+}
+
+impl SessionOptions {
+    /// The options of `mode`, a stepped mode with a shield (`pibt` or
+    /// `shielded`); None for any other.
+    pub fn for_mode(mode: Mode, settings: &PlanSettings, spec: ObservationSpec) -> Option<SessionOptions> {
+        if !SESSION_MODES.contains(&mode) {
+            return None;
+        }
+        let planner = settings.for_mode(mode)?;
+        Some(SessionOptions { planner, spec, ..SessionOptions::default() })
+    }
 }
 
 impl Default for SessionOptions {
     fn default() -> Self {
-        SessionOptions { step_seconds: 1.0, table_share: 0.5, table_cache_bytes: 512 << 20, seed: 0 }
+        let planner = PlanSettings::default().for_mode(Mode::Pibt).expect("pibt is a stepped mode");
+        SessionOptions {
+            step_seconds: 1.0,
+            table_share: 0.5,
+            table_cache_bytes: 512 << 20,
+            seed: 0,
+            planner,
+            spec: NO_OBSERVATION,
+        }
     }
 }
 
-#[derive(Debug, Error, PartialEq, Eq)]
+#[derive(Debug, Error, PartialEq)]
 pub enum SessionError {
     #[error("robot {robot} starts on location {cell}, not a free cell of the map")]
     StartOffMap { robot: usize, cell: u32 },
@@ -73,6 +114,8 @@ pub enum SessionError {
     Jump { robot: usize, from: u32, to: u32 },
     #[error("robots {first} and {second} would both stand on location {cell}")]
     Collision { first: usize, second: usize, cell: u32 },
+    #[error(transparent)]
+    Planner(#[from] EpisodeError),
 }
 
 /// Where a controller says a robot is.
@@ -119,26 +162,24 @@ pub struct StepReport {
     pub assigned: Vec<(usize, usize)>,
     /// Robots on their controller's goal after the move (now idle).
     pub reached: Vec<usize>,
+    /// Robots whose cells the policy ordered this step (0 in `pibt`).
+    pub policy_rows: usize,
     pub seconds: f64,
     pub overran: bool,
 }
 
 pub struct Session {
     grid: Arc<Grid>,
-    positions: Vec<Cell>,
+    /// The robots' positions and their step, on the goals steered below.
+    episode: Episode<Open>,
+    buffers: StepBuffers,
+    rows: RowBudget,
     board: TaskBoard,
     regions: Regions,
     /// Per robot: its controller's goal, if any (then it holds no task).
     goal_of: Vec<Option<Cell>>,
     cache: GoalTables,
-    /// Per robot: the goal its table leads to, and the table.
-    table_of: Vec<Option<(Cell, GoalTable)>>,
-    /// Per robot: where PIBT steers it (its errand, or its own cell when idle).
-    goals: Vec<Cell>,
-    priorities: Vec<f64>,
-    preference: DistancePreference,
     options: SessionOptions,
-    t: usize,
 }
 
 impl Session {
@@ -158,28 +199,25 @@ impl Session {
         let mut board = TaskBoard::new(&grid, regions.clone(), tasks, pool_size, n);
         board.assign_free(&grid, starts, |_| false);
         let cache = GoalTables::new(grid.clone(), options.table_cache_bytes);
-        let cells = grid.num_cells() as f64 + 1.0;
-        // A tie-breaker below 1 in each priority, distinct per robot.
-        let priorities = (0..n).map(|r| r as f64 / (n as f64 * cells).max(1.0)).collect();
+        let free = cache.free_cells().clone();
+        let episode =
+            Episode::open(grid.clone(), free, starts, options.planner.clone(), options.spec, options.seed)?;
         Ok(Session {
+            buffers: StepBuffers::new(options.spec),
+            rows: RowBudget::default(),
             grid,
-            positions: starts.to_vec(),
+            episode,
             board,
             regions,
             goal_of: vec![None; n],
             cache,
-            table_of: vec![None; n],
-            goals: starts.to_vec(),
-            priorities,
-            preference: DistancePreference::new(options.seed),
             options,
-            t: 0,
         })
     }
 
     /// The tasks given at step 0 (before the first move).
     pub fn initial_assignments(&self) -> Vec<(usize, usize)> {
-        (0..self.positions.len()).filter_map(|r| self.board.task_of(r).map(|k| (r, k))).collect()
+        (0..self.num_robots()).filter_map(|r| self.board.task_of(r).map(|k| (r, k))).collect()
     }
 
     /// Computes every robot's first table now, outside any step's budget
@@ -189,7 +227,12 @@ impl Session {
     }
 
     pub fn positions(&self) -> &[Cell] {
-        &self.positions
+        self.episode.positions()
+    }
+
+    /// Whether a step needs the policy (`shielded`).
+    pub fn uses_policy(&self) -> bool {
+        self.options.planner.step.uses_policy()
     }
 
     pub fn tasks_finished(&self) -> usize {
@@ -198,11 +241,11 @@ impl Session {
 
     /// Steps taken so far.
     pub fn t(&self) -> usize {
-        self.t
+        self.episode.step()
     }
 
     pub fn num_robots(&self) -> usize {
-        self.positions.len()
+        self.positions().len()
     }
 
     pub fn grid(&self) -> &Arc<Grid> {
@@ -240,14 +283,14 @@ impl Session {
     /// tasks are returned. A robot named twice takes its last goal.
     pub fn set_goals(&mut self, goals: &[(usize, Option<Cell>)]) -> Result<Vec<usize>, SessionError> {
         for &(robot, goal) in goals {
-            if robot >= self.positions.len() {
+            if robot >= self.num_robots() {
                 return Err(SessionError::UnknownRobot { robot });
             }
             let Some(cell) = goal else { continue };
             if !self.is_free_cell(cell) {
                 return Err(SessionError::OffFreeCell { robot, cell: cell.0 });
             }
-            if !self.regions.connected(&[self.positions[robot], cell]) {
+            if !self.regions.connected(&[self.positions()[robot], cell]) {
                 return Err(SessionError::Unreachable { robot, cell: cell.0 });
             }
         }
@@ -273,7 +316,7 @@ impl Session {
     /// map its goal or task is not in drops that work (its task goes back to
     /// the open pool); those robots are returned.
     pub fn report_positions(&mut self, reports: &[PositionReport]) -> Result<Vec<usize>, SessionError> {
-        let mut next = self.positions.clone();
+        let mut next = self.positions().to_vec();
         for report in reports {
             let PositionReport { robot, at, by_hand } = *report;
             if robot >= next.len() {
@@ -282,7 +325,7 @@ impl Session {
             if !self.is_free_cell(at) {
                 return Err(SessionError::OffFreeCell { robot, cell: at.0 });
             }
-            let from = self.positions[robot];
+            let from = self.positions()[robot];
             if !by_hand && !self.grid.coord(from).is_move_or_wait(self.grid.coord(at)) {
                 return Err(SessionError::Jump { robot, from: from.0, to: at.0 });
             }
@@ -292,7 +335,7 @@ impl Session {
             SessionError::SharedStart { first, second, cell } => SessionError::Collision { first, second, cell },
             other => other,
         })?;
-        self.positions = next;
+        self.episode.place(&next);
         let mut dropped = Vec::new();
         for report in reports {
             let robot = report.robot;
@@ -300,7 +343,7 @@ impl Session {
                 Work::Idle => continue,
                 Work::Goal(cell) | Work::Task { errand: cell, .. } => cell,
             };
-            if !self.regions.connected(&[self.positions[robot], target]) && !dropped.contains(&robot) {
+            if !self.regions.connected(&[next[robot], target]) && !dropped.contains(&robot) {
                 self.goal_of[robot] = None;
                 self.board.release(robot);
                 dropped.push(robot);
@@ -313,83 +356,65 @@ impl Session {
         is_free(&self.grid, cell)
     }
 
-    /// One timestep for every robot.
-    pub fn step(&mut self) -> StepReport {
+    /// One timestep for every robot. `policy` orders cells in `shielded`
+    /// mode (a step without it fails there); `pibt` needs none.
+    pub fn step(&mut self, policy: Option<&mut (dyn BatchPolicy + '_)>) -> Result<StepReport, RunError> {
         let started = Instant::now();
         let budget = Duration::from_secs_f64(self.options.step_seconds.max(0.0));
         let tables_by = started + budget.mul_f64(self.options.table_share.clamp(0.0, 1.0));
         self.refresh_tables(Some(tables_by));
-        let next = {
-            let targets = SessionTargets {
-                grid: &self.grid,
-                goals: &self.goals,
-                tables: &self.table_of,
-                free: self.cache.free_cells(),
-            };
-            let mut pibt = Pibt::over(&targets, &self.positions);
-            pibt.set_priorities(&self.priorities);
-            let order = pibt.order();
-            pibt.step(&self.positions, &order, &[], &mut self.preference).expect("no pinned moves, so PIBT cannot fail")
-        };
-        self.positions = next;
-        self.t += 1;
-        let mut report = StepReport { t: self.t, ..StepReport::default() };
-        for r in 0..self.positions.len() {
-            let arrived = if self.goal_of[r] == Some(self.positions[r]) {
+        if self.uses_policy() {
+            let left = (started + budget).saturating_duration_since(Instant::now());
+            self.episode.set_row_limit(Some(self.rows.affordable(left)));
+        }
+        let stepped = Instant::now();
+        self.episode.step_with(policy, &mut self.buffers)?;
+        let policy_rows = self.buffers.rows();
+        self.rows.record(policy_rows, stepped.elapsed());
+        let t = self.episode.step();
+        let mut report = StepReport { t, policy_rows, ..StepReport::default() };
+        for r in 0..self.num_robots() {
+            let at = self.positions()[r];
+            if self.goal_of[r] == Some(at) {
                 self.goal_of[r] = None;
                 report.reached.push(r);
-                true
-            } else {
-                let progress = self.board.arrive(r, self.positions[r]);
-                if let Some(Progress::Finished { task }) = progress {
-                    report.finished.push((r, task));
-                }
-                progress.is_some()
-            };
-            // PIBT's rule: a robot's priority grows each step it works without
-            // reaching an errand or goal, and drops to its tie-breaker when it
-            // does (or has nothing to do).
-            let working = !arrived && self.work(r) != Work::Idle;
-            self.priorities[r] = if working { self.priorities[r] + 1.0 } else { self.priorities[r].fract() };
+            } else if let Some(Progress::Finished { task }) = self.board.arrive(r, at) {
+                report.finished.push((r, task));
+            }
         }
         let goal_of = &self.goal_of;
-        report.assigned = self.board.assign_free(&self.grid, &self.positions, |r| goal_of[r].is_some());
+        report.assigned = self.board.assign_free(&self.grid, self.episode.positions(), |r| goal_of[r].is_some());
         report.seconds = started.elapsed().as_secs_f64();
         report.overran = started.elapsed() > budget;
-        report
+        Ok(report)
     }
 
-    /// Gives each robot the table of its goal or next errand (idle robots: their own
-    /// cell, no table). Missing tables are computed until `by` (no limit
-    /// when None); a robot still without one is parked where it stands.
+    /// Steers each robot to its goal or next errand by that cell's table
+    /// (idle robots: parked on their own cell, no table). Missing tables are
+    /// computed until `by` (no limit when None); a robot still without one
+    /// is parked where it stands.
     fn refresh_tables(&mut self, by: Option<Instant>) {
-        for r in 0..self.positions.len() {
+        for r in 0..self.num_robots() {
+            let at = self.positions()[r];
             let Some(errand) = self.goal_of[r].or_else(|| self.board.next_errand(r)) else {
-                self.table_of[r] = None;
-                self.goals[r] = self.positions[r];
+                self.episode.steer(r, at, None);
                 continue;
             };
+            if self.episode.aim().leads_to(r, errand) {
+                continue;
+            }
             let may_compute = by.is_none_or(|by| Instant::now() < by);
-            let held = hold_table(&mut self.table_of[r], errand, &mut self.cache, may_compute);
-            self.goals[r] = if held { errand } else { self.positions[r] };
+            let table = match self.cache.cached(errand) {
+                Some(t) => Some(t),
+                None if may_compute => Some(self.cache.get(errand)),
+                None => None,
+            };
+            match table {
+                Some(table) => self.episode.steer(r, errand, Some(table)),
+                None => self.episode.steer(r, at, None),
+            }
         }
     }
-}
-
-/// Points `held` at `errand`'s table: kept if it already leads there, else
-/// taken from the cache, computed only when `may_compute`. False when no
-/// table could be had (then `held` is empty).
-fn hold_table(held: &mut Option<(Cell, GoalTable)>, errand: Cell, cache: &mut GoalTables, may_compute: bool) -> bool {
-    if held.as_ref().is_some_and(|(goal, _)| *goal == errand) {
-        return true;
-    }
-    let table = match cache.cached(errand) {
-        Some(t) => Some(t),
-        None if may_compute => Some(cache.get(errand)),
-        None => None,
-    };
-    *held = table.map(|t| (errand, t));
-    held.is_some()
 }
 
 /// A cell of `grid` (checked before it is looked up) that is not an obstacle.
@@ -424,33 +449,6 @@ fn check_starts(grid: &Grid, starts: &[Cell]) -> Result<(), SessionError> {
     Ok(())
 }
 
-/// The session's current goals as PIBT sees them. A robot without a table
-/// has its own cell as goal, at cost 0, and every other cell at 1: parked,
-/// it stays unless pushed, and then does not come back.
-struct SessionTargets<'a> {
-    grid: &'a Grid,
-    goals: &'a [Cell],
-    tables: &'a [Option<(Cell, GoalTable)>],
-    free: &'a FreeCells,
-}
-
-impl Targets for SessionTargets<'_> {
-    fn grid(&self) -> &Grid {
-        self.grid
-    }
-
-    fn goals(&self) -> &[Cell] {
-        self.goals
-    }
-
-    fn cost_to_go(&self, agent: usize, cell: Cell) -> u32 {
-        match &self.tables[agent] {
-            Some((_, table)) => self.free.distance(table, cell),
-            None => u32::from(cell != self.goals[agent]),
-        }
-    }
-}
-
 /// A whole run: what `himap lifelong` writes and `validate --lifelong` replays.
 #[derive(Clone, Debug)]
 pub struct RunRecord {
@@ -463,6 +461,17 @@ pub struct RunRecord {
     /// Seconds before the first step (first assignments, their tables).
     pub prepare_seconds: f64,
     pub overruns: usize,
+    /// Policy rows inferred over the run (0 in `pibt`).
+    pub policy_rows: u64,
+}
+
+/// Why a run stopped short.
+#[derive(Debug, Error)]
+pub enum LifelongError {
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    #[error(transparent)]
+    Step(#[from] RunError),
 }
 
 /// Runs `steps` timesteps of a session from `starts` with `tasks`, calling
@@ -474,8 +483,9 @@ pub fn run(
     pool_size: usize,
     steps: usize,
     options: SessionOptions,
+    mut policy: Option<&mut dyn BatchPolicy>,
     on_step: &mut dyn FnMut(&Session, &StepReport),
-) -> Result<RunRecord, SessionError> {
+) -> Result<RunRecord, LifelongError> {
     let started = Instant::now();
     let mut session = Session::new(grid, starts, tasks, pool_size, options)?;
     session.prepare();
@@ -488,12 +498,13 @@ pub fn run(
         step_seconds: Vec::with_capacity(steps),
         prepare_seconds: started.elapsed().as_secs_f64(),
         overruns: 0,
+        policy_rows: 0,
     };
     for (r, task) in session.initial_assignments() {
         record.run.assignments[r].push((0, task));
     }
     for _ in 0..steps {
-        let report = session.step();
+        let report = session.step(policy.as_deref_mut())?;
         record.run.positions.push(session.positions().to_vec());
         for &(r, task) in &report.assigned {
             record.run.assignments[r].push((report.t, task));
@@ -501,6 +512,7 @@ pub fn run(
         record.finished.extend(report.finished.iter().map(|&(r, task)| (report.t, task, r)));
         record.step_seconds.push(report.seconds);
         record.overruns += report.overran as usize;
+        record.policy_rows += report.policy_rows as u64;
         on_step(&session, &report);
     }
     record.run.claimed_finished = record.finished.len();

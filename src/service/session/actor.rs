@@ -172,7 +172,14 @@ impl Actor {
     /// One step; Some when the session ends with it.
     fn step(&mut self) -> Option<EndReason> {
         let before = self.session.positions().to_vec();
-        let report = self.session.step();
+        let report = match self.session.step(None) {
+            Ok(report) => report,
+            Err(e) => {
+                tracing::error!(session = %self.handle.id, error = %e, "a session step failed");
+                self.end(EndReason::Failed, Some(format!("step {} failed: {e}", self.session.t() + 1)));
+                return Some(EndReason::Failed);
+            }
+        };
         let t = report.t;
         if let Err(v) = self.checker.check(self.session.grid(), t, &before, self.session.positions()) {
             tracing::error!(session = %self.handle.id, violation = %v, "a session step failed the validator");
