@@ -142,7 +142,8 @@ proptest! {
 #[test]
 fn robots_finish_tasks_when_there_is_room() {
     let (grid, starts, tasks) = problem(7, 16, 10, 300);
-    let record = run(grid.clone(), &starts, tasks.clone(), 15, 200, SessionOptions::default(), None, &mut |_, _| {}).unwrap();
+    let record =
+        run(grid.clone(), &starts, tasks.clone(), 15, 200, SessionOptions::default(), None, &mut |_, _| {}).unwrap();
     assert!(record.finished.len() >= 40, "{} tasks in 200 steps for 10 robots on 16x16", record.finished.len());
     assert_eq!(record.overruns, 0);
 }

@@ -2,11 +2,11 @@
 //! session, as fast as planning allows (`--step-seconds` is each step's
 //! budget, not a wait), written in the kit's output layout.
 
+use crate::cli::planner_args::{load_policy, InferenceArgs};
 use crate::core::formats::lorr::LorrProblem;
 use crate::core::formats::lorr_result::{self, RunTimes};
 use crate::planner::eval::quantile;
 use crate::planner::lifelong::bound::congestion_free_tasks;
-use crate::cli::planner_args::{load_policy, InferenceArgs};
 use crate::planner::lifelong::{self, SessionOptions, SESSION_MODES};
 use crate::planner::{Mode, PlanSettings};
 use crate::policy::observation::NO_OBSERVATION;

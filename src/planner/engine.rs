@@ -345,3 +345,22 @@ fn run(
     counters.histogram[bucket].fetch_add(1, Ordering::Relaxed);
     result
 }
+
+/// The engine as a [`BatchPolicy`], for a synchronous driver on its own
+/// thread (a lifelong session) that shares the engine's workers with
+/// everyone else's steps. The batch is copied in: the engine takes its
+/// buffers by value.
+pub struct EnginePolicy(pub Arc<Engine>);
+
+impl BatchPolicy for EnginePolicy {
+    fn spec(&self) -> ObservationSpec {
+        self.0.spec()
+    }
+
+    fn logits(&mut self, batch: &ObservationBatch, out: &mut Vec<f32>) -> Result<(), PolicyError> {
+        let inferred = self.0.infer_blocking(batch.clone()).map_err(|e| PolicyError::Torch(e.to_string()))?;
+        out.clear();
+        out.extend_from_slice(&inferred.logits);
+        Ok(())
+    }
+}

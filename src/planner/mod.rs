@@ -41,7 +41,7 @@ pub mod options;
 pub mod shield;
 pub mod techniques;
 
-pub use engine::{Engine, EngineConfig, EngineError, EngineStats, Inferred};
+pub use engine::{Engine, EngineConfig, EngineError, EnginePolicy, EngineStats, Inferred};
 pub use episode::{Episode, EpisodeError, RunError, SearchControl, StepBuffers, StepOutcome};
 pub use options::{
     default_step_limit, step_limit, Mode, PlanSettings, PlannerOptions, PolicyOrder, ShieldOptions, StepRule,

@@ -5,14 +5,14 @@
 //! the planner's API; everything else sees `source::PlanSource`.
 
 use crate::core::grid::Cell;
-use crate::planner::{solve_whole, Engine, EngineConfig, Episode, Mode, SearchControl};
+use crate::planner::{solve_whole, Engine, EngineConfig, EnginePolicy, Episode, Mode, SearchControl};
 use crate::policy::observation::{ObservationBatch, ObservationSpec};
 use crate::policy::{ModelFile, Precision, TorchPolicy};
 use crate::service::config::Settings;
 use crate::service::models::ModelSetError;
 use crate::service::request::PlanRequest;
 use crate::service::source::{
-    BatchStats, BoxFuture, ModelInfo, ModelSet, PlanRun, PlanSource, SearchReport, SourceError,
+    BatchStats, BoxFuture, ModelInfo, ModelSet, PlanRun, PlanSource, SearchReport, SessionPolicy, SourceError,
 };
 use crate::solvers::{Budget, StopFlag};
 use std::path::Path;
@@ -199,6 +199,13 @@ impl PlanSource for EngineSource {
 
     fn searches_running(&self) -> i64 {
         self.searches.running.load(Ordering::SeqCst)
+    }
+
+    fn session_policy(&self, model: &ModelInfo) -> Result<SessionPolicy, SourceError> {
+        let chosen = self
+            .engine(&model.model_id)
+            .ok_or_else(|| SourceError::Failed(format!("model `{}` is not loaded", model.model_id)))?;
+        Ok(Box::new(EnginePolicy(chosen.engine.clone())))
     }
 }
 

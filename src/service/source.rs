@@ -100,7 +100,17 @@ pub trait PlanSource: Send + Sync + 'static {
     fn searches_running(&self) -> i64 {
         0
     }
+
+    /// The policy of `model` for a fleet session's thread, which calls it
+    /// synchronously each step. A source without one cannot run `shielded`
+    /// sessions.
+    fn session_policy(&self, model: &ModelInfo) -> Result<SessionPolicy, SourceError> {
+        Err(SourceError::Unavailable(format!("this planner runs no policy for sessions (model `{}`)", model.model_id)))
+    }
 }
+
+/// A policy a session thread owns.
+pub type SessionPolicy = Box<dyn crate::policy::BatchPolicy + Send>;
 
 /// One running plan. Dropping it abandons the plan.
 pub trait PlanRun: Send {

@@ -105,25 +105,24 @@ impl Fleet {
     }
 }
 
-#[tokio::test]
-async fn a_fast_session_does_its_tasks_and_every_streamed_step_is_valid() {
-    let app = spawn_greedy(|s| s.sessions.event_window_steps = 1000, Duration::ZERO).await;
-    let cells = free_cells();
-    let robots: Vec<Value> = (0..6).map(|i| robot(&format!("r{i}"), i, 0)).collect();
-    // 30 tasks of two errands each, spread over both halves of the map.
-    let tasks: Vec<Value> = (0..30).map(|k| task(&[cells[(k * 37 + 11) % 90], cells[(k * 53 + 70) % 90]])).collect();
-    let body = json!({"map": {"rows": rows_10()}, "robots": robots, "tasks": tasks,
-        "options": {"clock": "fast", "horizon": 300, "seed": 1}});
-    let created = create(&app, &body).await;
-    assert_eq!((created["status"].as_str(), created["t"].as_u64()), (Some("running"), Some(0)));
-    let id = created["id"].as_str().unwrap().to_owned();
-    let mut fleet = Fleet::from_state(grid_10(), &created);
+/// A whole run as a client streams it from its first event.
+struct Streamed {
+    steps: usize,
+    tasks_done: u64,
+    ended: Value,
+    fleet: Fleet,
+    last_id: u64,
+}
 
-    // From the first event on (the window holds the whole run).
+/// Streams session `id` from its first event to `ended` (the window must
+/// hold the whole run), rebuilding every step from its deltas and checking
+/// it with the core validator.
+async fn stream_whole_run(app: &TestApp, id: &str, created: &Value) -> Streamed {
+    let mut fleet = Fleet::from_state(grid_10(), created);
     let mut events = app.get_sse(&format!("/sessions/{id}/events"), Some("0")).await;
     let events = read_events(&mut events, |_| false).await;
     let mut checker = StepChecker::new(&fleet.grid);
-    let (mut steps, mut done, mut last_id) = (0, 0, 0u64);
+    let (mut steps, mut tasks_done, mut last_id) = (0, 0, 0u64);
     for e in &events {
         let seq: u64 = e.id.parse().expect("every event has a numeric id");
         assert_eq!(seq, last_id + 1, "ids count up by one");
@@ -137,25 +136,64 @@ async fn a_fast_session_does_its_tasks_and_every_streamed_step_is_valid() {
                 checker.check(&fleet.grid, steps, &before, &after).unwrap_or_else(|v| panic!("step {steps}: {v}"));
                 assert_eq!(d["t"].as_u64(), Some(steps as u64));
             }
-            "task_done" => done += 1,
+            "task_done" => tasks_done += 1,
             "task_assigned" | "ended" => {}
             other => panic!("unexpected event {other}"),
         }
     }
     let ended = data(events.last().expect("events"));
-    assert_eq!(ended["reason"], "horizon");
-    assert_eq!((steps, ended["tasks_done"].as_u64()), (300, Some(done)));
-    assert_eq!(done, 30, "six robots finish thirty tasks in 300 steps on a 10x10 map");
+    assert_eq!(ended["reason"], "horizon", "{ended}");
+    Streamed { steps, tasks_done, ended, fleet, last_id }
+}
+
+/// Six robots and thirty tasks of two errands each, spread over both halves
+/// of the map, for 300 fast steps.
+fn six_robots_thirty_tasks(mode: &str) -> Value {
+    let cells = free_cells();
+    let robots: Vec<Value> = (0..6).map(|i| robot(&format!("r{i}"), i, 0)).collect();
+    let tasks: Vec<Value> = (0..30).map(|k| task(&[cells[(k * 37 + 11) % 90], cells[(k * 53 + 70) % 90]])).collect();
+    json!({"map": {"rows": rows_10()}, "robots": robots, "tasks": tasks,
+        "options": {"mode": mode, "clock": "fast", "horizon": 300, "seed": 1}})
+}
+
+#[tokio::test]
+async fn a_fast_session_does_its_tasks_and_every_streamed_step_is_valid() {
+    let app = spawn_greedy(|s| s.sessions.event_window_steps = 1000, Duration::ZERO).await;
+    let created = create(&app, &six_robots_thirty_tasks("pibt")).await;
+    assert_eq!((created["status"].as_str(), created["t"].as_u64()), (Some("running"), Some(0)));
+    assert_eq!((created["mode"].as_str(), &created["model"]), (Some("pibt"), &Value::Null));
+    let id = created["id"].as_str().unwrap().to_owned();
+    let run = stream_whole_run(&app, &id, &created).await;
+    assert_eq!((run.steps, run.ended["tasks_done"].as_u64()), (300, Some(run.tasks_done)));
+    assert_eq!(run.tasks_done, 30, "six robots finish thirty tasks in 300 steps on a 10x10 map");
 
     let last = state(&app, &id).await;
     assert_eq!((last["status"].as_str(), last["ended_reason"].as_str()), (Some("ended"), Some("horizon")));
     assert_eq!((last["t"].as_u64(), last["tasks"]["done"].as_u64()), (Some(300), Some(30)));
-    assert_eq!(last["last_event_id"].as_u64(), Some(last_id));
+    assert_eq!(last["last_event_id"].as_u64(), Some(run.last_id));
     let at_end = Fleet::from_state(grid_10(), &last);
-    assert_eq!(at_end.at, fleet.at, "the deltas add up to the final state");
+    assert_eq!(at_end.at, run.fleet.at, "the deltas add up to the final state");
     assert!(app.metric("himap_session_tasks_done_total").await >= 30.0);
     assert_eq!(app.metric("himap_sessions_ended_total{reason=\"horizon\"}").await, 1.0);
     assert_eq!(app.metric("himap_live_sessions").await, 0.0);
+}
+
+/// The learned policy under the shield plans a session on the server's
+/// engine (the shipped model): every step valid, the tasks done.
+#[tokio::test]
+async fn a_shielded_session_runs_the_model_on_the_engine() {
+    let app = crate::engine::spawn_engine(|s| s.sessions.event_window_steps = 1000).await;
+    let created = create(&app, &six_robots_thirty_tasks("shielded")).await;
+    assert_eq!(created["mode"], "shielded");
+    assert!(created["model"].is_string(), "the model chosen is named: {}", created["model"]);
+    let id = created["id"].as_str().unwrap().to_owned();
+    let run = stream_whole_run(&app, &id, &created).await;
+    assert_eq!((run.steps, run.ended["tasks_done"].as_u64()), (300, Some(run.tasks_done)));
+    assert_eq!(run.tasks_done, 30, "the shielded session finishes the thirty tasks too");
+    // The policy's rows went through the engine's forward passes.
+    let text = app.metrics().await;
+    let model = created["model"].as_str().unwrap();
+    assert!(metric_value(&text, &of_model("himap_inference_batch_size_sum", model)) > 0.0, "{text}");
 }
 
 #[tokio::test]
@@ -301,7 +339,12 @@ async fn each_bad_input_is_a_contract_error_naming_its_field() {
             "tasks",
         ),
         (json!({"map": map, "robots": two, "tasks": [task(&[(1, 1), (4, 5)])]}), "on_obstacle", "tasks[0].errands[1]"),
-        (json!({"map": map, "robots": two, "options": {"mode": "shielded"}}), "unsupported_mode", "options.mode"),
+        (json!({"map": map, "robots": two, "options": {"mode": "himap"}}), "unsupported_mode", "options.mode"),
+        (
+            json!({"map": map, "robots": two, "options": {"mode": "shielded", "model": "nope"}}),
+            "unknown_model",
+            "options.model",
+        ),
         (
             json!({"map": map, "robots": two, "options": {"step_seconds": 0.001}}),
             "invalid_step_seconds",

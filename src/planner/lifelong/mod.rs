@@ -200,8 +200,7 @@ impl Session {
         board.assign_free(&grid, starts, |_| false);
         let cache = GoalTables::new(grid.clone(), options.table_cache_bytes);
         let free = cache.free_cells().clone();
-        let episode =
-            Episode::open(grid.clone(), free, starts, options.planner.clone(), options.spec, options.seed)?;
+        let episode = Episode::open(grid.clone(), free, starts, options.planner.clone(), options.spec, options.seed)?;
         Ok(Session {
             buffers: StepBuffers::new(options.spec),
             rows: RowBudget::default(),

@@ -8,7 +8,7 @@ use super::json::{self, At, Json};
 use super::{check_id, coord_body, map_body, parse_grid, CoordBody};
 use crate::core::grid::{Cell, Coord, Grid};
 use crate::planner::lifelong::tasks::Errands;
-use crate::planner::lifelong::PositionReport;
+use crate::planner::lifelong::{PositionReport, SESSION_MODES};
 use crate::planner::Mode;
 use crate::service::config::SessionSettings;
 use crate::service::error::ApiError;
@@ -46,10 +46,10 @@ pub struct SessionSpec {
     /// Created paused: nothing moves until `POST /sessions/{id}/resume`
     /// (so that a simulation's clients can connect before its first step).
     pub start_paused: bool,
+    /// The model a `shielded` session asks for (None: the server picks, as
+    /// for plans); the route replaces it with the model chosen.
+    pub model: Option<String>,
 }
-
-/// The modes a session can plan in today.
-pub const SESSION_MODES: [Mode; 1] = [Mode::Pibt];
 
 /// The session's robots: ids in robot order and the way back.
 #[derive(Clone, Debug)]
@@ -160,7 +160,12 @@ pub fn parse_create(bytes: &[u8], limits: &SessionSettings, seed: u64) -> Result
 }
 
 fn parse_spec(value: &Json, at: &At, limits: &SessionSettings, seed: u64) -> Result<SessionSpec, ApiError> {
-    let o = json::object(value, at, OPTIONS, &["mode", "step_seconds", "clock", "horizon", "seed", "start_paused"])?;
+    let o = json::object(
+        value,
+        at,
+        OPTIONS,
+        &["mode", "step_seconds", "clock", "horizon", "seed", "start_paused", "model"],
+    )?;
     let mode = match o.optional("mode") {
         None => SESSION_MODES[0],
         Some((v, at)) => {
@@ -170,7 +175,7 @@ fn parse_spec(value: &Json, at: &At, limits: &SessionSettings, seed: u64) -> Res
                 Some(m) if SESSION_MODES.contains(&m) => m,
                 known => {
                     let (code, what) = match known {
-                        Some(_) => ("unsupported_mode", "does not plan sessions yet"),
+                        Some(_) => ("unsupported_mode", "does not plan sessions"),
                         None => ("unknown_mode", "is not offered"),
                     };
                     return Err(at.unprocessable(
@@ -214,7 +219,8 @@ fn parse_spec(value: &Json, at: &At, limits: &SessionSettings, seed: u64) -> Res
     };
     let seed = o.optional("seed").map(|(v, at)| json::unsigned(v, &at)).transpose()?.unwrap_or(seed);
     let start_paused = o.optional("start_paused").map(|(v, at)| json::boolean(v, &at)).transpose()?.unwrap_or(false);
-    Ok(SessionSpec { mode, step_seconds, clock, horizon, seed, start_paused })
+    let model = o.optional("model").map(|(v, at)| json::string(v, &at).map(str::to_owned)).transpose()?;
+    Ok(SessionSpec { mode, step_seconds, clock, horizon, seed, start_paused, model })
 }
 
 /// `POST /sessions/{id}/goals`: `(robot, goal)` in body order; a null goal clears it.
@@ -343,7 +349,8 @@ mod tests {
                 clock: Clock::Realtime,
                 horizon: None,
                 seed: 3,
-                start_paused: false
+                start_paused: false,
+                model: None,
             }
         );
         assert_eq!((s.robots.robot("a"), s.starts.len()), (Some(0), 1));
@@ -361,7 +368,9 @@ mod tests {
             (with(&[robot("a", 1, 1)], ""), "on_obstacle", "robots[0].at"),
             (with(&[robot("a", 3, 0)], ""), "off_map", "robots[0].at"),
             (with(&[], ""), "no_robots", "robots"),
-            (with(&[robot("a", 0, 0)], r#", "options": {"mode": "shielded"}"#), "unsupported_mode", "options.mode"),
+            (with(&[robot("a", 0, 0)], r#", "options": {"mode": "himap"}"#), "unsupported_mode", "options.mode"),
+            (with(&[robot("a", 0, 0)], r#", "options": {"mode": "lacam"}"#), "unsupported_mode", "options.mode"),
+            (with(&[robot("a", 0, 0)], r#", "options": {"model": 7}"#), "invalid_body", "options.model"),
             (with(&[robot("a", 0, 0)], r#", "options": {"mode": "oracle"}"#), "unknown_mode", "options.mode"),
             (with(&[robot("a", 0, 0)], r#", "options": {"clock": "slow"}"#), "invalid_clock", "options.clock"),
             (

@@ -57,10 +57,25 @@ async fn admit(state: &Arc<AppState>, headers: &HeaderMap, body: Body) -> Result
     let limits = &state.settings.sessions;
     let bytes = read_body(headers, body, limits.body_limit_bytes).await?;
     let seed = rand::random::<u32>() as u64;
-    let request = parse::parse_create(&bytes, limits, seed).map_err(|e| ("invalid", e))?;
+    let mut request = parse::parse_create(&bytes, limits, seed).map_err(|e| ("invalid", e))?;
     let internal =
         |e: &dyn std::fmt::Display| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string());
-    let (handle, first) = state.sessions.start(state.clone(), request).await.map_err(|e| match e {
+    let policy = if request.spec.mode.uses_model() {
+        let model = state
+            .source
+            .models()
+            .select(request.spec.model.as_deref(), &request.grid)
+            .map_err(|e| ("invalid", e.into()))?;
+        request.spec.model = Some(model.model_id.clone());
+        let policy = state.source.session_policy(model).map_err(|e| {
+            ("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "planner_unavailable", e.to_string()))
+        })?;
+        Some(policy)
+    } else {
+        request.spec.model = None;
+        None
+    };
+    let (handle, first) = state.sessions.start(state.clone(), request, policy).await.map_err(|e| match e {
         StartError::Overloaded => {
             let mut e = ApiError::overloaded(state.settings.limits.retry_after_seconds);
             e.body.message = "the server runs as many sessions as it is configured for; retry later".into();
@@ -87,6 +102,7 @@ fn state_document(handle: &SessionHandle, snapshot: &Snapshot) -> Value {
     let fixed = json!({
         "id": handle.id.to_string(),
         "mode": spec.mode.as_str(),
+        "model": spec.model,
         "clock": spec.clock.as_str(),
         "step_seconds": spec.step_seconds,
         "horizon": spec.horizon,

@@ -8,10 +8,12 @@ use crate::core::grid::Cell;
 use crate::core::validator::StepChecker;
 use crate::planner::lifelong::tasks::Errands;
 use crate::planner::lifelong::{PositionReport, Session, SessionError, StepReport};
+use crate::policy::BatchPolicy;
 use crate::service::request::session::{Clock, SessionSpec};
 use crate::service::session::events::{EndReason, SessionEvent, Snapshot, Status};
 use crate::service::session::log::EventLog;
 use crate::service::session::SessionHandle;
+use crate::service::source::SessionPolicy;
 use crate::service::state::AppState;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::Arc;
@@ -50,6 +52,8 @@ pub struct Actor {
     pub state: Arc<AppState>,
     pub handle: Arc<SessionHandle>,
     pub session: Session,
+    /// The model's policy (`shielded`); None in `pibt`.
+    pub policy: Option<SessionPolicy>,
     pub commands: Receiver<Command>,
     /// Positions as the last step event left them, to send only moves.
     pub published: Vec<Cell>,
@@ -172,7 +176,8 @@ impl Actor {
     /// One step; Some when the session ends with it.
     fn step(&mut self) -> Option<EndReason> {
         let before = self.session.positions().to_vec();
-        let report = match self.session.step(None) {
+        let policy = self.policy.as_mut().map(|p| p.as_mut() as &mut dyn BatchPolicy);
+        let report = match self.session.step(policy) {
             Ok(report) => report,
             Err(e) => {
                 tracing::error!(session = %self.handle.id, error = %e, "a session step failed");

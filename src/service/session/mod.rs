@@ -16,7 +16,10 @@ pub mod sse;
 use crate::core::grid::Grid;
 use crate::core::validator::StepChecker;
 use crate::planner::lifelong::{Session, SessionError, SessionOptions};
+use crate::planner::PlanSettings;
+use crate::policy::observation::NO_OBSERVATION;
 use crate::service::request::session::{CreateSession, RobotIndex, SessionSpec};
+use crate::service::source::SessionPolicy;
 use crate::service::state::AppState;
 use actor::{Actor, Command};
 use events::{SessionEvent, Snapshot, Status};
@@ -90,7 +93,7 @@ impl SessionHub {
     /// Starts a session: its planner session is built (first tables
     /// included) on its own thread, which then runs it. Returns once it is
     /// built, with its state before the first step, or why it could not be.
-    pub async fn start(&self, state: Arc<AppState>, request: CreateSession) -> Started {
+    pub async fn start(&self, state: Arc<AppState>, request: CreateSession, policy: Option<SessionPolicy>) -> Started {
         self.purge();
         let permit = self.live.clone().try_acquire_owned().map_err(|_| StartError::Overloaded)?;
         let (commands, receiver) = mpsc::channel();
@@ -98,7 +101,7 @@ impl SessionHub {
         let id = Uuid::new_v4();
         std::thread::Builder::new()
             .name(format!("himap-session-{}", &id.simple().to_string()[..8]))
-            .spawn(move || run_thread(state, id, request, commands, receiver, permit, built_tx))
+            .spawn(move || run_thread(state, id, request, policy, commands, receiver, permit, built_tx))
             .map_err(|e| StartError::Thread(e.to_string()))?;
         let (handle, first) = built_rx.await.map_err(|_| StartError::Thread("it stopped while building".into()))??;
         lock(&self.sessions).insert(id, handle.clone());
@@ -118,17 +121,24 @@ fn run_thread(
     state: Arc<AppState>,
     id: Uuid,
     request: CreateSession,
+    policy: Option<SessionPolicy>,
     commands: Sender<Command>,
     receiver: mpsc::Receiver<Command>,
     _permit: OwnedSemaphorePermit,
     built: oneshot::Sender<Started>,
 ) {
     let CreateSession { grid, robots, starts, tasks, spec } = request;
+    let observation = policy.as_ref().map_or(NO_OBSERVATION, |p| p.spec());
+    let Some(base) = SessionOptions::for_mode(spec.mode, &PlanSettings::default(), observation) else {
+        // The request parser offers session modes only.
+        let _ = built.send(Err(StartError::Thread(format!("{} does not plan sessions", spec.mode))));
+        return;
+    };
     let options = SessionOptions {
         step_seconds: spec.step_seconds,
         table_cache_bytes: state.settings.sessions.table_cache_mb << 20,
         seed: spec.seed,
-        ..SessionOptions::default()
+        ..base
     };
     let pool = tasks.len();
     let mut session = match Session::new(grid.clone(), &starts, tasks, pool, options) {
@@ -154,6 +164,7 @@ fn run_thread(
         handle: handle.clone(),
         published: session.positions().to_vec(),
         session,
+        policy,
         commands: receiver,
         checker,
         status,
