@@ -3,12 +3,17 @@
 //! the tasks the session counted, whatever the map, the tasks and the
 //! per-step table budget; `himap lifelong` and `validate --lifelong` agree.
 
+mod common;
+
+use common::RandomLogits;
 use himap::core::formats::lorr_result::{self, RunTimes};
 use himap::core::generator::{generate_map, map_rng, MapStyle};
 use himap::core::lifelong::replay;
 use himap::core::validator::StepChecker;
 use himap::core::{Cell, Grid};
 use himap::planner::lifelong::{run, LifelongError, PositionReport, Session, SessionError, SessionOptions, Work};
+use himap::planner::{Mode, PlanSettings};
+use himap::policy::BatchPolicy;
 use proptest::prelude::*;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -35,10 +40,22 @@ fn stream(grid: &Grid, seed: u64, robots: usize, tasks: usize) -> (Vec<Cell>, Ve
     (free[..robots].to_vec(), tasks)
 }
 
+/// A session's options in `pibt`, or in `shielded` with a stand-in policy
+/// (random logits: the shield, not the policy, keeps the steps valid).
+fn mode_options(shielded: bool, seed: u64) -> (SessionOptions, Option<RandomLogits>) {
+    if !shielded {
+        return (SessionOptions::default(), None);
+    }
+    let policy = RandomLogits(ChaCha8Rng::seed_from_u64(seed), 5);
+    let options =
+        SessionOptions::for_mode(Mode::Shielded, &PlanSettings::default(), policy.spec()).expect("a session mode");
+    (options, Some(policy))
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
 
-    /// No map, task stream or budget yields a conflict or a miscount; with a
+    /// No map, task stream, budget or mode yields a conflict or a miscount; with a
     /// budget of 0 s robots whose tables are missing wait, and still nothing breaks.
     #[test]
     fn no_session_yields_a_conflict_or_a_miscount(
@@ -46,13 +63,16 @@ proptest! {
         size in 8u32..20,
         density in 0.05f64..0.6,
         zero_budget in any::<bool>(),
+        shielded in any::<bool>(),
     ) {
         let grid = Arc::new(generate_map(size, 0.2, MapStyle::Connected, &mut map_rng(seed, 0)).expect("a map"));
         let robots = ((grid.free_count() as f64 * density) as usize).clamp(1, grid.free_count() - 1);
         let (starts, tasks) = stream(&grid, seed, robots, 200);
         let pool = (robots * 3).div_ceil(2);
-        let options = SessionOptions { step_seconds: if zero_budget { 0.0 } else { 1.0 }, seed, ..Default::default() };
-        let record = run(grid.clone(), &starts, tasks.clone(), pool, 60, options, None, &mut |_, _| {}).expect("a session");
+        let (base, mut policy) = mode_options(shielded, seed);
+        let options = SessionOptions { step_seconds: if zero_budget { 0.0 } else { 1.0 }, seed, ..base };
+        let policy = policy.as_mut().map(|p| p as &mut dyn BatchPolicy);
+        let record = run(grid.clone(), &starts, tasks.clone(), pool, 60, options, policy, &mut |_, _| {}).expect("a session");
         let replayed = replay(&grid, &starts, &tasks, pool, &record.run);
         prop_assert!(replayed.is_ok(), "{:?}", replayed.err());
         prop_assert_eq!(replayed.unwrap().finished, record.finished.clone());
@@ -76,13 +96,15 @@ proptest! {
         seed in any::<u64>(),
         size in 8u32..16,
         density in 0.05f64..0.5,
+        shielded in any::<bool>(),
     ) {
         let grid = Arc::new(generate_map(size, 0.2, MapStyle::Connected, &mut map_rng(seed, 1)).expect("a map"));
         let robots = ((grid.free_count() as f64 * density) as usize).clamp(2, grid.free_count() - 1);
         let (starts, tasks) = stream(&grid, seed, robots, 20);
         let free: Vec<Cell> = grid.passable_cells().collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
-        let options = SessionOptions { seed, ..Default::default() };
+        let (base, mut policy) = mode_options(shielded, seed);
+        let options = SessionOptions { seed, ..base };
         let mut session = Session::new(grid.clone(), &starts, tasks, 10, options).expect("a session");
         session.prepare();
         let mut checker = StepChecker::new(&grid);
@@ -127,7 +149,7 @@ proptest! {
                 _ => {}
             }
             let before = session.positions().to_vec();
-            let report = session.step(None).expect("a pibt step needs no policy");
+            let report = session.step(policy.as_mut().map(|p| p as &mut dyn BatchPolicy)).expect("a step");
             let checked = checker.check(&grid, report.t, &before, session.positions());
             prop_assert!(checked.is_ok(), "{:?}", checked.err());
             for &robot in &report.reached {
@@ -204,6 +226,36 @@ fn himap_lifelong_writes_a_run_that_validate_replays_to_the_same_count() {
     let check = himap().args(["validate", "--lifelong"]).arg(&out).arg("--problem").arg(&problem).output().unwrap();
     assert_eq!(check.status.code(), Some(2), "{}", String::from_utf8_lossy(&check.stdout));
     let _ = std::fs::remove_file(&out);
+}
+
+/// `--mode shielded` runs the shipped model under the shield: a result the
+/// replay accepts with the count printed, the policy's rows reported.
+#[test]
+fn himap_lifelong_shielded_runs_the_shipped_model_to_a_valid_run() {
+    let Some(problem) = shared_problem("random_32_32_20_100.json") else { return };
+    let out = std::env::temp_dir().join(format!("himap-lifelong-shielded-{}.json", std::process::id()));
+    let run = himap()
+        .args(["lifelong", "--mode", "shielded", "--steps", "60", "--quiet", "--precision", "f32", "--problem"])
+        .arg(&problem)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let said = String::from_utf8_lossy(&run.stdout).to_string();
+    assert!(said.contains("policy rows:"), "{said}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let finished = v["numTaskFinished"].as_u64().unwrap();
+    assert!(finished > 0 && said.contains(&format!("{finished} tasks finished")), "{said}");
+    let check = himap().args(["validate", "--lifelong"]).arg(&out).arg("--problem").arg(&problem).output().unwrap();
+    let text = String::from_utf8_lossy(&check.stdout);
+    assert!(check.status.success() && text.contains(&format!("tasks finished: {finished}")), "{text}");
+    let _ = std::fs::remove_file(&out);
+    // A mode that cannot plan a session is refused by the argument parser.
+    let refused =
+        himap().args(["lifelong", "--mode", "lacam", "--out", "x.json", "--problem"]).arg(&problem).output().unwrap();
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("pibt, shielded"));
 }
 
 /// A malformed tasks file: the error names the file, the line and what was expected.

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::paper;
+use common::{paper, RandomLogits};
 use himap::core::formats::folder::list_instances;
 use himap::core::formats::map::parse_map;
 use himap::core::generator::{generate_agents, generate_map, map_rng, MapStyle};
@@ -14,7 +14,7 @@ use himap::planner::{Engine, EngineConfig, Episode, PlannerOptions};
 use himap::policy::observation::ObservationBatch;
 use himap::policy::{BatchPolicy, ModelFile, Precision, TorchPolicy};
 use proptest::prelude::*;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -42,20 +42,6 @@ fn random_instance(seed: u64, size: u32, agents: usize) -> Arc<Instance> {
     let grid: Grid = generate_map(size, 0.3, MapStyle::Pockets, &mut map_rng(seed, 0)).unwrap();
     let pairs = generate_agents(&grid, agents, &mut map_rng(seed, 1)).unwrap();
     Arc::new(Instance::new(Arc::new(grid), &pairs).unwrap())
-}
-
-/// Logits from a seeded RNG: a stand-in policy that exercises every branch.
-struct RandomLogits(rand_chacha::ChaCha8Rng, usize);
-
-impl BatchPolicy for RandomLogits {
-    fn spec(&self) -> himap::policy::observation::ObservationSpec {
-        paper(self.1)
-    }
-    fn logits(&mut self, batch: &ObservationBatch, out: &mut Vec<f32>) -> Result<(), himap::policy::PolicyError> {
-        out.clear();
-        out.extend((0..batch.rows() * 5).map(|_| self.0.random_range(-3.0f32..3.0)));
-        Ok(())
-    }
 }
 
 proptest! {

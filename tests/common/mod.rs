@@ -76,3 +76,25 @@ pub fn hard_search_body() -> serde_json::Value {
 pub fn paper(view: usize) -> himap::policy::observation::ObservationSpec {
     himap::policy::observation::ObservationSpec::paper(view).expect("an odd view of at least 3")
 }
+
+/// Logits from a seeded RNG: a stand-in policy that exercises every branch
+/// of the policy's steps (rows of the paper's observation at the view).
+#[allow(dead_code)]
+pub struct RandomLogits(pub rand_chacha::ChaCha8Rng, pub usize);
+
+impl himap::policy::BatchPolicy for RandomLogits {
+    fn spec(&self) -> himap::policy::observation::ObservationSpec {
+        paper(self.1)
+    }
+
+    fn logits(
+        &mut self,
+        batch: &himap::policy::observation::ObservationBatch,
+        out: &mut Vec<f32>,
+    ) -> Result<(), himap::policy::PolicyError> {
+        use rand::Rng;
+        out.clear();
+        out.extend((0..batch.rows() * 5).map(|_| self.0.random_range(-3.0f32..3.0)));
+        Ok(())
+    }
+}
