@@ -1,6 +1,14 @@
-//! The learned planner: episodes (one instance planned step by step with the
+//! The learned planner: episodes (agents planned step by step with the
 //! inference techniques and conflict resolution), a batched inference engine
-//! that many episodes share, and the evaluation driver.
+//! that many episodes share, the evaluation driver and lifelong sessions.
+//!
+//! [`Episode`] is the one step every entry drives: `himap plan`, eval's
+//! batched driver, the aggregation rollouts and the service's plans on an
+//! instance's fixed goals ([`aim::Fixed`]); lifelong sessions, in the CLI and
+//! the service, on goals they change between steps ([`aim::Open`],
+//! [`Episode::steer`]). Drivers differ only in how logits reach it: in this
+//! thread ([`Episode::step_with`]), batched across episodes
+//! ([`eval::drive`]), or awaited on the engine (the service).
 //!
 //! The planner never touches tch: it sees the policy only as logits for a batch
 //! of observations ([`crate::policy::BatchPolicy`], run by the [`engine`]).

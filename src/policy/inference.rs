@@ -79,6 +79,43 @@ impl TorchPolicy {
     }
 }
 
+/// The most rows one forward pass takes; a larger batch runs in passes of
+/// this many. Every full pass then has one shape (oneDNN builds a kernel per
+/// shape, far dearer than a pass: a lifelong session's thousands of rows a
+/// step, in steps of 16, would each meet a new one), and the activations
+/// held at once stay those of one pass. 512 is also the engine's default
+/// merged batch.
+pub const MAX_FORWARD_ROWS: usize = 512;
+
+impl TorchPolicy {
+    /// One forward pass over `rows` of `batch`, its logits into `out`.
+    fn forward(
+        &mut self,
+        batch: &ObservationBatch,
+        rows: std::ops::Range<usize>,
+        out: &mut [f32],
+    ) -> Result<(), PolicyError> {
+        let (v, channels) = (self.spec.view as i64, self.spec.channels() as i64);
+        let (map_len, count) = (batch.map_len(), rows.len());
+        let padded = padded_rows(count);
+        self.maps.clear();
+        self.maps.extend_from_slice(&batch.maps()[rows.start * map_len..rows.end * map_len]);
+        self.maps.resize(padded * map_len, 0.0);
+        self.vectors.clear();
+        self.vectors.extend_from_slice(&batch.vectors()[rows.start * GOAL_VECTOR..rows.end * GOAL_VECTOR]);
+        self.vectors.resize(padded * GOAL_VECTOR, 0.0);
+        let (maps, vectors) = (&self.maps, &self.vectors);
+        let network = &self.network;
+        let logits = tch::no_grad(|| -> Result<tch::Tensor, tch::TchError> {
+            let maps = tch::Tensor::f_from_slice(maps)?.f_reshape([padded as i64, channels, v, v])?;
+            let vectors = tch::Tensor::f_from_slice(vectors)?.f_reshape([padded as i64, GOAL_VECTOR as i64])?;
+            Ok(network.forward(&maps, &vectors).narrow(0, 0, count as i64).contiguous())
+        })
+        .map_err(|e| PolicyError::Torch(e.to_string()))?;
+        logits.f_copy_data(out, count * Action::COUNT).map_err(|e| PolicyError::Torch(e.to_string()))
+    }
+}
+
 impl BatchPolicy for TorchPolicy {
     fn spec(&self) -> ObservationSpec {
         self.spec
@@ -93,24 +130,11 @@ impl BatchPolicy for TorchPolicy {
         if rows == 0 {
             return Ok(());
         }
-        let (v, channels) = (self.spec.view as i64, self.spec.channels() as i64);
-        let padded = padded_rows(rows);
-        self.maps.clear();
-        self.maps.extend_from_slice(batch.maps());
-        self.maps.resize(padded * batch.map_len(), 0.0);
-        self.vectors.clear();
-        self.vectors.extend_from_slice(batch.vectors());
-        self.vectors.resize(padded * GOAL_VECTOR, 0.0);
-        let (maps, vectors) = (&self.maps, &self.vectors);
-        let network = &self.network;
-        let logits = tch::no_grad(|| -> Result<tch::Tensor, tch::TchError> {
-            let maps = tch::Tensor::f_from_slice(maps)?.f_reshape([padded as i64, channels, v, v])?;
-            let vectors = tch::Tensor::f_from_slice(vectors)?.f_reshape([padded as i64, GOAL_VECTOR as i64])?;
-            Ok(network.forward(&maps, &vectors).narrow(0, 0, rows as i64).contiguous())
-        })
-        .map_err(|e| PolicyError::Torch(e.to_string()))?;
         out.resize(rows * Action::COUNT, 0.0);
-        logits.f_copy_data(out, rows * Action::COUNT).map_err(|e| PolicyError::Torch(e.to_string()))?;
+        for first in (0..rows).step_by(MAX_FORWARD_ROWS) {
+            let chunk = first..rows.min(first + MAX_FORWARD_ROWS);
+            self.forward(batch, chunk.clone(), &mut out[chunk.start * Action::COUNT..chunk.end * Action::COUNT])?;
+        }
         Ok(())
     }
 }

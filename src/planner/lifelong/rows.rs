@@ -12,8 +12,10 @@ use std::time::Duration;
 /// runs in tens of milliseconds on 2 cores.
 const FIRST_ROWS: usize = 256;
 /// Share of the time left that inference may plan to use: the rest covers
-/// PIBT, bookkeeping and a forward pass slower than the last ones.
-const INFERENCE_SHARE: f64 = 0.7;
+/// PIBT, bookkeeping and a forward pass slower than the last ones. At 0.7,
+/// `warehouse_large_5000` in `shielded` ran its step p99 to 1.04 s and
+/// overran 14 steps of 1 000 (BENCHMARKS.md, "Lifelong operation").
+const INFERENCE_SHARE: f64 = 0.6;
 /// Weight of the newest measurement in the running mean.
 const NEWEST: f64 = 0.3;
 
@@ -58,8 +60,8 @@ mod tests {
         rows.record(0, Duration::from_millis(5));
         assert_eq!(rows.affordable(Duration::from_secs(1)), FIRST_ROWS, "a step without rows measures nothing");
         rows.record(1000, Duration::from_millis(100));
-        // 0.1 ms a row, 70 % of 1 s: 7 000 rows (less a rounding).
-        assert!((6990..=7000).contains(&rows.affordable(Duration::from_secs(1))));
+        // 0.1 ms a row, 60 % of 1 s: 6 000 rows (less a rounding).
+        assert!((5990..=6000).contains(&rows.affordable(Duration::from_secs(1))));
         // Slower steps lower the cap; it never falls to 0.
         rows.record(100, Duration::from_secs(10));
         assert!(rows.affordable(Duration::from_secs(1)) < 100);
