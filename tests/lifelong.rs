@@ -11,7 +11,7 @@ use himap::core::generator::{generate_map, map_rng, MapStyle};
 use himap::core::lifelong::replay;
 use himap::core::validator::StepChecker;
 use himap::core::{Cell, Grid};
-use himap::planner::lifelong::{run, LifelongError, PositionReport, Session, SessionError, SessionOptions, Work};
+use himap::planner::lifelong::{run, PositionReport, Session, SessionError, SessionOptions, Work};
 use himap::planner::{Mode, PlanSettings};
 use himap::policy::BatchPolicy;
 use proptest::prelude::*;
@@ -72,7 +72,8 @@ proptest! {
         let (base, mut policy) = mode_options(shielded, seed);
         let options = SessionOptions { step_seconds: if zero_budget { 0.0 } else { 1.0 }, seed, ..base };
         let policy = policy.as_mut().map(|p| p as &mut dyn BatchPolicy);
-        let record = run(grid.clone(), &starts, tasks.clone(), pool, 60, options, policy, &mut |_, _| {}).expect("a session");
+        let session = Session::new(grid.clone(), &starts, tasks.clone(), pool, options).expect("a session");
+        let record = run(session, 60, policy, &mut |_, _| {}).expect("a run");
         let replayed = replay(&grid, &starts, &tasks, pool, &record.run);
         prop_assert!(replayed.is_ok(), "{:?}", replayed.err());
         prop_assert_eq!(replayed.unwrap().finished, record.finished.clone());
@@ -164,8 +165,13 @@ proptest! {
 #[test]
 fn robots_finish_tasks_when_there_is_room() {
     let (grid, starts, tasks) = problem(7, 16, 10, 300);
-    let record =
-        run(grid.clone(), &starts, tasks.clone(), 15, 200, SessionOptions::default(), None, &mut |_, _| {}).unwrap();
+    let record = run(
+        Session::new(grid.clone(), &starts, tasks.clone(), 15, SessionOptions::default()).unwrap(),
+        200,
+        None,
+        &mut |_, _| {},
+    )
+    .unwrap();
     assert!(record.finished.len() >= 40, "{} tasks in 200 steps for 10 robots on 16x16", record.finished.len());
     assert_eq!(record.overruns, 0);
 }
@@ -174,13 +180,13 @@ fn robots_finish_tasks_when_there_is_room() {
 fn bad_starts_and_tasks_are_refused() {
     let (grid, starts, tasks) = problem(3, 10, 4, 10);
     let shared = vec![starts[0], starts[0]];
-    let e = run(grid.clone(), &shared, tasks.clone(), 4, 1, SessionOptions::default(), None, &mut |_, _| {}).err();
-    assert!(matches!(e, Some(LifelongError::Session(SessionError::SharedStart { first: 0, second: 1, .. }))), "{e:?}");
+    let e = Session::new(grid.clone(), &shared, tasks.clone(), 4, SessionOptions::default()).err();
+    assert!(matches!(e, Some(SessionError::SharedStart { first: 0, second: 1, .. })), "{e:?}");
     let wall = (0..grid.num_cells() as u32).map(Cell).find(|&c| !grid.is_passable(c)).expect("an obstacle");
     let mut bad = tasks.clone();
     bad[5] = vec![wall];
-    let e = run(grid, &starts, bad, 4, 1, SessionOptions::default(), None, &mut |_, _| {}).err();
-    assert!(matches!(e, Some(LifelongError::Session(SessionError::BadTask { task: 5 }))), "{e:?}");
+    let e = Session::new(grid, &starts, bad, 4, SessionOptions::default()).err();
+    assert_eq!(e, Some(SessionError::BadTask { task: 5 }));
 }
 
 fn himap() -> Command {

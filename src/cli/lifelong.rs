@@ -7,7 +7,7 @@ use crate::core::formats::lorr::LorrProblem;
 use crate::core::formats::lorr_result::{self, RunTimes};
 use crate::planner::eval::quantile;
 use crate::planner::lifelong::bound::congestion_free_tasks;
-use crate::planner::lifelong::{self, SessionOptions, SESSION_MODES};
+use crate::planner::lifelong::{self, Session, SessionOptions, SESSION_MODES};
 use crate::planner::{Mode, PlanSettings};
 use crate::policy::observation::NO_OBSERVATION;
 use crate::policy::BatchPolicy;
@@ -76,13 +76,15 @@ pub fn run(args: Args) -> Result<ExitCode> {
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {elapsed} elapsed, eta {eta}  {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    // The first assignments (in `Session::new`) and their tables count as
+    // the time before the first step.
+    let building = std::time::Instant::now();
+    let session =
+        Session::new(problem.grid.clone(), &problem.starts, problem.tasks.clone(), problem.pool_size(), options)?;
+    let built_seconds = building.elapsed().as_secs_f64();
     let record = lifelong::run(
-        problem.grid.clone(),
-        &problem.starts,
-        problem.tasks.clone(),
-        problem.pool_size(),
+        session,
         args.steps,
-        options,
         policy.as_mut().map(|p| p as &mut dyn BatchPolicy),
         &mut |session, report| {
             bar.inc(1);
@@ -115,7 +117,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         q(0.99) * 1e3,
         sorted.last().copied().unwrap_or(0.0) * 1e3,
         record.overruns,
-        record.prepare_seconds,
+        built_seconds + record.prepare_seconds,
         peak_rss_mib()
     );
     if args.mode.uses_model() {

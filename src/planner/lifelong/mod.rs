@@ -457,40 +457,26 @@ pub struct RunRecord {
     pub finished: Vec<(usize, usize, usize)>,
     /// Wall-clock seconds of each step (table refresh, PIBT, bookkeeping).
     pub step_seconds: Vec<f64>,
-    /// Seconds before the first step (first assignments, their tables).
+    /// Seconds of the first goal tables, before the first step.
     pub prepare_seconds: f64,
     pub overruns: usize,
     /// Policy rows inferred over the run (0 in `pibt`).
     pub policy_rows: u64,
 }
 
-/// Why a run stopped short.
-#[derive(Debug, Error)]
-pub enum LifelongError {
-    #[error(transparent)]
-    Session(#[from] SessionError),
-    #[error(transparent)]
-    Step(#[from] RunError),
-}
-
-/// Runs `steps` timesteps of a session from `starts` with `tasks`, calling
-/// `on_step` after each.
+/// Runs `steps` timesteps of `session` (its first goal tables computed
+/// first), calling `on_step` after each.
 pub fn run(
-    grid: Arc<Grid>,
-    starts: &[Cell],
-    tasks: Vec<Errands>,
-    pool_size: usize,
+    mut session: Session,
     steps: usize,
-    options: SessionOptions,
     mut policy: Option<&mut dyn BatchPolicy>,
     on_step: &mut dyn FnMut(&Session, &StepReport),
-) -> Result<RunRecord, LifelongError> {
+) -> Result<RunRecord, RunError> {
     let started = Instant::now();
-    let mut session = Session::new(grid, starts, tasks, pool_size, options)?;
     session.prepare();
-    let n = starts.len();
+    let n = session.num_robots();
     let mut positions = Vec::with_capacity(steps + 1);
-    positions.push(starts.to_vec());
+    positions.push(session.positions().to_vec());
     let mut record = RunRecord {
         run: LifelongRun { positions, assignments: vec![Vec::new(); n], claimed_finished: 0 },
         finished: Vec::new(),

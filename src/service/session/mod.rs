@@ -101,7 +101,7 @@ impl SessionHub {
         let id = Uuid::new_v4();
         std::thread::Builder::new()
             .name(format!("himap-session-{}", &id.simple().to_string()[..8]))
-            .spawn(move || run_thread(state, id, request, policy, commands, receiver, permit, built_tx))
+            .spawn(move || run_thread(state, id, request, policy, (commands, receiver), permit, built_tx))
             .map_err(|e| StartError::Thread(e.to_string()))?;
         let (handle, first) = built_rx.await.map_err(|_| StartError::Thread("it stopped while building".into()))??;
         lock(&self.sessions).insert(id, handle.clone());
@@ -122,8 +122,7 @@ fn run_thread(
     id: Uuid,
     request: CreateSession,
     policy: Option<SessionPolicy>,
-    commands: Sender<Command>,
-    receiver: mpsc::Receiver<Command>,
+    (commands, receiver): (Sender<Command>, mpsc::Receiver<Command>),
     _permit: OwnedSemaphorePermit,
     built: oneshot::Sender<Started>,
 ) {
