@@ -202,22 +202,31 @@ fn shared_problem(name: &str) -> Option<PathBuf> {
     None
 }
 
+/// Runs `himap lifelong` with `args` on `problem` into `out`: what it
+/// printed and the result file.
+fn lifelong_cli(problem: &Path, args: &[&str], out: &Path) -> (String, serde_json::Value) {
+    let run = himap()
+        .arg("lifelong")
+        .args(args)
+        .arg("--quiet")
+        .arg("--problem")
+        .arg(problem)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let said = String::from_utf8_lossy(&run.stdout).to_string();
+    (said, serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap())
+}
+
 /// The binary on the kit's own example: a result file that the independent
 /// replay accepts with the count `lifelong` printed.
 #[test]
 fn himap_lifelong_writes_a_run_that_validate_replays_to_the_same_count() {
     let Some(problem) = shared_problem("random_32_32_20_100.json") else { return };
     let out = std::env::temp_dir().join(format!("himap-lifelong-{}.json", std::process::id()));
-    let run = himap()
-        .args(["lifelong", "--steps", "200", "--quiet", "--problem"])
-        .arg(&problem)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let said = String::from_utf8_lossy(&run.stdout).to_string();
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let (said, v) = lifelong_cli(&problem, &["--steps", "200"], &out);
     assert_eq!(v["actionModel"], "MAPF");
     assert_eq!(v["teamSize"], 100);
     let finished = v["numTaskFinished"].as_u64().unwrap();
@@ -240,17 +249,8 @@ fn himap_lifelong_writes_a_run_that_validate_replays_to_the_same_count() {
 fn himap_lifelong_shielded_runs_the_shipped_model_to_a_valid_run() {
     let Some(problem) = shared_problem("random_32_32_20_100.json") else { return };
     let out = std::env::temp_dir().join(format!("himap-lifelong-shielded-{}.json", std::process::id()));
-    let run = himap()
-        .args(["lifelong", "--mode", "shielded", "--steps", "60", "--quiet", "--precision", "f32", "--problem"])
-        .arg(&problem)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let said = String::from_utf8_lossy(&run.stdout).to_string();
+    let (said, v) = lifelong_cli(&problem, &["--mode", "shielded", "--steps", "60", "--precision", "f32"], &out);
     assert!(said.contains("policy rows:"), "{said}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let finished = v["numTaskFinished"].as_u64().unwrap();
     assert!(finished > 0 && said.contains(&format!("{finished} tasks finished")), "{said}");
     let check = himap().args(["validate", "--lifelong"]).arg(&out).arg("--problem").arg(&problem).output().unwrap();
