@@ -23,17 +23,18 @@ pub trait Aim: Targets + Send {
 /// An instance's goals: a one-shot plan.
 pub struct Fixed(pub Arc<Instance>);
 
+/// The instance's own [`Targets`], passed through.
 impl Targets for Fixed {
     fn grid(&self) -> &Grid {
-        self.0.grid()
+        Targets::grid(self.0.as_ref())
     }
 
     fn goals(&self) -> &[Cell] {
-        self.0.goals()
+        Targets::goals(self.0.as_ref())
     }
 
     fn cost_to_go(&self, agent: usize, cell: Cell) -> u32 {
-        self.0.distances().get(agent, cell)
+        self.0.cost_to_go(agent, cell)
     }
 }
 

@@ -390,10 +390,6 @@ impl<A: Aim> Episode<A> {
         &self.positions
     }
 
-    pub fn grid(&self) -> &Grid {
-        self.aim.grid()
-    }
-
     /// The agents whose observations `observe` writes, in row order (as of
     /// the last step or `observe`: goals steered since count from the next).
     pub fn acting_agents(&self) -> &[usize] {
@@ -465,14 +461,6 @@ impl<A: Aim> Episode<A> {
         Ok(self.apply(&buffers.logits)?)
     }
 
-    /// The agent's positions before now, the last `history` of them (the
-    /// cells the re-visit ban forbids).
-    fn recent(&self, agent: usize) -> &[Cell] {
-        let path = &self.paths[agent];
-        let now = path.len() - 1;
-        &path[now.saturating_sub(self.options.history)..now]
-    }
-
     /// The paper's step: sample each acting agent's action, then send agents
     /// back until no conflict remains. Returns how many were sent back.
     fn corrected_moves(&mut self, logits: &[f32]) -> usize {
@@ -480,7 +468,7 @@ impl<A: Aim> Episode<A> {
         for (row, &agent) in self.acting.iter().enumerate() {
             let grid = self.aim.grid();
             let at = self.positions[agent];
-            let allowed = allowed_actions(grid, at, self.recent(agent));
+            let allowed = allowed_actions(grid, at, recent(&self.paths[agent], self.options.history));
             let l = &logits[row * Action::COUNT..(row + 1) * Action::COUNT];
             // Nothing allowed: a forced stay, the only way a banned cell is taken.
             let action = match masked_softmax(l, self.options.temperature, &allowed) {
@@ -497,13 +485,7 @@ impl<A: Aim> Episode<A> {
     /// the next configuration of a fallback plan. Returns how many agents did
     /// not get their first choice.
     fn shielded_moves(&mut self, logits: &[f32]) -> usize {
-        let Some(mut shield) = self.shield.take() else { return 0 };
-        let overridden = self.shielded_moves_with(&mut shield, logits);
-        self.shield = Some(shield);
-        overridden
-    }
-
-    fn shielded_moves_with(&mut self, shield: &mut Shield, logits: &[f32]) -> usize {
+        let Some(shield) = self.shield.as_mut() else { return 0 };
         if let Some(config) = shield.queued.pop_front() {
             self.next.copy_from_slice(&config);
             shield.stats.fallback_steps += 1;
@@ -515,7 +497,8 @@ impl<A: Aim> Episode<A> {
             if shield.progress.stuck(agent) >= shield.options.patience {
                 continue; // impatient: the shortest-path order
             }
-            let allowed = allowed_actions(grid, self.positions[agent], self.recent(agent));
+            let allowed =
+                allowed_actions(grid, self.positions[agent], recent(&self.paths[agent], self.options.history));
             let l = &logits[row * Action::COUNT..(row + 1) * Action::COUNT];
             shield.probs[agent] = masked_softmax(l, self.options.temperature, &allowed);
         }
@@ -618,6 +601,13 @@ impl<A: Aim> Episode<A> {
     pub fn shield_stats(&self) -> Option<&ShieldStats> {
         self.shield.as_ref().map(|s| &s.stats)
     }
+}
+
+/// The last `history` cells of `path` before its last (where the agent is
+/// now): the cells the re-visit ban forbids.
+fn recent(path: &[Cell], history: usize) -> &[Cell] {
+    let now = path.len() - 1;
+    &path[now.saturating_sub(history)..now]
 }
 
 /// The observation batch and logits a synchronous driver reuses from step

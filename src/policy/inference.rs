@@ -83,8 +83,9 @@ impl TorchPolicy {
 /// this many. Every full pass then has one shape (oneDNN builds a kernel per
 /// shape, far dearer than a pass: a lifelong session's thousands of rows a
 /// step, in steps of 16, would each meet a new one), and the activations
-/// held at once stay those of one pass. 512 is also the engine's default
-/// merged batch.
+/// held at once stay those of one pass. 512 is `EngineConfig`'s default
+/// merged batch; the service's `workers.max_batch` (1024 by default) now
+/// runs as two passes, a change not measured against one pass of 1024.
 pub const MAX_FORWARD_ROWS: usize = 512;
 
 impl TorchPolicy {
