@@ -75,6 +75,9 @@ struct GuideArgs {
     /// Flow guides: how many steps longer than its shortest path a guide may be.
     #[arg(long, default_value_t = FlowWeights::default().margin)]
     guide_margin: u32,
+    /// Flow guides, rotation model: cost, in steps, of each quarter turn along a guide.
+    #[arg(long, default_value_t = FlowWeights::default().turn)]
+    turn_cost: f32,
 }
 
 impl GuideArgs {
@@ -83,6 +86,7 @@ impl GuideArgs {
             contraflow: self.contraflow,
             crowding: self.crowding,
             margin: self.guide_margin,
+            turn: self.turn_cost,
         })
     }
 }

@@ -20,7 +20,7 @@ use crate::solvers::flow::{FlowGuides, FlowWeights};
 use crate::solvers::guidance::Guidance;
 use crate::solvers::lacam::LacamConfig;
 use crate::solvers::pibt::{Guides, Pibt};
-use crate::solvers::rotation::Turner;
+use crate::solvers::rotation::{Commitments, Turner};
 use crate::solvers::{Budget, ConfiguredLacam, EecbsSolver, SolveError, Solver, StopFlag};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -107,6 +107,10 @@ struct Turning {
     next_facing: Vec<Heading>,
     poses: Vec<Pose>,
     turner: Turner,
+    /// Cells robots set out for and have not reached, kept a few steps.
+    held: Commitments,
+    /// The step's cell moves as planned, before they became turns.
+    chosen: Vec<Cell>,
 }
 
 /// How the episode's fallback searches are run and bounded. The default runs
@@ -232,6 +236,8 @@ impl Episode<Open> {
                 next_facing: vec![Heading::East; starts.len()],
                 poses: Vec::with_capacity(starts.len()),
                 turner: Turner::new(&grid),
+                held: Commitments::new(starts.len()),
+                chosen: starts.to_vec(),
             });
         }
         Ok(ep)
@@ -266,6 +272,7 @@ impl Episode<Open> {
     /// agent queued for its first guide ([`Episode::plan_guides`]).
     pub fn guide_by_flow(&mut self, weights: FlowWeights) {
         let Some(shield) = self.shield.as_mut() else { return };
+        let weights = weights.for_turning(self.turning.is_some());
         let mut flow = FlowGuides::new(self.aim.grid(), self.positions.len(), weights);
         for agent in 0..self.positions.len() {
             flow.retarget(agent);
@@ -555,7 +562,9 @@ impl<A: Aim> Episode<A> {
                 .min_by_key(|&(c, _)| aim.cost_to_go(agent, c))
                 .map(|(_, h)| h)
         };
+        turning.chosen.copy_from_slice(&self.next);
         turning.turner.commit(grid, &turning.poses, &mut self.next, &mut turning.next_facing, wants);
+        turning.held.record(positions, &turning.chosen, &self.next);
         for (agent, p) in turning.poses.iter().enumerate() {
             let to = Pose::new(self.next[agent], turning.next_facing[agent]);
             if p.turn_to(grid, to).is_none() {
@@ -609,9 +618,6 @@ impl<A: Aim> Episode<A> {
         shield.progress.priorities(&mut shield.priorities);
         let mut pibt = Pibt::over(&self.aim, &self.positions);
         pibt.set_priorities(&shield.priorities);
-        if let Some(turning) = &self.turning {
-            pibt.set_facing(&turning.facing);
-        }
         let order = pibt.order();
         shield.first_choice.fill(None);
         let mut preference = PolicyPreference {
@@ -626,8 +632,16 @@ impl<A: Aim> Episode<A> {
                 (None, None) => None,
             },
         };
-        let next =
-            pibt.step(&self.positions, &order, &[], &mut preference).expect("no pinned moves, so PIBT cannot fail");
+        let next = match self.turning.as_mut() {
+            Some(turning) => {
+                pibt.set_facing(&turning.facing);
+                let held = turning.held.held(grid, &self.positions);
+                pibt.step_holding(&self.positions, &order, held, &mut preference)
+            }
+            None => pibt
+                .step(&self.positions, &order, &[], &mut preference)
+                .expect("no pinned moves, so PIBT cannot fail"),
+        };
         self.next.copy_from_slice(&next);
         let overridden = self.acting.iter().filter(|&&a| shield.first_choice[a].is_some_and(|c| c != next[a])).count();
         shield.stats.overridden += overridden as u64;

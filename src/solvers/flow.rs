@@ -17,6 +17,7 @@
 //! guide, planned when its driver next allows ([`FlowGuides::replan`]).
 
 use crate::core::distance::Targets;
+use crate::core::motion::Heading;
 use crate::core::{Cell, Grid};
 use crate::solvers::guidance::walk_back;
 use crate::solvers::pibt::{Follow, Guides};
@@ -33,11 +34,22 @@ pub struct FlowWeights {
     pub crowding: f32,
     /// How many steps longer than its shortest path a guide may be.
     pub margin: u32,
+    /// Per quarter turn along the guide, where robots turn (the rotation
+    /// model, where a turn is a step; [`FlowWeights::for_turning`]).
+    pub turn: f32,
 }
 
 impl Default for FlowWeights {
     fn default() -> Self {
-        FlowWeights { contraflow: 1.0, crowding: 0.1, margin: 8 }
+        FlowWeights { contraflow: 1.0, crowding: 0.1, margin: 8, turn: 1.0 }
+    }
+}
+
+impl FlowWeights {
+    /// The weights for robots that turn (`true`: a quarter turn costs
+    /// `turn`) or slide (turns cost nothing).
+    pub fn for_turning(self, turning: bool) -> FlowWeights {
+        FlowWeights { turn: if turning { self.turn } else { 0.0 }, ..self }
     }
 }
 
@@ -212,6 +224,15 @@ impl Traffic {
         let w = self.weights;
         (SCALE * (1.0 + w.contraflow * against + w.crowding * crowd)).round() as u32
     }
+
+    /// The cost of the quarter turns between a step `before -> at` and the
+    /// step `at -> to`, in 1/SCALE steps.
+    fn turning(&self, grid: &Grid, before: Cell, at: Cell, to: Cell) -> u32 {
+        let (Some(came), Some(goes)) = (Heading::between(grid, before, at), Heading::between(grid, at, to)) else {
+            return 0;
+        };
+        (SCALE * self.weights.turn * came.turns_to(goes) as f32).round() as u32
+    }
 }
 
 /// An open node: (f = cost so far + distance left, both in 1/SCALE steps;
@@ -251,7 +272,7 @@ impl Search {
         // The expanded node nearest the goal, for a search cut short.
         let mut nearest = (h(start), 0u32);
         while let Some(Reverse((_, _, id))) = self.open.pop() {
-            let (v, _, steps, g) = self.nodes[id as usize];
+            let (v, parent, steps, g) = self.nodes[id as usize];
             if self.stamp[v.index()] == self.epoch {
                 continue;
             }
@@ -267,12 +288,17 @@ impl Search {
             if expansions > MAX_EXPANSIONS {
                 break;
             }
+            let before = self.nodes.get(parent as usize).map(|n| n.0);
             for u in targets.grid().neighbors(v) {
                 let to_go = h(u);
                 if self.stamp[u.index()] == self.epoch || to_go == u32::MAX || steps + 1 + to_go > bound {
                     continue;
                 }
-                let g = g + traffic.cost(v, u);
+                // Turns are charged on the way a node was first reached:
+                // not exact (cells, not poses, are closed), but it keeps
+                // guides straight where a turn costs a step.
+                let turns = before.map_or(0, |b| traffic.turning(targets.grid(), b, v, u));
+                let g = g + traffic.cost(v, u) + turns;
                 self.nodes.push((u, id, steps + 1, g));
                 self.open.push(Reverse((g + scaled(to_go), Reverse(steps + 1), self.nodes.len() as u32 - 1)));
             }

@@ -223,6 +223,41 @@ impl<'a> Pibt<'a> {
         result
     }
 
+    /// The rotation model's step: each `held` agent keeps the neighbour it
+    /// set out for (reserved before anyone is planned, and not planned
+    /// again), the rest are planned in `order`. An agent that can go
+    /// nowhere stays, even on a held cell: the turn step
+    /// ([`crate::solvers::rotation::Turner`]) then cancels the move onto it.
+    pub fn step_holding(
+        &mut self,
+        current: &[Cell],
+        order: &[usize],
+        held: &[(usize, Cell)],
+        preference: &mut dyn Preference,
+    ) -> Vec<Cell> {
+        for (a, &c) in current.iter().enumerate() {
+            self.occupied_now[c.index()] = a as u32;
+            self.decided[a] = false;
+        }
+        for &(a, c) in held {
+            if !self.decided[a] && self.occupied_next[c.index()] == NONE && !self.would_swap(a, c, current) {
+                self.reserve(a, c);
+            }
+        }
+        for &a in order {
+            if !self.decided[a] {
+                self.plan(a, None, current, preference);
+            }
+        }
+        for &c in current {
+            self.occupied_now[c.index()] = NONE;
+        }
+        for c in self.reserved.drain(..) {
+            self.occupied_next[c.index()] = NONE;
+        }
+        self.next.clone()
+    }
+
     /// Applies pinned moves; false if one is not a legal move or two collide.
     fn pin(&mut self, current: &[Cell], fixed: &[(usize, Cell)]) -> bool {
         for &(a, c) in fixed {

@@ -16,6 +16,47 @@ use crate::core::motion::{Heading, Pose};
 
 const NONE: u32 = u32::MAX;
 
+/// The cells robots set out for and have not reached. A robot that PIBT
+/// sends to a neighbour it does not face turns and stays; decided afresh
+/// the next step it is sent elsewhere as often as not, and turns again, so
+/// that a robot pushed out of a corridor never leaves it. Kept instead (the
+/// kit's planner keeps such decisions too), the cell stays reserved for its
+/// robot, which is not planned again until it stands there
+/// ([`crate::solvers::pibt::Pibt::step_holding`]).
+pub struct Commitments {
+    cell: Vec<Option<Cell>>,
+    held: Vec<(usize, Cell)>,
+}
+
+impl Commitments {
+    pub fn new(robots: usize) -> Commitments {
+        Commitments { cell: vec![None; robots], held: Vec::new() }
+    }
+
+    /// After a step: `chosen` is each robot's next cell as planned (before
+    /// [`Turner::commit`]), `reached` where it stands now, `from` where it
+    /// stood. A robot that moved, or chose to stay, holds nothing.
+    pub fn record(&mut self, from: &[Cell], chosen: &[Cell], reached: &[Cell]) {
+        for robot in 0..from.len() {
+            let set_out = chosen[robot] != from[robot] && reached[robot] == from[robot];
+            self.cell[robot] = set_out.then_some(chosen[robot]);
+        }
+    }
+
+    /// The held cells, robot by robot, of robots still next to them (one
+    /// placed elsewhere since holds nothing).
+    pub fn held(&mut self, grid: &Grid, at: &[Cell]) -> &[(usize, Cell)] {
+        self.held.clear();
+        for (robot, cell) in self.cell.iter_mut().enumerate() {
+            match *cell {
+                Some(c) if grid.neighbors(at[robot]).any(|n| n == c) => self.held.push((robot, c)),
+                _ => *cell = None,
+            }
+        }
+        &self.held
+    }
+}
+
 /// Scratch space for [`Turner::commit`], reused step to step.
 pub struct Turner {
     /// Robot standing on each cell now.
@@ -170,5 +211,22 @@ mod tests {
         let mut facing = vec![N];
         Turner::new(&g).commit(&g, &poses, &mut next, &mut facing, |_| Some(W));
         assert_eq!((next[0], facing[0]), (Cell(1), W));
+    }
+
+    #[test]
+    fn a_robot_holds_the_cell_it_set_out_for_until_it_stands_there() {
+        let g = corridor(4);
+        let mut held = Commitments::new(2);
+        // Robot 0 set out for cell 1 and turned; robot 1 chose to stay.
+        held.record(&[Cell(0), Cell(3)], &[Cell(1), Cell(3)], &[Cell(0), Cell(3)]);
+        assert_eq!(held.held(&g, &[Cell(0), Cell(3)]), &[(0, Cell(1))]);
+        // Still turning: it keeps the cell.
+        held.record(&[Cell(0), Cell(3)], &[Cell(1), Cell(3)], &[Cell(0), Cell(3)]);
+        assert_eq!(held.held(&g, &[Cell(0), Cell(3)]), &[(0, Cell(1))]);
+        // Placed elsewhere, it no longer borders the cell, and holds nothing.
+        assert!(held.held(&g, &[Cell(3), Cell(2)]).is_empty());
+        // Moved: nothing held.
+        held.record(&[Cell(0), Cell(3)], &[Cell(1), Cell(3)], &[Cell(1), Cell(3)]);
+        assert!(held.held(&g, &[Cell(1), Cell(3)]).is_empty());
     }
 }
