@@ -638,9 +638,9 @@ impl<A: Aim> Episode<A> {
                 let held = turning.held.held(grid, &self.positions);
                 pibt.step_holding(&self.positions, &order, held, &mut preference)
             }
-            None => pibt
-                .step(&self.positions, &order, &[], &mut preference)
-                .expect("no pinned moves, so PIBT cannot fail"),
+            None => {
+                pibt.step(&self.positions, &order, &[], &mut preference).expect("no pinned moves, so PIBT cannot fail")
+            }
         };
         self.next.copy_from_slice(&next);
         let overridden = self.acting.iter().filter(|&&a| shield.first_choice[a].is_some_and(|c| c != next[a])).count();

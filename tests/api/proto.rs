@@ -104,7 +104,7 @@ async fn a_sessions_bodies_answers_and_events_decode_into_the_schema() {
     let body = json!({"map": {"rows": rows_10()},
         "robots": [{"id": "a", "at": xy(0, 0)}, {"id": "b", "at": xy(9, 0)}],
         "tasks": [{"errands": [xy(9, 9), xy(0, 9)]}],
-        "options": {"mode": "pibt", "step_seconds": 0.02, "clock": "realtime", "horizon": 400, "seed": 2, "start_paused": true, "guides": "flow"}});
+        "options": {"mode": "pibt", "step_seconds": 0.02, "clock": "realtime", "horizon": 400, "seed": 2, "start_paused": true, "guides": "flow", "action_model": "rotation"}});
     decode(&pool, "SessionRequest", &body);
     let created = post("/sessions".into(), body).await;
     decode(&pool, "SessionState", &created);

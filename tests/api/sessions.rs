@@ -193,6 +193,71 @@ async fn a_session_without_guides_does_its_tasks() {
     assert_eq!((run.steps, run.tasks_done), (300, 30));
 }
 
+/// Robots that turn (`action_model: rotation`): every streamed step, rebuilt
+/// from the deltas with headings, is one forward move, quarter turn or wait
+/// per robot and passes the core validator; the tasks get done.
+#[tokio::test]
+async fn a_rotation_session_streams_headings_and_every_step_is_one_action() {
+    use himap::core::motion::{Heading, Pose};
+    let app = spawn_greedy(|s| s.sessions.event_window_steps = 1000, Duration::ZERO).await;
+    let mut body = six_robots_thirty_tasks("pibt");
+    body["options"]["action_model"] = "rotation".into();
+    let created = create(&app, &body).await;
+    assert_eq!(created["action_model"], "rotation");
+    let id = created["id"].as_str().unwrap().to_owned();
+    let grid = grid_10();
+    let robots = created["robots"].as_array().expect("robots");
+    let index: HashMap<String, usize> =
+        robots.iter().enumerate().map(|(i, r)| (r["id"].as_str().unwrap().to_owned(), i)).collect();
+    let heading = |v: &Value| Heading::from_letter(v.as_str().expect("a heading letter")).expect("E, S, W or N");
+    let mut poses: Vec<Pose> =
+        robots.iter().map(|r| Pose::new(grid.cell(coord(r)).unwrap(), heading(&r["heading"]))).collect();
+    assert!(poses.iter().all(|p| p.heading == Heading::East), "robots start facing east, as in LoRR");
+    let mut events = app.get_sse(&format!("/sessions/{id}/events"), Some("0")).await;
+    let events = read_events(&mut events, |_| false).await;
+    let mut checker = StepChecker::new(&grid);
+    let (mut steps, mut tasks_done, mut turns) = (0, 0, 0);
+    for e in &events {
+        let d = data(e);
+        match e.event.as_str() {
+            "step" => {
+                steps += 1;
+                let before = poses.clone();
+                let moved = &d["moved"];
+                for (k, rid) in moved["robots"].as_array().unwrap().iter().enumerate() {
+                    let c = Coord::new(moved["x"][k].as_i64().unwrap() as i32, moved["y"][k].as_i64().unwrap() as i32);
+                    poses[index[rid.as_str().unwrap()]] =
+                        Pose::new(grid.cell(c).unwrap(), heading(&moved["heading"][k]));
+                }
+                let cells = |ps: &[Pose]| ps.iter().map(|p| p.cell).collect::<Vec<_>>();
+                checker
+                    .check(&grid, steps, &cells(&before), &cells(&poses))
+                    .unwrap_or_else(|v| panic!("step {steps}: {v}"));
+                for (r, (from, to)) in before.iter().zip(&poses).enumerate() {
+                    assert!(
+                        from.turn_to(&grid, *to).is_some(),
+                        "step {steps}, robot {r}: {from:?} -> {to:?} is not one action"
+                    );
+                    turns += usize::from(from.heading != to.heading);
+                }
+            }
+            "task_done" => tasks_done += 1,
+            _ => {}
+        }
+    }
+    assert_eq!(steps, 300);
+    assert!(turns > 0, "robots turned");
+    assert!(tasks_done >= 10, "six turning robots finish at least ten of thirty tasks in 300 steps: {tasks_done}");
+    let last = state(&app, &id).await;
+    let at_end: Vec<Pose> = last["robots"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| Pose::new(grid.cell(coord(r)).unwrap(), heading(&r["heading"])))
+        .collect();
+    assert_eq!(at_end, poses, "the deltas add up to the final state, headings included");
+}
+
 /// The learned policy under the shield plans a session on the server's
 /// engine (the shipped model): every step valid, the tasks done.
 #[tokio::test]
@@ -364,6 +429,17 @@ async fn each_bad_input_is_a_contract_error_naming_its_field() {
             json!({"map": map, "robots": two, "options": {"step_seconds": 0.001}}),
             "invalid_step_seconds",
             "options.step_seconds",
+        ),
+        (json!({"map": map, "robots": two, "options": {"guides": "lanes"}}), "invalid_guides", "options.guides"),
+        (
+            json!({"map": map, "robots": two, "options": {"action_model": "hex"}}),
+            "invalid_action_model",
+            "options.action_model",
+        ),
+        (
+            json!({"map": map, "robots": two, "options": {"mode": "shielded", "action_model": "rotation"}}),
+            "unsupported_action_model",
+            "options.action_model",
         ),
     ];
     for (body, code, field) in cases {

@@ -7,6 +7,7 @@
 use super::json::{self, At, Json};
 use super::{check_id, coord_body, map_body, parse_grid, CoordBody};
 use crate::core::grid::{Cell, Coord, Grid};
+use crate::core::motion::ActionModel;
 use crate::planner::lifelong::tasks::Errands;
 use crate::planner::lifelong::{PositionReport, SESSION_MODES};
 use crate::planner::Mode;
@@ -69,6 +70,8 @@ pub struct SessionSpec {
     /// for plans); the route replaces it with the model chosen.
     pub model: Option<String>,
     pub guides: Guides,
+    /// How the robots move; the rotation model plans in `pibt` only.
+    pub action_model: ActionModel,
 }
 
 /// The session's robots: ids in robot order and the way back.
@@ -184,7 +187,7 @@ fn parse_spec(value: &Json, at: &At, limits: &SessionSettings, seed: u64) -> Res
         value,
         at,
         OPTIONS,
-        &["mode", "step_seconds", "clock", "horizon", "seed", "start_paused", "model", "guides"],
+        &["mode", "step_seconds", "clock", "horizon", "seed", "start_paused", "model", "guides", "action_model"],
     )?;
     let mode = match o.optional("mode") {
         None => SESSION_MODES[0],
@@ -248,7 +251,28 @@ fn parse_spec(value: &Json, at: &At, limits: &SessionSettings, seed: u64) -> Res
             other => return Err(at.unprocessable("invalid_guides", format!("guides `{other}`: give `flow` or `off`"))),
         },
     };
-    Ok(SessionSpec { mode, step_seconds, clock, horizon, seed, start_paused, model, guides })
+    let action_model = match o.optional("action_model") {
+        None => ActionModel::Grid,
+        Some((v, at)) => parse_action_model(json::string(v, &at)?, mode, &at)?,
+    };
+    Ok(SessionSpec { mode, step_seconds, clock, horizon, seed, start_paused, model, guides, action_model })
+}
+
+/// An action model a session in `mode` can plan in: the learned policy
+/// knows only the grid model's moves, so it is never silently converted.
+fn parse_action_model(text: &str, mode: Mode, at: &At) -> Result<ActionModel, ApiError> {
+    let Some(model) = ActionModel::parse(text) else {
+        return Err(
+            at.unprocessable("invalid_action_model", format!("action_model `{text}`: give `grid` or `rotation`"))
+        );
+    };
+    if model == ActionModel::Rotation && mode.uses_model() {
+        return Err(at.unprocessable(
+            "unsupported_action_model",
+            format!("mode `{mode}` plans in the grid model only (its learned policy knows no turns); the rotation model plans in `pibt`"),
+        ));
+    }
+    Ok(model)
 }
 
 /// `POST /sessions/{id}/goals`: `(robot, goal)` in body order; a null goal clears it.

@@ -109,6 +109,7 @@ fn state_document(handle: &SessionHandle, snapshot: &Snapshot) -> Value {
         "seed": spec.seed,
         "start_paused": spec.start_paused,
         "guides": spec.guides.as_str(),
+        "action_model": spec.action_model.as_str(),
         "map": {"width": handle.grid.width(), "height": handle.grid.height()},
     });
     if let (Value::Object(doc), Value::Object(fixed)) = (&mut doc, fixed) {

@@ -5,6 +5,7 @@
 //! another session, a plan, or the async runtime.
 
 use crate::core::grid::Cell;
+use crate::core::motion::Heading;
 use crate::core::validator::StepChecker;
 use crate::planner::lifelong::tasks::Errands;
 use crate::planner::lifelong::{PositionReport, Session, SessionError, StepReport};
@@ -57,6 +58,8 @@ pub struct Actor {
     pub commands: Receiver<Command>,
     /// Positions as the last step event left them, to send only moves.
     pub published: Vec<Cell>,
+    /// The headings as last published (the rotation model; else empty).
+    pub published_headings: Vec<Heading>,
     pub checker: StepChecker,
     pub status: Status,
     pub goals_reached: u64,
@@ -209,15 +212,19 @@ impl Actor {
     fn events_of(&mut self, report: &StepReport) -> Vec<SessionEvent> {
         let t = report.t;
         let positions = self.session.positions();
-        let moved: Vec<(usize, Cell)> = positions
-            .iter()
-            .zip(&self.published)
-            .enumerate()
-            .filter(|(_, (now, then))| now != then)
-            .map(|(r, (&now, _))| (r, now))
+        let headings = self.session.headings();
+        // A robot that turned has moved too, in the rotation model.
+        let turned = |r: usize| headings.is_some_and(|h| h[r] != self.published_headings[r]);
+        let moved: Vec<(usize, Cell)> = (0..positions.len())
+            .filter(|&r| positions[r] != self.published[r] || turned(r))
+            .map(|r| (r, positions[r]))
             .collect();
+        let moved_headings = headings.map(|h| moved.iter().map(|&(r, _)| h[r]).collect());
         self.published.copy_from_slice(positions);
-        let mut events = vec![SessionEvent::Step { t, seconds: report.seconds, moved }];
+        if let Some(h) = headings {
+            self.published_headings.copy_from_slice(h);
+        }
+        let mut events = vec![SessionEvent::Step { t, seconds: report.seconds, moved, headings: moved_headings }];
         events.extend(report.reached.iter().map(|&robot| SessionEvent::GoalReached { t, robot, at: positions[robot] }));
         events.extend(report.finished.iter().map(|&(robot, task)| SessionEvent::TaskDone { t, robot, task }));
         events.extend(report.assigned.iter().map(|&(robot, task)| SessionEvent::TaskAssigned { t, robot, task }));
@@ -259,6 +266,7 @@ pub fn snapshot_of(session: &Session, status: Status, goals_reached: u64, overru
         t: session.t(),
         status,
         positions: session.positions().to_vec(),
+        headings: session.headings().map(<[Heading]>::to_vec),
         work: (0..session.num_robots()).map(|r| session.work(r)).collect(),
         tasks_known: session.tasks_known(),
         tasks_open: session.open_tasks(),

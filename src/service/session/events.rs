@@ -8,6 +8,7 @@
 //! where a few hundred robots move costs a few kilobytes a step.
 
 use crate::core::grid::{Cell, Grid};
+use crate::core::motion::Heading;
 use crate::planner::lifelong::{TableUse, Work};
 use crate::service::request::session::RobotIndex;
 use serde_json::{json, Value};
@@ -59,14 +60,46 @@ impl Status {
 /// One thing that happened, at step `t`.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SessionEvent {
-    Step { t: usize, seconds: f64, moved: Vec<(usize, Cell)> },
-    TaskAssigned { t: usize, robot: usize, task: usize },
-    TaskDone { t: usize, robot: usize, task: usize },
-    GoalReached { t: usize, robot: usize, at: Cell },
-    Overrun { t: usize, seconds: f64, budget: f64 },
-    Paused { t: usize },
-    Resumed { t: usize },
-    Ended { t: usize, reason: EndReason, tasks_done: usize, message: Option<String> },
+    /// `headings` (the rotation model) line up with `moved`, which then
+    /// holds the robots that turned too.
+    Step {
+        t: usize,
+        seconds: f64,
+        moved: Vec<(usize, Cell)>,
+        headings: Option<Vec<Heading>>,
+    },
+    TaskAssigned {
+        t: usize,
+        robot: usize,
+        task: usize,
+    },
+    TaskDone {
+        t: usize,
+        robot: usize,
+        task: usize,
+    },
+    GoalReached {
+        t: usize,
+        robot: usize,
+        at: Cell,
+    },
+    Overrun {
+        t: usize,
+        seconds: f64,
+        budget: f64,
+    },
+    Paused {
+        t: usize,
+    },
+    Resumed {
+        t: usize,
+    },
+    Ended {
+        t: usize,
+        reason: EndReason,
+        tasks_done: usize,
+        message: Option<String>,
+    },
 }
 
 impl SessionEvent {
@@ -101,7 +134,7 @@ impl SessionEvent {
     pub fn to_json(&self, grid: &Grid, robots: &RobotIndex) -> Value {
         let id = |r: usize| robots.id(r);
         match self {
-            SessionEvent::Step { t, seconds, moved } => {
+            SessionEvent::Step { t, seconds, moved, headings } => {
                 let (mut ids, mut xs, mut ys) = (Vec::new(), Vec::new(), Vec::new());
                 for &(r, cell) in moved {
                     let c = grid.coord(cell);
@@ -109,7 +142,11 @@ impl SessionEvent {
                     xs.push(c.x);
                     ys.push(c.y);
                 }
-                json!({"t": t, "seconds": seconds, "moved": {"robots": ids, "x": xs, "y": ys}})
+                let mut columns = json!({"robots": ids, "x": xs, "y": ys});
+                if let Some(h) = headings {
+                    columns["heading"] = h.iter().map(|h| h.letter().to_string()).collect();
+                }
+                json!({"t": t, "seconds": seconds, "moved": columns})
             }
             SessionEvent::TaskAssigned { t, robot, task } | SessionEvent::TaskDone { t, robot, task } => {
                 json!({"t": t, "robot": id(*robot), "task": task})
@@ -142,6 +179,8 @@ pub struct Snapshot {
     pub t: usize,
     pub status: Status,
     pub positions: Vec<Cell>,
+    /// In the rotation model.
+    pub headings: Option<Vec<Heading>>,
     pub work: Vec<Work>,
     pub tasks_known: usize,
     pub tasks_open: usize,
@@ -160,7 +199,11 @@ impl Snapshot {
             .enumerate()
             .map(|(r, (&cell, work))| {
                 let c = grid.coord(cell);
-                json!({"id": robots.id(r), "x": c.x, "y": c.y, "work": work_json(grid, *work)})
+                let mut robot = json!({"id": robots.id(r), "x": c.x, "y": c.y, "work": work_json(grid, *work)});
+                if let Some(h) = &self.headings {
+                    robot["heading"] = h[r].letter().to_string().into();
+                }
+                robot
             })
             .collect();
         let ended_reason = match self.status {

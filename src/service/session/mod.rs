@@ -14,6 +14,7 @@ pub mod log;
 pub mod sse;
 
 use crate::core::grid::Grid;
+use crate::core::motion::Heading;
 use crate::core::validator::StepChecker;
 use crate::planner::lifelong::{Session, SessionError, SessionOptions};
 use crate::planner::PlanSettings;
@@ -142,6 +143,7 @@ fn run_thread(
             Guides::Flow => base.flow.or_else(|| Some(FlowWeights::default())),
             Guides::Off => None,
         },
+        model: spec.action_model,
         ..base
     };
     let pool = tasks.len();
@@ -167,6 +169,7 @@ fn run_thread(
         state: state.clone(),
         handle: handle.clone(),
         published: session.positions().to_vec(),
+        published_headings: session.headings().map(<[Heading]>::to_vec).unwrap_or_default(),
         session,
         policy,
         commands: receiver,
