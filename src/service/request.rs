@@ -13,6 +13,7 @@ pub mod session;
 use crate::core::formats::map::{parse_map, passable_char};
 use crate::core::grid::{Coord, Grid};
 use crate::core::instance::{Endpoint, Instance, InstanceError};
+use crate::core::motion::ActionModel;
 use crate::planner::options::{MAX_HISTORY, TAU_RANGE};
 use crate::planner::{Mode, PlanSettings, ShieldOptions};
 use crate::service::config::{Limits, PlanDefaults};
@@ -195,8 +196,17 @@ const AGENTS: &str = "an array of agents";
 const AGENT: &str = "an agent, an object with `start`, `goal` and optionally `id`";
 const POSITION: &str = "a position, an object with integers `x` and `y`";
 const OPTIONS: &str = "planner options, an object";
-const OPTION_KEYS: [&str; 8] =
-    ["step_limit", "tau", "history", "seed", "prevent_revisit", "finished_as_obstacles", "mode", "model"];
+const OPTION_KEYS: [&str; 9] = [
+    "step_limit",
+    "tau",
+    "history",
+    "seed",
+    "prevent_revisit",
+    "finished_as_obstacles",
+    "mode",
+    "model",
+    "action_model",
+];
 
 fn body(value: &Json) -> Result<PlanBody, ApiError> {
     let o = json::object(value, &At::root(), BODY, &["map", "agents", "options"])?;
@@ -250,6 +260,9 @@ fn options_body(value: &Json, at: &At) -> Result<OptionsBody, ApiError> {
     let o = json::object(value, at, OPTIONS, &OPTION_KEYS)?;
     let unsigned = |key| o.optional(key).map(|(v, at)| json::unsigned(v, &at)).transpose();
     let boolean = |key| o.optional(key).map(|(v, at)| json::boolean(v, &at)).transpose();
+    if let Some((v, at)) = o.optional("action_model") {
+        plan_action_model(json::string(v, &at)?, &at)?;
+    }
     Ok(OptionsBody {
         step_limit: unsigned("step_limit")?,
         tau: o.optional("tau").map(|(v, at)| json::number(v, &at)).transpose()?,
@@ -260,6 +273,21 @@ fn options_body(value: &Json, at: &At) -> Result<OptionsBody, ApiError> {
         mode: o.optional("mode").map(|(v, at)| json::string(v, &at).map(str::to_owned)).transpose()?,
         model: o.optional("model").map(|(v, at)| json::string(v, &at).map(str::to_owned)).transpose()?,
     })
+}
+
+/// One-shot plans are in the grid model: a request for the rotation model
+/// is refused, never silently converted (fleet sessions plan in it).
+fn plan_action_model(text: &str, at: &At) -> Result<ActionModel, ApiError> {
+    match ActionModel::parse(text) {
+        Some(ActionModel::Grid) => Ok(ActionModel::Grid),
+        Some(ActionModel::Rotation) => Err(at.unprocessable(
+            "unsupported_action_model",
+            "plans are in the grid model; the rotation model plans in fleet sessions (POST /sessions, mode `pibt`)",
+        )),
+        None => {
+            Err(at.unprocessable("invalid_action_model", format!("action_model `{text}`: give `grid` or `rotation`")))
+        }
+    }
 }
 
 /// Ids travel in SSE data, logs and clients' UIs: 1 to [`MAX_ID_LEN`] bytes

@@ -78,6 +78,15 @@ async fn every_bad_input_class_is_a_clear_4xx() {
     let mut mode = plan_body(2, 10);
     mode["options"]["mode"] = json!("oracle");
     expect_error(&app, app.post_json(&mode).await, 422, "unknown_mode", Some("options.mode")).await;
+    // Plans are in the grid model: the rotation model is refused, not converted.
+    for (model, code) in [("rotation", "unsupported_action_model"), ("hex", "invalid_action_model")] {
+        let mut body = plan_body(2, 10);
+        body["options"]["action_model"] = json!(model);
+        expect_error(&app, app.post_json(&body).await, 422, code, Some("options.action_model")).await;
+    }
+    let mut grid_model = plan_body(2, 20);
+    grid_model["options"]["action_model"] = json!("grid");
+    assert_eq!(app.post_json(&grid_model).await.status(), 200, "the grid model is what plans are in");
 
     // Nothing else broke: a good plan still runs, and refusals were counted.
     let ok = app.post_json(&plan_body(2, 20)).await;
