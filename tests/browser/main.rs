@@ -150,6 +150,17 @@ fn the_view_page_of_a_running_plan_loads_its_steps_then_resumes_the_stream_after
 /// robot where the server's final state has it, in its colour.
 #[test]
 fn the_session_view_follows_a_live_session_to_its_end() {
+    follow_a_session_to_its_end("grid");
+}
+
+/// The same in the rotation model: each robot is drawn facing the way the
+/// server's final state has it, a dark notch on that side of its disc.
+#[test]
+fn the_session_view_draws_which_way_each_robot_faces() {
+    follow_a_session_to_its_end("rotation");
+}
+
+fn follow_a_session_to_its_end(action_model: &str) {
     let Some(browser) = browser() else { return };
     let rt = runtime();
     let app = rt.block_on(spawn_app(test_settings(), Arc::new(GreedySource::new(Duration::ZERO))));
@@ -158,7 +169,7 @@ fn the_session_view_follows_a_live_session_to_its_end() {
     let tasks: Vec<serde_json::Value> =
         (0..12).map(|k| serde_json::json!({"errands": [helpers::xy(k % 10, 9), helpers::xy(9 - k % 10, 1)]})).collect();
     let body = serde_json::json!({"map": {"rows": helpers::rows_10()}, "robots": robots, "tasks": tasks,
-        "options": {"step_seconds": 0.05, "horizon": 60, "start_paused": true}});
+        "options": {"step_seconds": 0.05, "horizon": 60, "start_paused": true, "action_model": action_model}});
     let created: serde_json::Value = rt.block_on(async {
         let r = app.client.post(app.url("/sessions")).json(&body).send().await.expect("create");
         assert_eq!(r.status(), 201);
@@ -187,13 +198,37 @@ fn the_session_view_follows_a_live_session_to_its_end() {
     let cell = layout["cell"].as_f64().expect("cell");
     // Ids are written across a robot's middle when cells are large; sample above them then.
     let dy = if cell >= 14.0 { -0.28 } else { 0.0 };
+    let pixel = |x: f64, y: f64| {
+        let px = layout["left"].as_f64().unwrap() + (x + 0.5) * cell;
+        let py = layout["top"].as_f64().unwrap() + (y + 0.5) * cell;
+        (px as u32, py as u32)
+    };
     for (i, robot) in last["robots"].as_array().expect("robots").iter().enumerate() {
         let (x, y) = (robot["x"].as_f64().expect("x"), robot["y"].as_f64().expect("y"));
-        let at = (drawn[i][0].as_str(), drawn[i][1].as_f64(), drawn[i][2].as_f64());
-        assert_eq!(at, (robot["id"].as_str(), Some(x), Some(y)), "robot {i} is drawn where the session has it");
-        let px = layout["left"].as_f64().unwrap() + (x + 0.5) * cell;
-        let py = layout["top"].as_f64().unwrap() + (y + 0.5 + dy) * cell;
-        shot.expect(px as u32, py as u32, himap::render::palette::agent(i), &format!("robot {i}")).expect("its colour");
+        let at = (drawn[i][0].as_str(), drawn[i][1].as_f64(), drawn[i][2].as_f64(), drawn[i][3].as_str());
+        let want = (robot["id"].as_str(), Some(x), Some(y), robot["heading"].as_str());
+        assert_eq!(at, want, "robot {i} is drawn where, and facing the way, the session has it");
+        let colour = himap::render::palette::agent(i);
+        match robot["heading"].as_str() {
+            None => {
+                let (px, py) = pixel(x, y + dy);
+                shot.expect(px, py, colour, &format!("robot {i}")).expect("its colour");
+            }
+            Some(letter) => {
+                // The notch towards the heading; the disc's colour to its side.
+                let (hx, hy) = match letter {
+                    "E" => (1.0, 0.0),
+                    "S" => (0.0, 1.0),
+                    "W" => (-1.0, 0.0),
+                    _ => (0.0, -1.0),
+                };
+                let (px, py) = pixel(x + 0.28 * hx, y + 0.28 * hy);
+                shot.expect(px, py, himap::render::palette::Rgb(20, 20, 20), &format!("robot {i}'s notch ({letter})"))
+                    .expect("dark");
+                let (px, py) = pixel(x - 0.28 * hy, y + 0.28 * hx);
+                shot.expect(px, py, colour, &format!("robot {i}")).expect("its colour");
+            }
+        }
     }
 }
 

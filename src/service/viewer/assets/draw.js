@@ -1,6 +1,7 @@
 // The canvas: the map and goals painted once into an offscreen canvas, then
 // per frame that image, each robot's short trail, the robots (a disc, a
-// square once on its goal) and, when cells are large enough, their ids.
+// square once on its goal, with a notch the way it faces in the rotation
+// model) and, when cells are large enough, their ids.
 // One canvas, no DOM node per cell or robot, so 800 robots on a 170x84
 // warehouse stay smooth.
 
@@ -8,6 +9,10 @@ const FLOOR = 'rgb(244,244,241)';
 const OBSTACLE = 'rgb(59,64,72)';
 const TRAIL_STEPS = 6;
 const LABEL_MIN_CELL_PX = 14;
+const HEADING_INK = 'rgb(20,20,20)';
+// Unit steps of LoRR's headings, 0 east, 1 south, 2 west, 3 north (y down).
+const HEADING_STEPS = [[1, 0], [0, 1], [-1, 0], [0, -1]];
+export const HEADING_LETTERS = 'ESWN';
 
 // Agent i's colour: the same formula as the Rust renderer's
 // (src/render/palette.rs): hue stepped by the golden angle, HSL 70 % / 48 %.
@@ -95,6 +100,8 @@ export class Renderer {
     const a = timeline.positions[i0];
     const b = timeline.positions[i1];
     const home = timeline.atGoal[f < 0.5 ? i0 : i1];
+    // The rotation model's headings (index into HEADING_STEPS), if any.
+    const facing = timeline.headings ? timeline.headings[f < 0.5 ? i0 : i1] : null;
     ctx.setTransform(1, 0, 0, 1, 0, 0);
     ctx.drawImage(this.background, 0, 0);
     ctx.setTransform(this.scale, 0, 0, this.scale, 0, 0);
@@ -114,9 +121,23 @@ export class Renderer {
         ctx.arc(x, y, 0.42, 0, 2 * Math.PI);
         ctx.fill();
       }
+      if (facing && facing[i] < 4) this.drawHeading(x, y, facing[i]);
     }
     if (this.cell >= LABEL_MIN_CELL_PX) this.drawLabels();
     this.drawnTime = t;
+  }
+
+  // A dark notch from the robot's middle towards its edge, the way it faces.
+  drawHeading(x, y, heading) {
+    const ctx = this.ctx;
+    const [dx, dy] = HEADING_STEPS[heading];
+    ctx.fillStyle = HEADING_INK;
+    ctx.beginPath();
+    ctx.moveTo(x + 0.42 * dx, y + 0.42 * dy);
+    ctx.lineTo(x + 0.16 * dx - 0.16 * dy, y + 0.16 * dy + 0.16 * dx);
+    ctx.lineTo(x + 0.16 * dx + 0.16 * dy, y + 0.16 * dy - 0.16 * dx);
+    ctx.closePath();
+    ctx.fill();
   }
 
   // The last few cells of each robot that moved, faint, in its colour.

@@ -3,10 +3,11 @@
 // sets every robot; each `step` moves the robots it lists. On a dropped
 // connection it reconnects with `Last-Event-ID`, so the server sends the
 // events it missed (or a fresh snapshot when it has fallen out of the
-// window). `window.__session` exposes what was drawn, for the browser test.
+// window). In the rotation model both carry headings, drawn as notches.
+// `window.__session` exposes what was drawn, for the browser test.
 import { api, describe } from './api.js';
 import { follow } from './sse.js';
-import { Renderer } from './draw.js';
+import { Renderer, HEADING_LETTERS } from './draw.js';
 
 const $ = (id) => document.getElementById(id);
 
@@ -40,7 +41,7 @@ class SessionView {
     this.index = new Map();
     this.renderer = null;
     // What the renderer draws: one configuration, no history (no trails).
-    this.frame = { time: 0, last: 0, positions: [new Int16Array(0)], atGoal: [new Uint8Array(0)] };
+    this.frame = { time: 0, last: 0, positions: [new Int16Array(0)], atGoal: [new Uint8Array(0)], headings: null };
     this.t = 0;
     this.steps = 0;
     this.snapshots = 0;
@@ -65,9 +66,12 @@ class SessionView {
     const ids = d.robots.map((r) => r.id);
     if (!this.renderer || ids.join('\n') !== this.ids.join('\n')) this.begin(ids);
     const p = this.frame.positions[0];
+    const rotating = d.robots.some((r) => r.heading !== undefined);
+    this.frame.headings = rotating ? [new Uint8Array(ids.length)] : null;
     d.robots.forEach((r, i) => {
       p[2 * i] = r.x;
       p[2 * i + 1] = r.y;
+      if (rotating) this.frame.headings[0][i] = HEADING_LETTERS.indexOf(r.heading);
     });
     this.t = d.t;
     this.tasksDone = d.tasks.done;
@@ -82,6 +86,7 @@ class SessionView {
       const i = this.index.get(m.robots[k]);
       p[2 * i] = m.x[k];
       p[2 * i + 1] = m.y[k];
+      if (m.heading && this.frame.headings) this.frame.headings[0][i] = HEADING_LETTERS.indexOf(m.heading[k]);
     }
     this.t = d.t;
     this.steps += 1;
@@ -148,9 +153,11 @@ class SessionView {
       get endedReason() { return v.endedReason; },
       // The step on the canvas now (undefined before the first draw).
       get drawnT() { return v.dirty ? undefined : v.drawnT; },
-      // Every robot as drawn: [id, x, y].
+      // Every robot as drawn: [id, x, y, heading letter or null].
       drawn() {
-        return v.ids.map((id, i) => [id, v.renderer.drawn[2 * i], v.renderer.drawn[2 * i + 1]]);
+        const h = v.frame.headings ? v.frame.headings[0] : null;
+        return v.ids.map((id, i) => [id, v.renderer.drawn[2 * i], v.renderer.drawn[2 * i + 1],
+          h ? HEADING_LETTERS[h[i]] : null]);
       },
       layout() {
         const r = $('session-canvas').getBoundingClientRect();
