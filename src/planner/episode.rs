@@ -7,20 +7,20 @@
 
 use crate::core::distance::Targets;
 use crate::core::goal_tables::{FreeCells, GoalTable};
-use crate::core::motion::{ActionModel, Heading, Pose};
+use crate::core::motion::{ActionModel, Heading};
 use crate::core::{Action, Cell, Coord, Grid, Instance, PlanMetrics, Solution, StepChecker, Violation};
 use crate::planner::aim::{Aim, Fixed, Open};
 use crate::planner::conflicts::ConflictResolver;
 use crate::planner::options::{PlannerOptions, PolicyOrder, ShieldOptions, StepRule};
 use crate::planner::shield::{PolicyPreference, Progress, ShieldStats};
 use crate::planner::techniques::{allowed_actions, choose, masked_softmax};
+use crate::planner::turning::Turning;
 use crate::policy::observation::{Encoder, ObservationBatch, ObservationError, ObservationSpec, World};
 use crate::policy::BatchPolicy;
 use crate::solvers::flow::{FlowGuides, FlowWeights};
 use crate::solvers::guidance::Guidance;
 use crate::solvers::lacam::LacamConfig;
 use crate::solvers::pibt::{Guides, Pibt};
-use crate::solvers::rotation::{Commitments, Turner};
 use crate::solvers::{Budget, ConfiguredLacam, EecbsSolver, SolveError, Solver, StopFlag};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -100,18 +100,6 @@ pub struct Episode<A: Aim = Fixed> {
     turning: Option<Turning>,
 }
 
-/// Headings in the rotation model, and the step's scratch: each step's
-/// cell moves become forward moves and turns ([`Turner`]).
-struct Turning {
-    facing: Vec<Heading>,
-    next_facing: Vec<Heading>,
-    poses: Vec<Pose>,
-    turner: Turner,
-    /// Cells robots set out for and have not reached, kept a few steps.
-    held: Commitments,
-    /// The step's cell moves as planned, before they became turns.
-    chosen: Vec<Cell>,
-}
 
 /// How the episode's fallback searches are run and bounded. The default runs
 /// them inside [`Episode::apply`], unbounded in memory, with a flag nobody
@@ -231,14 +219,7 @@ impl Episode<Open> {
         }
         let mut ep = Episode::start(Open::parked(grid.clone(), free, starts), starts, options, spec, seed, usize::MAX)?;
         if model == ActionModel::Rotation {
-            ep.turning = Some(Turning {
-                facing: vec![Heading::East; starts.len()],
-                next_facing: vec![Heading::East; starts.len()],
-                poses: Vec::with_capacity(starts.len()),
-                turner: Turner::new(&grid),
-                held: Commitments::new(starts.len()),
-                chosen: starts.to_vec(),
-            });
+            ep.turning = Some(Turning::new(&grid, starts));
         }
         Ok(ep)
     }
@@ -500,7 +481,7 @@ impl<A: Aim> Episode<A> {
         self.checker.check(grid, self.t + 1, &self.positions, &self.next).map_err(EpisodeError::InvalidStep)?;
         std::mem::swap(&mut self.positions, &mut self.next);
         if let Some(turning) = self.turning.as_mut() {
-            std::mem::swap(&mut turning.facing, &mut turning.next_facing);
+            turning.advance();
         }
         // Open goals keep only the trail the re-visit ban reads.
         let keep = if self.aim.instance().is_some() { usize::MAX } else { self.options.history + 1 };
@@ -540,38 +521,11 @@ impl<A: Aim> Episode<A> {
     }
 
     /// In the rotation model, makes the step's cell moves forward moves and
-    /// turns ([`Turner`]): an agent not facing its next cell turns towards
-    /// it, and one that stays turns towards its flow guide's next cell, else
-    /// towards its best neighbour by distance where one is closer to its
-    /// goal. Every agent's step is then checked to be one action.
+    /// turns ([`Turning::commit`]), every agent's step checked to be one action.
     fn turn_moves(&mut self) -> Result<(), EpisodeError> {
         let Some(turning) = self.turning.as_mut() else { return Ok(()) };
-        let (aim, positions) = (&self.aim, &self.positions);
         let flow = self.shield.as_ref().and_then(|s| s.flow.as_ref());
-        let grid = aim.grid();
-        turning.poses.clear();
-        turning.poses.extend(positions.iter().zip(&turning.facing).map(|(&c, &h)| Pose::new(c, h)));
-        let wants = |agent: usize| {
-            let at = positions[agent];
-            let guided = flow.and_then(|f| f.next(agent, at));
-            let here = aim.cost_to_go(agent, at);
-            Heading::ALL
-                .into_iter()
-                .filter_map(|h| grid.step(at, h.as_move()).map(|c| (c, h)))
-                .filter(|&(c, _)| guided.map_or(aim.cost_to_go(agent, c) < here, |g| g == c))
-                .min_by_key(|&(c, _)| aim.cost_to_go(agent, c))
-                .map(|(_, h)| h)
-        };
-        turning.chosen.copy_from_slice(&self.next);
-        turning.turner.commit(grid, &turning.poses, &mut self.next, &mut turning.next_facing, wants);
-        turning.held.record(positions, &turning.chosen, &self.next);
-        for (agent, p) in turning.poses.iter().enumerate() {
-            let to = Pose::new(self.next[agent], turning.next_facing[agent]);
-            if p.turn_to(grid, to).is_none() {
-                return Err(EpisodeError::NotOneAction { agent });
-            }
-        }
-        Ok(())
+        turning.commit(&self.aim, &self.positions, flow, &mut self.next).map_err(|agent| EpisodeError::NotOneAction { agent })
     }
 
     /// The paper's step: sample each acting agent's action, then send agents
@@ -634,9 +588,9 @@ impl<A: Aim> Episode<A> {
         };
         let next = match self.turning.as_mut() {
             Some(turning) => {
-                pibt.set_facing(&turning.facing);
-                let held = turning.held.held(grid, &self.positions);
-                pibt.step_holding(&self.positions, &order, held, &mut preference)
+                let facing = turning.facing.clone();
+                pibt.set_facing(&facing);
+                turning.plan(&mut pibt, grid, &self.positions, &order, &mut preference)
             }
             None => {
                 pibt.step(&self.positions, &order, &[], &mut preference).expect("no pinned moves, so PIBT cannot fail")

@@ -49,6 +49,7 @@ pub mod method;
 pub mod options;
 pub mod shield;
 pub mod techniques;
+mod turning;
 
 pub use engine::{Engine, EngineConfig, EngineError, EnginePolicy, EngineStats, Inferred};
 pub use episode::{Episode, EpisodeError, RunError, SearchControl, StepBuffers, StepOutcome};
