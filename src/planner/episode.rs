@@ -100,7 +100,6 @@ pub struct Episode<A: Aim = Fixed> {
     turning: Option<Turning>,
 }
 
-
 /// How the episode's fallback searches are run and bounded. The default runs
 /// them inside [`Episode::apply`], unbounded in memory, with a flag nobody
 /// raises: what `himap plan` and `himap eval` want.
@@ -525,7 +524,9 @@ impl<A: Aim> Episode<A> {
     fn turn_moves(&mut self) -> Result<(), EpisodeError> {
         let Some(turning) = self.turning.as_mut() else { return Ok(()) };
         let flow = self.shield.as_ref().and_then(|s| s.flow.as_ref());
-        turning.commit(&self.aim, &self.positions, flow, &mut self.next).map_err(|agent| EpisodeError::NotOneAction { agent })
+        turning
+            .commit(&self.aim, &self.positions, flow, &mut self.next)
+            .map_err(|agent| EpisodeError::NotOneAction { agent })
     }
 
     /// The paper's step: sample each acting agent's action, then send agents

@@ -68,7 +68,12 @@ impl Turning {
         self.chosen.copy_from_slice(next);
         self.turner.commit(grid, &self.poses, next, &mut self.next_facing, |r| wish(targets, positions, flow, r));
         self.held.record(positions, &self.chosen, next);
-        match self.poses.iter().enumerate().find(|(r, p)| p.turn_to(grid, Pose::new(next[*r], self.next_facing[*r])).is_none()) {
+        match self
+            .poses
+            .iter()
+            .enumerate()
+            .find(|(r, p)| p.turn_to(grid, Pose::new(next[*r], self.next_facing[*r])).is_none())
+        {
             Some((robot, _)) => Err(robot),
             None => Ok(()),
         }

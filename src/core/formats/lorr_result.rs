@@ -80,8 +80,12 @@ pub fn to_json(
             letters.join(",")
         })
         .collect();
-    let schedule: Vec<String> =
-        run.assignments.iter().map(|list| list.iter().map(|(t, task)| format!("{t}:{task};")).collect()).collect();
+    // The 2024 kit's layout: `step:task` pairs joined by commas.
+    let schedule: Vec<String> = run
+        .assignments
+        .iter()
+        .map(|list| list.iter().map(|(t, task)| format!("{t}:{task}")).collect::<Vec<_>>().join(","))
+        .collect();
     let mut events: Vec<(usize, usize, &str)> = run
         .assignments
         .iter()
@@ -231,7 +235,8 @@ pub fn from_json(text: &str, grid: &Grid) -> Result<LifelongRun, ResultError> {
         let field = format!("actualSchedule[{r}]");
         let s = s.as_str().ok_or_else(|| bad(&field, "expected a string".into()))?;
         let mut list = Vec::new();
-        for part in s.split(';').filter(|p| !p.is_empty()) {
+        // Commas in the 2024 kit's files, semicolons in older ones.
+        for part in s.split([',', ';']).filter(|p| !p.is_empty()) {
             let parsed = part.split_once(':').and_then(|(t, k)| Some((t.parse().ok()?, k.parse().ok()?)));
             list.push(parsed.ok_or_else(|| bad(&field, format!("`{part}` is not `step:task`")))?);
         }
@@ -261,7 +266,7 @@ mod tests {
         let v = to_json(&g, &tasks, &run, &[(2, 0, 0)], &RunTimes::default());
         assert_eq!(v["actualPaths"][0], "R,U,W");
         assert_eq!(v["actualPaths"][1], "D,W,W");
-        assert_eq!(v["actualSchedule"][1], "2:1;");
+        assert_eq!(v["actualSchedule"][1], "2:1");
         let back = from_json(&v.to_string(), &g).unwrap();
         assert_eq!(back.positions, run.positions);
         assert_eq!(back.assignments, run.assignments);
@@ -304,5 +309,20 @@ mod tests {
         assert_eq!(field(&format!(r#"{{"actionModel": "MAPF_T", {edge}, "actualPaths": ["F"]}}"#)), "actualPaths[0]");
         assert_eq!(field(&format!(r#"{{"actionModel": "MAPF", {base}, "actualPaths": ["X"]}}"#)), "actualPaths[0]");
         assert_eq!(field(&format!(r#"{{"actionModel": "MAPF", {base}, "actualPaths": ["D"]}}"#)), "actualPaths[0]");
+    }
+
+    #[test]
+    fn reads_the_2024_kits_comma_separated_schedules_and_older_semicolons() {
+        let g = Grid::new(3, 2, vec![true; 6]).unwrap();
+        let file = |schedule: &str| {
+            format!(
+                r#"{{"actionModel": "MAPF_T", "start": [[0, 0, "E"]], "actualPaths": ["F,F,W"],
+                "actualSchedule": ["{schedule}"], "numTaskFinished": 1}}"#
+            )
+        };
+        for schedule in ["0:4,2:7", "0:4;2:7;"] {
+            let run = from_json(&file(schedule), &g).unwrap();
+            assert_eq!(run.assignments, vec![vec![(0, 4), (2, 7)]], "{schedule}");
+        }
     }
 }

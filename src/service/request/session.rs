@@ -404,6 +404,7 @@ mod tests {
                 start_paused: false,
                 model: None,
                 guides: Guides::Flow,
+                action_model: ActionModel::Grid,
             }
         );
         assert_eq!((s.robots.robot("a"), s.starts.len()), (Some(0), 1));

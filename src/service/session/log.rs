@@ -145,6 +145,7 @@ mod tests {
             t,
             status: Status::Running,
             positions: vec![],
+            headings: None,
             work: vec![],
             tasks_known: 0,
             tasks_open: 0,
