@@ -20,15 +20,22 @@ problems=(random_32_32_20_100 paris_1_256_250 brc202d_500 sortation_large_2000 w
   sortation_large_5000 warehouse_large_10000 sortation_large_10000)
 if [ -n "${ONLY:-}" ]; then read -r -a problems <<<"$ONLY"; fi
 kit_on() { [ -n "${KIT_BIN:-}" ] && { [ -z "${KIT_ONLY:-}" ] || [[ " $KIT_ONLY " == *" $1 "* ]]; }; }
-# The tasks a result replays to under our validator ("valid: N tasks ..." or the violation).
-replay() { "$bin" validate --lifelong "$1" --problem "$lorr/$2.json" 2>&1 | head -1; }
+# What a result replays to under our validator: "valid, N tasks", or its first line (the violation).
+replay() {
+  local said
+  said=$("$bin" validate --lifelong "$1" --problem "$lorr/$2.json" 2>&1 || true)
+  case "$said" in
+    valid:*) echo "valid, $(grep -o 'tasks finished: [0-9]*' <<<"$said" | grep -o '[0-9]*$') tasks" ;;
+    *) head -1 <<<"$said" ;;
+  esac
+}
 echo "| problem | robots | steps | ours: tasks | kit: tasks | ours / kit | ours: p99 ms | max ms | overruns | ours: peak RSS MiB | kit: peak RSS MiB | RSS ours / kit | ours: replay | kit: replay |"
 echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
 for p in "${problems[@]}"; do
   kit_pid=""
   if kit_on "$p"; then
     /usr/bin/time -f "%M" -o "$out/$p.kit.rss" taskset -c 1 "$KIT_BIN" -i "$lorr/$p.json" -o "$out/$p.kit.json" \
-      -s "$steps" -t 1000 -c 2 >"$out/$p.kit.log" 2>&1 &
+      -s "$steps" -t 1000 -c 1 >"$out/$p.kit.log" 2>&1 &
     kit_pid=$!
   fi
   taskset -c 0 "$bin" lifelong --problem "$lorr/$p.json" --action-model rotation --steps "$steps" --quiet \

@@ -8,11 +8,21 @@
 //! Only the solution text is compared, not `himap plan`'s `#` header line,
 //! which describes the options and may change its wording without the plan
 //! changing.
+//!
+//! Lifelong sessions have golden runs too, in both action models: a fixed
+//! task stream on a generated 16×16 map, every step's cells (and headings in
+//! the rotation model) compared with `lifelong-<model>.run`.
 
-use himap::core::generator::{write_set, MapStyle, SetSpec};
-use himap::core::Solution;
+use himap::core::generator::{generate_map, map_rng, write_set, MapStyle, SetSpec};
+use himap::core::motion::ActionModel;
+use himap::core::{Cell, Solution};
+use himap::planner::lifelong::{run, Session, SessionOptions};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::Arc;
 
 const MODES: [&str; 5] = ["shielded", "himap", "pibt", "lacam", "eecbs"];
 
@@ -87,4 +97,52 @@ fn every_mode_plans_the_fixed_instances_as_before() {
     }
     let _ = std::fs::remove_dir_all(&scratch);
     assert!(differ.is_empty(), "plans changed: {}", differ.join(", "));
+}
+
+/// A 200-step `pibt` session on a fixed problem in `model`, as text: one
+/// line per step, each robot's cell (and heading letter in the rotation
+/// model). Ten robots on 16×16 plan in microseconds, far inside every
+/// per-step budget, so the run depends on the seed alone.
+fn lifelong_run(model: ActionModel) -> String {
+    let grid = Arc::new(generate_map(16, 0.2, MapStyle::Connected, &mut map_rng(7, 0)).expect("a map"));
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut free: Vec<Cell> = grid.passable_cells().collect();
+    free.shuffle(&mut rng);
+    let tasks: Vec<Vec<Cell>> = (0..300)
+        .map(|_| (0..rng.random_range(1..=3)).map(|_| free[rng.random_range(0..free.len())]).collect())
+        .collect();
+    let options = SessionOptions { model, ..SessionOptions::default() };
+    let session = Session::new(grid, &free[..10], tasks, 15, options).expect("a session");
+    let record = run(session, 200, None, &mut |_, _| {}).expect("a run");
+    let mut text = format!("# {} tasks finished\n", record.finished.len());
+    for (t, cells) in record.run.positions.iter().enumerate() {
+        let line: Vec<String> = match &record.run.headings {
+            Some(h) => cells.iter().zip(&h[t]).map(|(c, h)| format!("{}{}", c.0, h.letter())).collect(),
+            None => cells.iter().map(|c| c.0.to_string()).collect(),
+        };
+        text.push_str(&line.join(" "));
+        text.push('\n');
+    }
+    text
+}
+
+#[test]
+fn lifelong_sessions_run_as_before_in_both_action_models() {
+    let golden = root().join("tests/fixtures/golden-plans");
+    let bless = std::env::var_os("HIMAP_BLESS").is_some();
+    for model in ActionModel::ALL {
+        let text = lifelong_run(model);
+        let path = golden.join(format!("lifelong-{model}.run"));
+        if bless {
+            std::fs::write(&path, &text).unwrap();
+            continue;
+        }
+        let want = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("{}: {e} (HIMAP_BLESS=1 writes it)", path.display()));
+        assert!(
+            want == text,
+            "the {model} model's lifelong run changed (first line now: {})",
+            text.lines().next().unwrap_or("")
+        );
+    }
 }

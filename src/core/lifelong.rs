@@ -10,8 +10,11 @@
 //! - the open pool starts as the first `pool_size` tasks of the file; when
 //!   `k` tasks finish at a step, the next `k` in file order open;
 //! - a robot holds at most one task; it may be given one at step `t` (before
-//!   its move from `t`) when it holds none, and the task is open and held by
-//!   no one;
+//!   its move from `t`) when the task is open and held by no one once the
+//!   step's changes are made;
+//! - a robot's task may be taken back, or changed for another, until the
+//!   robot reaches its first errand (the kit's scheduler does both); once
+//!   the task is opened, the robot keeps it until it is finished;
 //! - after each move, a robot on its task's next errand completes that
 //!   errand (one per step); completing the last finishes the task, and the
 //!   robot holds none from then on.
@@ -29,8 +32,9 @@ pub struct LifelongRun {
     /// The rotation model: `headings[t][robot]` beside `positions` (every
     /// robot starts facing east). None in the grid model.
     pub headings: Option<Vec<Vec<Heading>>>,
-    /// Per robot, `(step, task)` assignments in the order they were made.
-    pub assignments: Vec<Vec<(usize, usize)>>,
+    /// Per robot, `(step, task)` changes of its task in the order they were
+    /// made; `None`: from `step` on it holds none (a task taken back).
+    pub assignments: Vec<Vec<(usize, Option<usize>)>>,
     /// The tasks finished that the run claims.
     pub claimed_finished: usize,
 }
@@ -61,8 +65,8 @@ pub enum LifelongViolation {
     Vertex { step: usize, a: usize, b: usize, cell: u32 },
     #[error("step {step}: robots {a} and {b} swap places")]
     Swap { step: usize, a: usize, b: usize },
-    #[error("step {step}: robot {robot} is given task {task}, which {why}")]
-    Assignment { step: usize, robot: usize, task: usize, why: &'static str },
+    #[error("step {step}: robot {robot} is given task {}, which {why}", task.map_or("none".to_string(), |t| t.to_string()))]
+    Assignment { step: usize, robot: usize, task: Option<usize>, why: &'static str },
     #[error("the run claims {claimed} tasks finished; the replay counts {counted}")]
     Count { claimed: usize, counted: usize },
 }
@@ -110,10 +114,22 @@ pub fn replay(
         for &c in now {
             occupant[c.index()] = u32::MAX;
         }
-        // Assignments made at step t, before the move from t.
-        for (robot, list) in run.assignments.iter().enumerate() {
-            while let Some(&(step, task)) = list.get(next_assignment[robot]).filter(|(s, _)| *s == t) {
-                ledger.assign(robot, task).map_err(|why| LifelongViolation::Assignment { step, robot, task, why })?;
+        // Changes made at step t, before the move from t: first every robot
+        // whose task changes gives up the one it holds (a task may pass
+        // from one robot to another in one step), then each takes its new one.
+        let at_t = |robot: usize, k: usize| run.assignments[robot].get(k).filter(|(s, _)| *s == t).copied();
+        for robot in 0..n {
+            if let Some((step, task)) = at_t(robot, next_assignment[robot]) {
+                ledger.give_up(robot).map_err(|why| LifelongViolation::Assignment { step, robot, task, why })?;
+            }
+        }
+        for robot in 0..n {
+            while let Some((step, task)) = at_t(robot, next_assignment[robot]) {
+                let violation = |why| LifelongViolation::Assignment { step, robot, task, why };
+                ledger.give_up(robot).map_err(violation)?;
+                if let Some(task) = task {
+                    ledger.assign(robot, task).map_err(violation)?;
+                }
                 next_assignment[robot] += 1;
             }
         }
@@ -255,12 +271,23 @@ impl Ledger {
         if self.holder[task].is_some() {
             return Err("another robot holds");
         }
-        if self.holding[robot].is_some() {
-            return Err("comes while the robot still holds an unfinished task");
-        }
         self.holder[task] = Some(robot);
         self.holding[robot] = Some((task, 0));
         Ok(())
+    }
+
+    /// The robot gives up the task it holds, which goes back to the open
+    /// pool; refused once it has reached an errand of it.
+    fn give_up(&mut self, robot: usize) -> Result<(), &'static str> {
+        match self.holding[robot] {
+            Some((_, done)) if done > 0 => Err("comes while the robot's task is opened (an errand of it reached)"),
+            Some((task, _)) => {
+                self.holder[task] = None;
+                self.holding[robot] = None;
+                Ok(())
+            }
+            None => Ok(()),
+        }
     }
 
     /// The robot stands on `at` after a move: its next errand, if there.
@@ -307,8 +334,12 @@ mod tests {
         // Task 0: go to 3 then back to 1. Task 1 opens when 0 finishes.
         let tasks = vec![cells(&[3, 1]), cells(&[0])];
         let positions = [0, 1, 2, 3, 2, 1, 0].iter().map(|&c| cells(&[c])).collect();
-        let run =
-            LifelongRun { positions, headings: None, assignments: vec![vec![(0, 0), (5, 1)]], claimed_finished: 2 };
+        let run = LifelongRun {
+            positions,
+            headings: None,
+            assignments: vec![vec![(0, Some(0)), (5, Some(1))]],
+            claimed_finished: 2,
+        };
         let r = replay(&g, &cells(&[0]), &tasks, 1, &run).unwrap();
         assert_eq!(r.finished, [(5, 0, 0), (6, 1, 0)]);
     }
@@ -319,7 +350,7 @@ mod tests {
         let tasks = vec![cells(&[3, 1])];
         // Passes 1 first (not the first errand), then 3, and never 1 again.
         let positions = [0, 1, 2, 3].iter().map(|&c| cells(&[c])).collect();
-        let run = LifelongRun { positions, headings: None, assignments: vec![vec![(0, 0)]], claimed_finished: 1 };
+        let run = LifelongRun { positions, headings: None, assignments: vec![vec![(0, Some(0))]], claimed_finished: 1 };
         let e = replay(&g, &cells(&[0]), &tasks, 1, &run).unwrap_err();
         assert_eq!(e, LifelongViolation::Count { claimed: 1, counted: 0 });
     }
@@ -354,9 +385,9 @@ mod tests {
     #[test]
     fn a_task_is_given_only_while_open_and_free() {
         let g = corridor();
-        let tasks = vec![cells(&[3]), cells(&[0]), cells(&[1])];
+        let tasks = vec![cells(&[3]), cells(&[3]), cells(&[1])];
         let stay = |steps: usize| (0..steps).map(|_| cells(&[0, 2])).collect::<Vec<_>>();
-        let case = |assignments: Vec<Vec<(usize, usize)>>| {
+        let case = |assignments: Vec<Vec<(usize, Option<usize>)>>| {
             replay(
                 &g,
                 &cells(&[0, 2]),
@@ -365,19 +396,35 @@ mod tests {
                 &LifelongRun { positions: stay(3), headings: None, assignments, claimed_finished: 0 },
             )
         };
-        assert!(case(vec![vec![(0, 0)], vec![(1, 1)]]).is_ok());
+        assert!(case(vec![vec![(0, Some(0))], vec![(1, Some(1))]]).is_ok());
+        // Taken back before its first errand, a task may go to another
+        // robot, in the same step or later; the robot may get another.
+        assert!(case(vec![vec![(0, Some(0)), (1, Some(1))], vec![(1, Some(0))]]).is_ok());
+        assert!(case(vec![vec![(0, Some(0)), (1, None)], vec![(2, Some(0))]]).is_ok());
         let why = |r: Result<Replay, LifelongViolation>| match r {
             Err(LifelongViolation::Assignment { why, .. }) => why,
             other => panic!("{other:?}"),
         };
-        assert_eq!(why(case(vec![vec![(0, 2)], vec![]])), "is not revealed yet");
-        assert_eq!(why(case(vec![vec![(0, 0)], vec![(1, 0)]])), "another robot holds");
-        assert_eq!(
-            why(case(vec![vec![(0, 0), (1, 1)], vec![]])),
-            "comes while the robot still holds an unfinished task"
+        assert_eq!(why(case(vec![vec![(0, Some(2))], vec![]])), "is not revealed yet");
+        assert_eq!(why(case(vec![vec![(0, Some(0))], vec![(1, Some(0))]])), "another robot holds");
+        assert_eq!(why(case(vec![vec![(0, Some(7))], vec![]])), "is not in the task file");
+        assert_eq!(why(case(vec![vec![(5, Some(0))], vec![]])), "comes out of step order or after the last step");
+        // Robot 1 stands on task 0's first errand (cell 2): given task 0 at
+        // step 0, it opens it on its move into step 1 and may not change it.
+        let opened = vec![cells(&[2, 0]), cells(&[0]), cells(&[1])];
+        let e = replay(
+            &g,
+            &cells(&[0, 2]),
+            &opened,
+            2,
+            &LifelongRun {
+                positions: stay(3),
+                headings: None,
+                assignments: vec![vec![], vec![(0, Some(0)), (2, Some(1))]],
+                claimed_finished: 0,
+            },
         );
-        assert_eq!(why(case(vec![vec![(0, 7)], vec![]])), "is not in the task file");
-        assert_eq!(why(case(vec![vec![(5, 0)], vec![]])), "comes out of step order or after the last step");
+        assert_eq!(why(e), "comes while the robot's task is opened (an errand of it reached)");
     }
 
     /// The rotation model on a 4x1 corridor: robot 0 at cell 0, robot 1 at

@@ -1,7 +1,7 @@
 //! From cell moves to rotation-model actions ([`crate::core::motion`]).
 //!
-//! A planner that chose each robot's next cell (PIBT, conflict-free on
-//! cells) is turned into one rotation-model step: a robot facing its next
+//! A planner that chose each robot's next cell (PIBT: no two robots move
+//! onto one cell, none swap) is turned into one rotation-model step: a robot facing its next
 //! cell moves forward; one facing elsewhere turns a quarter towards it and
 //! stays. A robot that stays anyway may turn towards the way it will want
 //! to go. Then no robot may move onto a cell whose robot stays: such a move
@@ -77,8 +77,9 @@ impl Turner {
         }
     }
 
-    /// Turns the cell moves `next` (from `poses`, conflict-free on cells)
-    /// into one rotation-model step: `next` and `facing` become every
+    /// Turns the cell moves `next` (from `poses`: no two robots move onto
+    /// one cell and none swap, though a robot may stay on a cell another
+    /// moves onto, whose move is then cancelled) into one rotation-model step: `next` and `facing` become every
     /// robot's cell and heading after it. `wants(robot)` is the heading a
     /// robot that stays would like to face (None: no preference).
     /// Returns how many robots moved forward.
@@ -201,6 +202,16 @@ mod tests {
         let poses = [Pose::new(Cell(0), E), Pose::new(Cell(1), E), Pose::new(Cell(2), E)];
         let (next, _) = step(&g, &poses, &[1, 2, 3]);
         assert_eq!(next, vec![Cell(1), Cell(2), Cell(3)]);
+    }
+
+    #[test]
+    fn a_move_onto_a_held_cell_whose_robot_stays_is_cancelled() {
+        let g = corridor(3);
+        // Robot 0 holds cell 1 and faces it; robot 1, on cell 1, could go
+        // nowhere and stays: robot 0 waits behind it.
+        let poses = [Pose::new(Cell(0), E), Pose::new(Cell(1), W)];
+        let (next, facing) = step(&g, &poses, &[1, 1]);
+        assert_eq!((next, facing), (vec![Cell(0), Cell(1)], vec![E, W]));
     }
 
     #[test]

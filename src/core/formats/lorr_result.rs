@@ -6,7 +6,10 @@
 //! is PlanViz's letters, comma-separated: `U` to the next row down (row + 1),
 //! `D` to the row above, `L` and `R` a column left and right, `W` a wait.
 //! `start` holds `[row, col, "E"]` per robot, `actualSchedule` per robot
-//! `t:task;` for each assignment, `events` `[t, task, "assigned" | "finished"]`.
+//! `s:task` for each change of its task, joined by commas (as the 2024 kit
+//! writes them: `s` is the step after the one the task was given at, the
+//! first whose errand check reads it; `task` -1 where it was taken back),
+//! `events` `[t, task, "assigned" | "finished"]`.
 //!
 //! Rotation model: `actionModel` is `MAPF_T` and the letters are the kit's,
 //! `F` forward, `R` a clockwise and `C` a counter-clockwise quarter turn, `W`
@@ -80,20 +83,24 @@ pub fn to_json(
             letters.join(",")
         })
         .collect();
-    // The 2024 kit's layout: `step:task` pairs joined by commas.
+    // The 2024 kit's layout: `step:task` pairs joined by commas, -1 for
+    // none. The kit stamps an assignment made before the move from step t
+    // with t + 1, the step whose errand check first reads it.
+    let task_text = |task: Option<usize>| task.map_or("-1".to_string(), |k| k.to_string());
     let schedule: Vec<String> = run
         .assignments
         .iter()
-        .map(|list| list.iter().map(|(t, task)| format!("{t}:{task}")).collect::<Vec<_>>().join(","))
+        .map(|list| {
+            list.iter().map(|&(t, task)| format!("{}:{}", t + 1, task_text(task))).collect::<Vec<_>>().join(",")
+        })
         .collect();
-    let mut events: Vec<(usize, usize, &str)> = run
-        .assignments
-        .iter()
-        .flat_map(|list| list.iter().map(|&(t, task)| (t, task, "assigned")))
+    let given = || run.assignments.iter().flatten().filter_map(|&(t, task)| Some((t, task?)));
+    let mut events: Vec<(usize, usize, &str)> = given()
+        .map(|(t, task)| (t, task, "assigned"))
         .chain(finished.iter().map(|&(t, task, _)| (t, task, "finished")))
         .collect();
     events.sort();
-    let mut used: Vec<usize> = run.assignments.iter().flatten().map(|&(_, task)| task).collect();
+    let mut used: Vec<usize> = given().map(|(_, task)| task).collect();
     used.sort_unstable();
     used.dedup();
     let task_list: Vec<Value> = used
@@ -237,7 +244,11 @@ pub fn from_json(text: &str, grid: &Grid) -> Result<LifelongRun, ResultError> {
         let mut list = Vec::new();
         // Commas in the 2024 kit's files, semicolons in older ones.
         for part in s.split([',', ';']).filter(|p| !p.is_empty()) {
-            let parsed = part.split_once(':').and_then(|(t, k)| Some((t.parse().ok()?, k.parse().ok()?)));
+            // `-1`: from that step the robot holds none.
+            let task = |k: &str| if k == "-1" { Some(None) } else { k.parse().ok().map(Some) };
+            // The kit's step t + 1 (at least 1): the assignment made at step t.
+            let step = |t: &str| t.parse::<usize>().ok()?.checked_sub(1);
+            let parsed = part.split_once(':').and_then(|(t, k)| Some((step(t)?, task(k)?)));
             list.push(parsed.ok_or_else(|| bad(&field, format!("`{part}` is not `step:task`")))?);
         }
         assignments.push(list);
@@ -259,14 +270,14 @@ mod tests {
         let run = LifelongRun {
             positions,
             headings: None,
-            assignments: vec![vec![(0, 0)], vec![(2, 1)]],
+            assignments: vec![vec![(0, Some(0))], vec![(2, Some(1))]],
             claimed_finished: 1,
         };
         let tasks = vec![vec![Cell(4)], vec![Cell(3)]];
         let v = to_json(&g, &tasks, &run, &[(2, 0, 0)], &RunTimes::default());
         assert_eq!(v["actualPaths"][0], "R,U,W");
         assert_eq!(v["actualPaths"][1], "D,W,W");
-        assert_eq!(v["actualSchedule"][1], "2:1");
+        assert_eq!(v["actualSchedule"][1], "3:1", "stamped as the kit does: the step after it was made");
         let back = from_json(&v.to_string(), &g).unwrap();
         assert_eq!(back.positions, run.positions);
         assert_eq!(back.assignments, run.assignments);
@@ -320,9 +331,12 @@ mod tests {
                 "actualSchedule": ["{schedule}"], "numTaskFinished": 1}}"#
             )
         };
-        for schedule in ["0:4,2:7", "0:4;2:7;"] {
+        for schedule in ["1:4,3:7", "1:4;3:7;"] {
             let run = from_json(&file(schedule), &g).unwrap();
-            assert_eq!(run.assignments, vec![vec![(0, 4), (2, 7)]], "{schedule}");
+            assert_eq!(run.assignments, vec![vec![(0, Some(4)), (2, Some(7))]], "{schedule}");
         }
+        // The kit writes -1 where its scheduler took a task back.
+        let run = from_json(&file("1:4,2:-1,3:7"), &g).unwrap();
+        assert_eq!(run.assignments, vec![vec![(0, Some(4)), (1, None), (2, Some(7))]]);
     }
 }

@@ -541,7 +541,7 @@ pub fn run(
         guides_planned: 0,
     };
     for (r, task) in session.initial_assignments() {
-        record.run.assignments[r].push((0, task));
+        record.run.assignments[r].push((0, Some(task)));
     }
     for _ in 0..steps {
         let report = session.step(policy.as_deref_mut())?;
@@ -550,7 +550,7 @@ pub fn run(
             all.push(now.to_vec());
         }
         for &(r, task) in &report.assigned {
-            record.run.assignments[r].push((report.t, task));
+            record.run.assignments[r].push((report.t, Some(task)));
         }
         record.finished.extend(report.finished.iter().map(|&(r, task)| (report.t, task, r)));
         record.step_seconds.push(report.seconds);
