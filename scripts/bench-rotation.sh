@@ -4,7 +4,8 @@
 # `himap validate --lifelong`. With KIT_BIN set to a League of Robot Runners
 # start-kit binary you built yourself (`lifelong`, v2.1.2), the kit runs the
 # same problem at the same time on the other core (taskset: one core each),
-# and its own output is replayed by our validator too.
+# writing its full output (`-c 1`: our replay needs its schedule), which our
+# validator replays too.
 #
 #   KIT_BIN=/tmp/kit/build/lifelong scripts/bench-rotation.sh [OUT]
 #       STEPS=1000 (default); ONLY="p1 p2" for some; KIT_ONLY="p1" to run the kit on fewer
@@ -14,7 +15,7 @@ bin=${HIMAP_BIN:-target/release/himap}  # HIMAP_BIN: a copy, to rebuild while it
 [ -x "$bin" ] || bash scripts/setup.sh
 out=${1:-runs/rotation}
 steps=${STEPS:-1000}
-lorr=$(cd ../shared/lifelong/lorr-2024 && pwd)
+lorr=$(cd "${LORR:-../shared/lifelong/lorr-2024}" && pwd)  # LORR: another folder of problems
 mkdir -p "$out"
 problems=(random_32_32_20_100 paris_1_256_250 brc202d_500 sortation_large_2000 warehouse_large_5000
   sortation_large_5000 warehouse_large_10000 sortation_large_10000)
@@ -38,8 +39,12 @@ for p in "${problems[@]}"; do
       -s "$steps" -t 1000 -c 1 >"$out/$p.kit.log" 2>&1 &
     kit_pid=$!
   fi
-  taskset -c 0 "$bin" lifelong --problem "$lorr/$p.json" --action-model rotation --steps "$steps" --quiet \
-    --out "$out/$p.ours.json" >"$out/$p.ours.txt" 2>"$out/$p.ours.err"
+  if ! taskset -c 0 "$bin" lifelong --problem "$lorr/$p.json" --action-model rotation --steps "$steps" --quiet \
+    --out "$out/$p.ours.json" >"$out/$p.ours.txt" 2>"$out/$p.ours.err"; then
+    [ -z "$kit_pid" ] || wait "$kit_pid" || true
+    echo "| $p | refused: $(tail -1 "$out/$p.ours.err") |"
+    continue
+  fi
   ours_replay=$(replay "$out/$p.ours.json" "$p")
   kit_tasks="-"; kit_rss="-"; kit_replay="-"
   if [ -n "$kit_pid" ]; then

@@ -118,19 +118,19 @@ pub fn replay(
         // whose task changes gives up the one it holds (a task may pass
         // from one robot to another in one step), then each takes its new one.
         let at_t = |robot: usize, k: usize| run.assignments[robot].get(k).filter(|(s, _)| *s == t).copied();
-        for robot in 0..n {
-            if let Some((step, task)) = at_t(robot, next_assignment[robot]) {
+        for (robot, &k) in next_assignment.iter().enumerate() {
+            if let Some((step, task)) = at_t(robot, k) {
                 ledger.give_up(robot).map_err(|why| LifelongViolation::Assignment { step, robot, task, why })?;
             }
         }
-        for robot in 0..n {
-            while let Some((step, task)) = at_t(robot, next_assignment[robot]) {
+        for (robot, k) in next_assignment.iter_mut().enumerate() {
+            while let Some((step, task)) = at_t(robot, *k) {
                 let violation = |why| LifelongViolation::Assignment { step, robot, task, why };
                 ledger.give_up(robot).map_err(violation)?;
                 if let Some(task) = task {
                     ledger.assign(robot, task).map_err(violation)?;
                 }
-                next_assignment[robot] += 1;
+                *k += 1;
             }
         }
     }

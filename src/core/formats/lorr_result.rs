@@ -13,7 +13,9 @@
 //!
 //! Rotation model: `actionModel` is `MAPF_T` and the letters are the kit's,
 //! `F` forward, `R` a clockwise and `C` a counter-clockwise quarter turn, `W`
-//! a wait ([`crate::core::motion`]); every robot starts facing east.
+//! a wait ([`crate::core::motion`]); every robot starts facing east. In
+//! either model the kit writes `T` for a step its planner timed out on,
+//! when every robot waited: read as `W`.
 
 use crate::core::grid::{Cell, Grid};
 use crate::core::lifelong::LifelongRun;
@@ -193,6 +195,8 @@ pub fn from_json(text: &str, grid: &Grid) -> Result<LifelongRun, ResultError> {
             let Some(action) = m.get(t).copied() else {
                 return Err(bad(&field(), format!("{} moves, others have {steps}", m.len())));
             };
+            // `T`: the kit's planner ran out of time that step, and every robot waited.
+            let action = if action == "T" { "W" } else { action };
             let step = match &mut headings {
                 None => match action {
                     "U" => Some((1, 0)),
@@ -338,5 +342,9 @@ mod tests {
         // The kit writes -1 where its scheduler took a task back.
         let run = from_json(&file("1:4,2:-1,3:7"), &g).unwrap();
         assert_eq!(run.assignments, vec![vec![(0, Some(4)), (1, None), (2, Some(7))]]);
+        // And T where its planner timed out: a wait.
+        let run = from_json(&file("1:4").replace("F,F,W", "F,T,F"), &g).unwrap();
+        let cells: Vec<Vec<Cell>> = [0, 1, 1, 2].iter().map(|&c| vec![Cell(c)]).collect();
+        assert_eq!(run.positions, cells);
     }
 }
