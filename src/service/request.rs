@@ -261,7 +261,7 @@ fn options_body(value: &Json, at: &At) -> Result<OptionsBody, ApiError> {
     let unsigned = |key| o.optional(key).map(|(v, at)| json::unsigned(v, &at)).transpose();
     let boolean = |key| o.optional(key).map(|(v, at)| json::boolean(v, &at)).transpose();
     if let Some((v, at)) = o.optional("action_model") {
-        plan_action_model(json::string(v, &at)?, &at)?;
+        check_plan_action_model(json::string(v, &at)?, &at)?;
     }
     Ok(OptionsBody {
         step_limit: unsigned("step_limit")?,
@@ -277,9 +277,9 @@ fn options_body(value: &Json, at: &At) -> Result<OptionsBody, ApiError> {
 
 /// One-shot plans are in the grid model: a request for the rotation model
 /// is refused, never silently converted (fleet sessions plan in it).
-fn plan_action_model(text: &str, at: &At) -> Result<ActionModel, ApiError> {
+fn check_plan_action_model(text: &str, at: &At) -> Result<(), ApiError> {
     match ActionModel::parse(text) {
-        Some(ActionModel::Grid) => Ok(ActionModel::Grid),
+        Some(ActionModel::Grid) => Ok(()),
         Some(ActionModel::Rotation) => Err(at.unprocessable(
             "unsupported_action_model",
             "plans are in the grid model; the rotation model plans in fleet sessions (POST /sessions, mode `pibt`)",
