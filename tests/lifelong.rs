@@ -5,42 +5,25 @@
 
 mod common;
 
+use common::lifelong::{lifelong_problem as problem, task_stream as stream};
 use common::RandomLogits;
 use himap::core::formats::lorr_result::{self, RunTimes};
 use himap::core::generator::{generate_map, map_rng, MapStyle};
+
 use himap::core::lifelong::replay;
 use himap::core::motion::{ActionModel, Heading};
 use himap::core::validator::StepChecker;
-use himap::core::{Cell, Grid};
+use himap::core::Cell;
 use himap::planner::lifelong::{run, PositionReport, Session, SessionError, SessionOptions, Work};
 use himap::planner::{Mode, PlanSettings};
 use himap::policy::BatchPolicy;
 use himap::solvers::flow::FlowWeights;
 use proptest::prelude::*;
-use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
-
-/// A random connected map, `robots` distinct starts and `tasks` tasks of 1–3 errands.
-fn problem(seed: u64, size: u32, robots: usize, tasks: usize) -> (Arc<Grid>, Vec<Cell>, Vec<Vec<Cell>>) {
-    let grid = Arc::new(generate_map(size, 0.2, MapStyle::Connected, &mut map_rng(seed, 0)).expect("a map"));
-    let (starts, tasks) = stream(&grid, seed, robots, tasks);
-    (grid, starts, tasks)
-}
-
-/// `robots` distinct free starts and `tasks` tasks of 1–3 errands on free cells.
-fn stream(grid: &Grid, seed: u64, robots: usize, tasks: usize) -> (Vec<Cell>, Vec<Vec<Cell>>) {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut free: Vec<Cell> = grid.passable_cells().collect();
-    free.shuffle(&mut rng);
-    let tasks = (0..tasks)
-        .map(|_| (0..rng.random_range(1..=3)).map(|_| free[rng.random_range(0..free.len())]).collect())
-        .collect();
-    (free[..robots].to_vec(), tasks)
-}
 
 /// A session's options in `pibt`, or in `shielded` with a stand-in policy
 /// (random logits: the shield, not the policy, keeps the steps valid).

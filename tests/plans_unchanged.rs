@@ -13,16 +13,14 @@
 //! task stream on a generated 16×16 map, every step's cells (and headings in
 //! the rotation model) compared with `lifelong-<model>.run`.
 
-use himap::core::generator::{generate_map, map_rng, write_set, MapStyle, SetSpec};
+mod common;
+
+use himap::core::generator::{write_set, MapStyle, SetSpec};
 use himap::core::motion::ActionModel;
-use himap::core::{Cell, Solution};
+use himap::core::Solution;
 use himap::planner::lifelong::{run, Session, SessionOptions};
-use rand::seq::SliceRandom;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Arc;
 
 const MODES: [&str; 5] = ["shielded", "himap", "pibt", "lacam", "eecbs"];
 
@@ -104,15 +102,9 @@ fn every_mode_plans_the_fixed_instances_as_before() {
 /// model). Ten robots on 16×16 plan in microseconds, far inside every
 /// per-step budget, so the run depends on the seed alone.
 fn lifelong_run(model: ActionModel) -> String {
-    let grid = Arc::new(generate_map(16, 0.2, MapStyle::Connected, &mut map_rng(7, 0)).expect("a map"));
-    let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let mut free: Vec<Cell> = grid.passable_cells().collect();
-    free.shuffle(&mut rng);
-    let tasks: Vec<Vec<Cell>> = (0..300)
-        .map(|_| (0..rng.random_range(1..=3)).map(|_| free[rng.random_range(0..free.len())]).collect())
-        .collect();
+    let (grid, starts, tasks) = common::lifelong::lifelong_problem(7, 16, 10, 300);
     let options = SessionOptions { model, ..SessionOptions::default() };
-    let session = Session::new(grid, &free[..10], tasks, 15, options).expect("a session");
+    let session = Session::new(grid, &starts, tasks, 15, options).expect("a session");
     let record = run(session, 200, None, &mut |_, _| {}).expect("a run");
     let mut text = format!("# {} tasks finished\n", record.finished.len());
     for (t, cells) in record.run.positions.iter().enumerate() {

@@ -225,7 +225,7 @@ impl Episode<Open> {
 
     /// Every agent's heading, in the rotation model (None in the grid model).
     pub fn headings(&self) -> Option<&[Heading]> {
-        self.turning.as_ref().map(|t| t.facing.as_slice())
+        self.turning.as_ref().map(|t| t.facing())
     }
 
     /// The goals of the moment.
@@ -589,9 +589,9 @@ impl<A: Aim> Episode<A> {
         };
         let next = match self.turning.as_mut() {
             Some(turning) => {
-                let facing = turning.facing.clone();
-                pibt.set_facing(&facing);
-                turning.plan(&mut pibt, grid, &self.positions, &order, &mut preference)
+                let (facing, held) = turning.for_step(grid, &self.positions);
+                pibt.set_facing(facing);
+                pibt.step_holding(&self.positions, &order, held, &mut preference)
             }
             None => {
                 pibt.step(&self.positions, &order, &[], &mut preference).expect("no pinned moves, so PIBT cannot fail")

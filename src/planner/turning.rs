@@ -8,12 +8,11 @@ use crate::core::distance::Targets;
 use crate::core::grid::{Cell, Grid};
 use crate::core::motion::{Heading, Pose};
 use crate::solvers::flow::FlowGuides;
-use crate::solvers::pibt::{Pibt, Preference};
 use crate::solvers::rotation::{Commitments, Turner};
 
 /// Headings and the step's scratch space.
 pub struct Turning {
-    pub facing: Vec<Heading>,
+    facing: Vec<Heading>,
     next_facing: Vec<Heading>,
     poses: Vec<Pose>,
     turner: Turner,
@@ -37,17 +36,15 @@ impl Turning {
         }
     }
 
-    /// The step's cell moves: PIBT, each robot that holds a cell kept on it.
-    pub fn plan(
-        &mut self,
-        pibt: &mut Pibt<'_>,
-        grid: &Grid,
-        positions: &[Cell],
-        order: &[usize],
-        preference: &mut dyn Preference,
-    ) -> Vec<Cell> {
-        let held = self.held.held(grid, positions);
-        pibt.step_holding(positions, order, held, preference)
+    /// What PIBT plans the step with ([`crate::solvers::pibt::Pibt::step_holding`]):
+    /// every robot's heading, and the cells robots hold.
+    pub fn for_step(&mut self, grid: &Grid, positions: &[Cell]) -> (&[Heading], &[(usize, Cell)]) {
+        (&self.facing, self.held.held(grid, positions))
+    }
+
+    /// Every robot's heading.
+    pub fn facing(&self) -> &[Heading] {
+        &self.facing
     }
 
     /// Makes the cell moves `next` one rotation-model step (`next` becomes

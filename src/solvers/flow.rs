@@ -288,6 +288,7 @@ impl Search {
             if expansions > MAX_EXPANSIONS {
                 break;
             }
+            // The start's parent is u32::MAX, past every node: no turn is charged there.
             let before = self.nodes.get(parent as usize).map(|n| n.0);
             for u in targets.grid().neighbors(v) {
                 let to_go = h(u);

@@ -98,3 +98,36 @@ impl himap::policy::BatchPolicy for RandomLogits {
         Ok(())
     }
 }
+
+/// Lifelong problems for the session tests and their golden runs.
+#[allow(dead_code)]
+pub mod lifelong {
+    use himap::core::generator::{generate_map, map_rng, MapStyle};
+    use himap::core::{Cell, Grid};
+    use rand::seq::SliceRandom;
+    use rand::{Rng, SeedableRng};
+    use std::sync::Arc;
+
+    /// A random connected map, `robots` distinct starts and `tasks` tasks of 1–3 errands.
+    pub fn lifelong_problem(
+        seed: u64,
+        size: u32,
+        robots: usize,
+        tasks: usize,
+    ) -> (Arc<Grid>, Vec<Cell>, Vec<Vec<Cell>>) {
+        let grid = Arc::new(generate_map(size, 0.2, MapStyle::Connected, &mut map_rng(seed, 0)).expect("a map"));
+        let (starts, tasks) = task_stream(&grid, seed, robots, tasks);
+        (grid, starts, tasks)
+    }
+
+    /// `robots` distinct free starts and `tasks` tasks of 1–3 errands on free cells.
+    pub fn task_stream(grid: &Grid, seed: u64, robots: usize, tasks: usize) -> (Vec<Cell>, Vec<Vec<Cell>>) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut free: Vec<Cell> = grid.passable_cells().collect();
+        free.shuffle(&mut rng);
+        let tasks = (0..tasks)
+            .map(|_| (0..rng.random_range(1..=3)).map(|_| free[rng.random_range(0..free.len())]).collect())
+            .collect();
+        (free[..robots].to_vec(), tasks)
+    }
+}
