@@ -18,9 +18,9 @@ pub fn congestion_free_tasks(
     steps: usize,
     table_cache_bytes: usize,
 ) -> usize {
-    let mut board = TaskBoard::new(&grid, Regions::of(&grid), tasks, pool_size, starts.len());
+    let mut board = TaskBoard::new(grid.clone(), Regions::of(&grid), tasks, pool_size, starts.len());
     let mut at = starts.to_vec();
-    board.assign_free(&grid, &at, |_| false);
+    board.assign_free(&at, |_| false);
     let mut tables = GoalTables::new(grid.clone(), table_cache_bytes);
     // Each robot keeps its errand's table, as a session does: the cache is
     // asked only when an errand changes.
@@ -42,7 +42,7 @@ pub fn congestion_free_tasks(
             // Only the errand progress matters here; the board counts finishes.
             board.arrive(r, here);
         }
-        board.assign_free(&grid, &at, |_| false);
+        board.assign_free(&at, |_| false);
     }
     board.finished()
 }

@@ -33,6 +33,7 @@
 //! moves still go out.
 
 pub mod bound;
+mod reach;
 pub mod tasks;
 
 pub mod rows;
@@ -220,8 +221,8 @@ impl Session {
         let regions = Regions::of(&grid);
         check_tasks(&grid, &regions, &tasks)?;
         let n = starts.len();
-        let mut board = TaskBoard::new(&grid, regions.clone(), tasks, pool_size, n);
-        board.assign_free(&grid, starts, |_| false);
+        let mut board = TaskBoard::new(grid.clone(), regions.clone(), tasks, pool_size, n);
+        board.assign_free(starts, |_| false);
         let cache = GoalTables::new(grid.clone(), options.table_cache_bytes);
         let free = cache.free_cells().clone();
         let mut episode = Episode::open(
@@ -351,7 +352,7 @@ impl Session {
     /// next step. Returns their ids. All or none: a bad task adds nothing.
     pub fn post_tasks(&mut self, tasks: Vec<Errands>) -> Result<std::ops::Range<usize>, SessionError> {
         check_tasks(&self.grid, &self.regions, &tasks)?;
-        Ok(self.board.post(&self.grid, tasks))
+        Ok(self.board.post(tasks))
     }
 
     /// Puts robots where their controller says they are, all or none: each
@@ -429,7 +430,7 @@ impl Session {
             }
         }
         let goal_of = &self.goal_of;
-        report.assigned = self.board.assign_free(&self.grid, self.episode.positions(), |r| goal_of[r].is_some());
+        report.assigned = self.board.assign_free(self.episode.positions(), |r| goal_of[r].is_some());
         report.seconds = started.elapsed().as_secs_f64();
         report.overran = started.elapsed() > budget;
         Ok(report)

@@ -4,8 +4,9 @@
 //! The same rules as `core::lifelong::replay`, kept apart on purpose: the
 //! replay checks this bookkeeping, it does not share it.
 
+use super::reach::Reach;
 use crate::core::grid::{Cell, Grid};
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 
 /// One task's errands, to be reached in order.
@@ -43,77 +44,133 @@ impl Regions {
 }
 
 /// A task as the board keeps it: its errands, the part of the map they are
-/// in, and for the assignment rule its first errand's (x, y) and the
-/// Manhattan length through the rest, so that a candidate costs one
-/// subtraction pair.
+/// in, and for the assignment rule the steps from its first errand through
+/// the rest.
 #[derive(Clone, Debug)]
 struct Task {
     id: usize,
     errands: Errands,
     region: u32,
-    first: (u32, u32),
     inner: u32,
+}
+
+impl Task {
+    fn first(&self) -> Cell {
+        self.errands[0]
+    }
+}
+
+/// The revealed tasks no robot holds, found by id and by the cell of their
+/// first errand (where a search from a free robot meets them).
+struct OpenTasks {
+    by_id: BTreeMap<usize, Task>,
+    /// Per cell: ids of the open tasks whose first errand it is.
+    starting_at: Vec<Vec<usize>>,
+    /// Per part of the map: open tasks in it (a robot in a part with none
+    /// is not searched for).
+    in_region: Vec<usize>,
+}
+
+impl OpenTasks {
+    fn new(grid: &Grid, regions: &Regions) -> OpenTasks {
+        let parts = grid.passable_cells().map(|c| regions.of_cell(c) as usize + 1).max().unwrap_or(0);
+        OpenTasks { by_id: BTreeMap::new(), starting_at: vec![Vec::new(); grid.num_cells()], in_region: vec![0; parts] }
+    }
+
+    fn len(&self) -> usize {
+        self.by_id.len()
+    }
+
+    fn insert(&mut self, task: Task) {
+        self.starting_at[task.first().index()].push(task.id);
+        self.in_region[task.region as usize] += 1;
+        self.by_id.insert(task.id, task);
+    }
+
+    fn take(&mut self, id: usize) -> Option<Task> {
+        let task = self.by_id.remove(&id)?;
+        let here = &mut self.starting_at[task.first().index()];
+        here.retain(|&other| other != id);
+        self.in_region[task.region as usize] -= 1;
+        Some(task)
+    }
 }
 
 /// Holds only what is still to be done (tasks not yet revealed, open, held):
 /// a finished task is dropped, so a session's board stays bounded however
 /// long it runs.
 pub struct TaskBoard {
+    grid: Arc<Grid>,
     regions: Regions,
     /// The session's first tasks not yet revealed, in order.
     hidden: VecDeque<Task>,
-    /// Revealed tasks that no robot holds and that are not finished.
-    open: Vec<Task>,
+    open: OpenTasks,
     /// Per robot: the task it holds and the errands of it done.
     holding: Vec<Option<(Task, usize)>>,
     /// Tasks known so far (the next task's id).
     known: usize,
     finished: usize,
+    reach: Reach,
 }
 
 impl TaskBoard {
     /// `pool_size` tasks open at first, in file order; task ids are indices
     /// in `tasks`. Every task must have at least one errand on `grid`, all
     /// in one of `regions`.
-    pub fn new(grid: &Grid, regions: Regions, tasks: Vec<Errands>, pool_size: usize, robots: usize) -> TaskBoard {
+    pub fn new(grid: Arc<Grid>, regions: Regions, tasks: Vec<Errands>, pool_size: usize, robots: usize) -> TaskBoard {
         let mut board = TaskBoard {
+            open: OpenTasks::new(&grid, &regions),
+            reach: Reach::new(&grid),
+            grid,
             regions,
             hidden: VecDeque::new(),
-            open: Vec::new(),
             holding: vec![None; robots],
             known: 0,
             finished: 0,
         };
-        let mut all = board.make(grid, tasks);
-        board.open = all.drain(..pool_size.min(all.len())).collect();
-        board.hidden = all.into();
+        let pool_size = pool_size.min(tasks.len());
+        let mut all = tasks.into_iter();
+        let first: Vec<Errands> = all.by_ref().take(pool_size).collect();
+        for task in board.make(first) {
+            board.open.insert(task);
+        }
+        // The rest are measured when revealed, a few per step, rather than
+        // all up front.
+        board.hidden = all.map(|errands| board.unmeasured(errands)).collect();
         board
     }
 
     /// Adds tasks open at once (a controller's posts); returns their ids.
-    pub fn post(&mut self, grid: &Grid, tasks: Vec<Errands>) -> std::ops::Range<usize> {
+    pub fn post(&mut self, tasks: Vec<Errands>) -> std::ops::Range<usize> {
         let from = self.known;
-        let made = self.make(grid, tasks);
-        self.open.extend(made);
+        for task in self.make(tasks) {
+            self.open.insert(task);
+        }
         from..self.known
     }
 
-    fn make(&mut self, grid: &Grid, tasks: Vec<Errands>) -> Vec<Task> {
-        let xy = |c: Cell| {
-            let at = grid.coord(c);
-            (at.x as u32, at.y as u32)
-        };
-        let from = self.known;
-        self.known += tasks.len();
+    fn make(&mut self, tasks: Vec<Errands>) -> Vec<Task> {
         tasks
             .into_iter()
-            .enumerate()
-            .map(|(i, errands)| {
-                let inner = errands.windows(2).map(|w| manhattan(xy(w[0]), xy(w[1]))).sum();
-                let region = self.regions.of_cell(errands[0]);
-                Task { id: from + i, first: xy(errands[0]), region, inner, errands }
+            .map(|errands| {
+                let mut task = self.unmeasured(errands);
+                self.measure(&mut task);
+                task
             })
             .collect()
+    }
+
+    /// A task with the next id, its errands' length not yet measured.
+    fn unmeasured(&mut self, errands: Errands) -> Task {
+        let id = self.known;
+        self.known += 1;
+        Task { id, region: self.regions.of_cell(errands[0]), inner: 0, errands }
+    }
+
+    fn measure(&mut self, task: &mut Task) {
+        // Errands are in one part of the map (the caller's promise), so each
+        // leg has a length.
+        task.inner = task.errands.windows(2).map(|w| self.reach.distance(&self.grid, w[0], w[1]).unwrap_or(0)).sum();
     }
 
     /// Takes robot `r`'s task back into the open pool, its errands to be
@@ -121,7 +178,7 @@ impl TaskBoard {
     pub fn release(&mut self, robot: usize) -> Option<usize> {
         let (task, _) = self.holding[robot].take()?;
         let id = task.id;
-        self.open.push(task);
+        self.open.insert(task);
         Some(id)
     }
 
@@ -148,35 +205,26 @@ impl TaskBoard {
         self.holding[robot].as_ref().map(|(task, done)| task.errands[*done])
     }
 
-    /// Gives every free robot the open task it can finish soonest, by
-    /// Manhattan distance to the first errand and between errands (the kit's
-    /// greedy rule, with Manhattan standing in for the map distance so that
-    /// 10 000 free robots at the first step cost no table per open task).
-    /// Robots are served in index order; those `busy` says are busy (a
-    /// controller's goal) are not free, and a robot takes only tasks in its
-    /// own part of the map. Returns the `(robot, task)` pairs.
-    pub fn assign_free(
-        &mut self,
-        grid: &Grid,
-        positions: &[Cell],
-        busy: impl Fn(usize) -> bool,
-    ) -> Vec<(usize, usize)> {
+    /// Gives every free robot the open task it can finish soonest: the
+    /// fewest steps on the map to its first errand and on through the rest
+    /// (the kit's greedy rule). Robots are served in index order, a tie goes
+    /// to the older task; those `busy` says are busy (a controller's goal)
+    /// are not free. Returns the `(robot, task)` pairs.
+    pub fn assign_free(&mut self, positions: &[Cell], busy: impl Fn(usize) -> bool) -> Vec<(usize, usize)> {
         let mut made = Vec::new();
         for (robot, &position) in positions.iter().enumerate() {
-            if self.open.is_empty() {
+            if self.open.len() == 0 {
                 break;
             }
-            if self.holding[robot].is_some() || busy(robot) {
+            let region = self.regions.of_cell(position) as usize;
+            let none_here = self.open.in_region.get(region).is_none_or(|&n| n == 0);
+            if self.holding[robot].is_some() || busy(robot) || none_here {
                 continue;
             }
-            let at = grid.coord(position);
-            let from = (at.x as u32, at.y as u32);
-            let region = self.regions.of_cell(position);
-            let cost = |t: &Task| (manhattan(from, t.first) + t.inner, t.id);
-            let best =
-                (0..self.open.len()).filter(|&i| self.open[i].region == region).min_by_key(|&i| cost(&self.open[i]));
-            if let Some(i) = best {
-                let task = self.open.swap_remove(i);
+            let open = &self.open;
+            let offers = |cell: Cell| open.starting_at[cell.index()].iter().map(|id| (open.by_id[id].inner, *id));
+            if let Some((_, id)) = self.reach.nearest(&self.grid, position, offers) {
+                let task = self.open.take(id).expect("an open task's id");
                 made.push((robot, task.id));
                 self.holding[robot] = Some((task, 0));
             }
@@ -198,15 +246,12 @@ impl TaskBoard {
         self.holding[robot] = None;
         self.finished += 1;
         // A finished task's place in the pool goes to the next in the file.
-        if let Some(next) = self.hidden.pop_front() {
-            self.open.push(next);
+        if let Some(mut next) = self.hidden.pop_front() {
+            self.measure(&mut next);
+            self.open.insert(next);
         }
         Some(Progress::Finished { task: id })
     }
-}
-
-fn manhattan(a: (u32, u32), b: (u32, u32)) -> u32 {
-    a.0.abs_diff(b.0) + a.1.abs_diff(b.1)
 }
 
 #[cfg(test)]
@@ -215,11 +260,11 @@ mod tests {
 
     #[test]
     fn free_robots_take_the_nearest_open_task_and_finished_ones_make_room() {
-        let g = Grid::new(5, 1, vec![true; 5]).unwrap();
+        let g = Arc::new(Grid::new(5, 1, vec![true; 5]).unwrap());
         let tasks = vec![vec![Cell(4)], vec![Cell(1), Cell(0)], vec![Cell(2)]];
-        let mut board = TaskBoard::new(&g, Regions::of(&g), tasks, 2, 2);
+        let mut board = TaskBoard::new(g.clone(), Regions::of(&g), tasks, 2, 2);
         // Robot 0 on cell 0: task 1 costs 1 + 1, task 0 costs 4.
-        let made = board.assign_free(&g, &[Cell(0), Cell(3)], |_| false);
+        let made = board.assign_free(&[Cell(0), Cell(3)], |_| false);
         assert_eq!(made, [(0, 1), (1, 0)]);
         assert_eq!(board.open_count(), 0, "task 2 is not revealed yet");
         assert_eq!(board.arrive(0, Cell(0)), None, "not the next errand");
@@ -227,29 +272,47 @@ mod tests {
         assert_eq!(board.next_errand(0), Some(Cell(0)));
         assert_eq!(board.arrive(0, Cell(0)), Some(Progress::Finished { task: 1 }));
         assert_eq!((board.finished(), board.open_count(), board.task_of(0)), (1, 1, None));
-        assert_eq!(board.assign_free(&g, &[Cell(0), Cell(3)], |_| false), [(0, 2)]);
+        assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |_| false), [(0, 2)]);
     }
 
     #[test]
     fn posted_tasks_open_at_once_and_a_released_task_starts_over() {
-        let g = Grid::new(5, 1, vec![true; 5]).unwrap();
-        let mut board = TaskBoard::new(&g, Regions::of(&g), vec![vec![Cell(4)]], 0, 2);
+        let g = Arc::new(Grid::new(5, 1, vec![true; 5]).unwrap());
+        let mut board = TaskBoard::new(g.clone(), Regions::of(&g), vec![vec![Cell(4)]], 0, 2);
         assert_eq!(board.open_count(), 0, "the file's task waits for a finished one");
-        assert_eq!(board.post(&g, vec![vec![Cell(1), Cell(2)]]), 1..2);
-        assert_eq!(board.assign_free(&g, &[Cell(0), Cell(3)], |r| r == 0), [(1, 1)], "robot 0 is busy");
+        assert_eq!(board.post(vec![vec![Cell(1), Cell(2)]]), 1..2);
+        assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |r| r == 0), [(1, 1)], "robot 0 is busy");
         assert_eq!(board.arrive(1, Cell(1)), Some(Progress::Errand { task: 1 }));
         assert_eq!(board.release(1), Some(1));
-        assert_eq!(board.assign_free(&g, &[Cell(0), Cell(3)], |_| false), [(0, 1)]);
+        assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |_| false), [(0, 1)]);
         assert_eq!(board.next_errand(0), Some(Cell(1)), "from its first errand again");
     }
 
     #[test]
     fn a_robot_takes_only_tasks_in_its_part_of_the_map() {
         // Two corridors split by a wall: cells 0-2 and 4-6.
-        let g = Grid::new(7, 1, vec![true, true, true, false, true, true, true]).unwrap();
-        let mut board = TaskBoard::new(&g, Regions::of(&g), vec![vec![Cell(4)], vec![Cell(0)]], 2, 2);
+        let g = Arc::new(Grid::new(7, 1, vec![true, true, true, false, true, true, true]).unwrap());
+        let mut board = TaskBoard::new(g.clone(), Regions::of(&g), vec![vec![Cell(4)], vec![Cell(0)]], 2, 2);
         // Robot 0 on cell 2: both tasks are 2 away, and task 0 would win the
         // tie, but it is behind the wall.
-        assert_eq!(board.assign_free(&g, &[Cell(2), Cell(6)], |_| false), [(0, 1), (1, 0)]);
+        assert_eq!(board.assign_free(&[Cell(2), Cell(6)], |_| false), [(0, 1), (1, 0)]);
+    }
+
+    #[test]
+    fn distance_is_counted_on_the_map_not_as_the_crow_flies() {
+        // A 5 × 3 map, its middle row walled but for the last cell. From
+        // (0, 0), task 0 at (0, 2) is 2 away as the crow flies but 10 round
+        // the wall; task 1 at (3, 0) is 3 away.
+        let mut passable = vec![true; 15];
+        passable[5..9].fill(false);
+        let g = Arc::new(Grid::new(5, 3, passable).unwrap());
+        let tasks = vec![vec![Cell(10)], vec![Cell(3)]];
+        let mut board = TaskBoard::new(g.clone(), Regions::of(&g), tasks, 2, 1);
+        assert_eq!(board.assign_free(&[Cell(0)], |_| false), [(0, 1)]);
+        // The legs between errands count the same way: (4, 0) then (0, 2)
+        // is 4 + 6 more, against (0, 2) alone from (4, 2).
+        let tasks = vec![vec![Cell(4), Cell(10)], vec![Cell(10)]];
+        let mut board = TaskBoard::new(g.clone(), Regions::of(&g), tasks, 2, 1);
+        assert_eq!(board.assign_free(&[Cell(14)], |_| false), [(0, 1)]);
     }
 }
