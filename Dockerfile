@@ -8,7 +8,7 @@
 #            non-root user, the model, the config and a health check.
 #
 #   docker build -t himap .
-#   docker run -p 8080:8080 himap
+#   docker run -p 8080:8080 -p 50051:50051 himap
 #
 # The image carries the shipped model (models/himap-default.safetensors, the
 # server's default model.path); mount another over it or set HIMAP_MODEL__PATH.
@@ -32,6 +32,8 @@ RUN python3 -m venv /opt/venv \
 ENV LIBTORCH=/opt/venv/lib/python3.11/site-packages/torch
 WORKDIR /src
 COPY Cargo.toml Cargo.lock build.rs ./
+# build.rs generates the gRPC code from the proto (protox: no protoc needed).
+COPY proto ./proto
 COPY src ./src
 COPY benches ./benches
 COPY config ./config
@@ -61,8 +63,9 @@ COPY --chown=himap:himap config ./config
 USER 10001:10001
 ENV HIMAP_SERVER__LISTEN=0.0.0.0:8080 \
     HIMAP_SERVER__OPS_LISTEN=0.0.0.0:9090 \
+    HIMAP_SERVER__GRPC_LISTEN=0.0.0.0:50051 \
     HIMAP_LOG__FORMAT=json
-EXPOSE 8080 9090
+EXPOSE 8080 9090 50051
 HEALTHCHECK --interval=15s --timeout=3s --start-period=30s --retries=3 \
   CMD ["curl", "-fsS", "http://127.0.0.1:9090/readyz"]
 STOPSIGNAL SIGTERM

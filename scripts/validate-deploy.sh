@@ -38,7 +38,7 @@ if command -v promtool > /dev/null; then
   model=target/validate-model.safetensors
   "$bin" init-model --hidden 32 --view 11 --out "$model" > /dev/null
   port=${VALIDATE_PORT:-18089}
-  HIMAP_SERVER__LISTEN=127.0.0.1:$port HIMAP_MODEL__PATH=$model HIMAP_LOG__LEVEL=warn "$bin" serve &
+  HIMAP_SERVER__LISTEN=127.0.0.1:$port HIMAP_SERVER__GRPC_LISTEN=127.0.0.1:0 HIMAP_MODEL__PATH=$model HIMAP_LOG__LEVEL=warn "$bin" serve &
   pid=$!
   trap 'kill $pid 2> /dev/null || true' EXIT
   for _ in $(seq 50); do curl -fs "http://127.0.0.1:$port/readyz" > /dev/null && break; sleep 0.2; done

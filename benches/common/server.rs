@@ -9,6 +9,9 @@ use std::process::{Child, Command, Stdio};
 pub struct Server {
     child: Child,
     pub addr: String,
+    /// The gRPC listener's address, when it has one.
+    #[allow(dead_code)]
+    pub grpc_addr: Option<String>,
 }
 
 impl Server {
@@ -19,6 +22,7 @@ impl Server {
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .env_remove("RUST_LOG")
             .env("HIMAP_SERVER__LISTEN", "127.0.0.1:0")
+            .env("HIMAP_SERVER__GRPC_LISTEN", "127.0.0.1:0")
             .env("HIMAP_LOG__FORMAT", "json")
             .env("HIMAP_LOG__LEVEL", "warn,himap::service::startup=info");
         for (k, v) in env {
@@ -27,16 +31,17 @@ impl Server {
         let mut child =
             cmd.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().expect("target/release/himap serve starts");
         let mut lines = BufReader::new(child.stderr.take().expect("stderr")).lines();
-        let addr = loop {
+        let (addr, grpc_addr) = loop {
             let line = lines.next().expect("the server logs its address").expect("log line");
             let v: Value = serde_json::from_str(&line).unwrap_or_default();
             if v["fields"]["message"] == "listening" {
-                break v["fields"]["addr"].as_str().expect("addr").to_string();
+                let grpc = v["fields"]["grpc_addr"].as_str().filter(|a| !a.is_empty()).map(str::to_owned);
+                break (v["fields"]["addr"].as_str().expect("addr").to_string(), grpc);
             }
         };
         // Keep draining the log so the server never blocks on a full pipe.
         std::thread::spawn(move || for _ in lines.map_while(Result::ok) {});
-        Server { child, addr }
+        Server { child, addr, grpc_addr }
     }
 
     pub fn rss_mib(&self) -> f64 {

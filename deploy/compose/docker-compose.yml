@@ -1,6 +1,6 @@
 # himap serve with Prometheus scraping it and Grafana showing deploy/grafana/himap.json.
 #   docker compose -f deploy/compose/docker-compose.yml up --build
-# API on localhost:8080, metrics on :9090 (inside the network), Prometheus on
+# API on localhost:8080, gRPC on localhost:50051, metrics on :9090 (inside the network), Prometheus on
 # localhost:9091, Grafana on localhost:3000.
 # Fine-tuned models: drop `*.safetensors` files into deploy/compose/models/ and
 # restart the service; they are served beside the image's default model
@@ -15,12 +15,14 @@ services:
     environment:
       HIMAP_SERVER__LISTEN: 0.0.0.0:8080
       HIMAP_SERVER__OPS_LISTEN: 0.0.0.0:9090
+      HIMAP_SERVER__GRPC_LISTEN: 0.0.0.0:50051
       HIMAP_LOG__FORMAT: json
       HIMAP_MODELS__DIR: /models
     volumes:
       - ./models:/models:ro
     ports:
       - "127.0.0.1:8080:8080"
+      - "127.0.0.1:50051:50051"
     stop_grace_period: 30s
     restart: unless-stopped
 

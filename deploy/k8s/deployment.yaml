@@ -48,11 +48,16 @@ spec:
             - name: ops
               containerPort: 9090
               protocol: TCP
+            - name: grpc
+              containerPort: 50051
+              protocol: TCP
           env:
             - name: HIMAP_SERVER__LISTEN
               value: "0.0.0.0:8080"
             - name: HIMAP_SERVER__OPS_LISTEN
               value: "0.0.0.0:9090"
+            - name: HIMAP_SERVER__GRPC_LISTEN
+              value: "0.0.0.0:50051"
             - name: HIMAP_LOG__FORMAT
               value: json
             # Extra models (fine-tuned ones) beside the image's default: every
@@ -86,10 +91,12 @@ spec:
             periodSeconds: 10
             timeoutSeconds: 2
             failureThreshold: 3
+          # gRPC health (grpc.health.v1) serves while /readyz is ready, so the
+          # one probe covers both: it fails during the drain, and when the gRPC
+          # listener is not answering.
           readinessProbe:
-            httpGet:
-              path: /readyz
-              port: ops
+            grpc:
+              port: 50051
             periodSeconds: 5
             timeoutSeconds: 2
             failureThreshold: 2

@@ -21,3 +21,8 @@ spec:
       port: 9090
       targetPort: ops
       protocol: TCP
+    # gRPC (himap.v1.Planner); `grpc` in the name tells meshes the protocol.
+    - name: grpc
+      port: 50051
+      targetPort: grpc
+      protocol: TCP

@@ -46,6 +46,8 @@ pub struct Settings {
 pub struct ServerSettings {
     pub listen: String,
     pub ops_listen: String,
+    /// Empty: no gRPC listener.
+    pub grpc_listen: String,
     pub body_limit_bytes: usize,
     pub auth_token: Secret,
     pub keepalive_seconds: f64,
@@ -295,6 +297,14 @@ impl Settings {
             return Ok(None);
         }
         parse_addr("server.ops_listen", &self.server.ops_listen).map(Some)
+    }
+
+    /// The gRPC address, None when gRPC is off.
+    pub fn grpc_addr(&self) -> Result<Option<SocketAddr>, ConfigError> {
+        if self.server.grpc_listen.trim().is_empty() {
+            return Ok(None);
+        }
+        parse_addr("server.grpc_listen", &self.server.grpc_listen).map(Some)
     }
 
     pub fn keepalive(&self) -> Duration {

@@ -18,6 +18,10 @@ pub struct ErrorBody {
     pub field: Option<String>,
 }
 
+/// A refused request: the reason it counts under in `himap_rejected_total`
+/// (`invalid`, `overloaded`, ...) and the answer.
+pub type Refusal = (&'static str, ApiError);
+
 #[derive(Clone, Debug)]
 pub struct ApiError {
     pub status: StatusCode,
@@ -78,6 +82,15 @@ impl ApiError {
         e
     }
 
+    /// 413: a body (or a gRPC message) over the server's `limit`.
+    pub fn body_too_large(limit: usize) -> ApiError {
+        ApiError::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "body_too_large",
+            format!("the request body is over this server's limit of {limit} bytes"),
+        )
+    }
+
     pub fn not_found(what: impl Into<String>) -> ApiError {
         ApiError::new(StatusCode::NOT_FOUND, "not_found", what)
     }
@@ -129,6 +142,23 @@ pub fn code_for_status(status: StatusCode) -> &'static str {
         s if s.is_client_error() => "bad_request",
         _ => "internal",
     }
+}
+
+/// The JSON-mode answer for a plan that ended with an `error` event (its code
+/// is the event's): the statuses the README's table names.
+pub fn ended_early(body: ErrorBody, retry_after: u64) -> ApiError {
+    let status = match body.code.as_str() {
+        "deadline_exceeded" => StatusCode::GATEWAY_TIMEOUT,
+        "no_plan" => StatusCode::UNPROCESSABLE_ENTITY,
+        "shutting_down" => StatusCode::SERVICE_UNAVAILABLE,
+        _ => StatusCode::INTERNAL_SERVER_ERROR,
+    };
+    let mut error = ApiError::new(status, &body.code, body.message);
+    error.body.field = body.field;
+    if status == StatusCode::SERVICE_UNAVAILABLE {
+        error.retry_after = Some(retry_after);
+    }
+    error
 }
 
 impl IntoResponse for ApiError {

@@ -12,11 +12,16 @@
 //! `store` (events by plan id, followers, retention) → `sse` writes events to
 //! clients. `metrics` holds every Prometheus series; `shutdown` the two-phase
 //! drain. Fleet sessions (`routes/sessions`) parse through `request::session`
-//! and run in `session` (a thread per session, its event log, its stream).
+//! and run in `session` (a thread per session, its event log, its stream;
+//! `session::api` is what both transports call). `grpc` serves the same API
+//! over gRPC from the one proto file, converting and calling what the
+//! routes call.
+pub mod auth;
 pub mod config;
 pub mod engine;
 pub mod error;
 pub mod events;
+pub mod grpc;
 pub mod metrics;
 pub mod models;
 pub mod plan_view;

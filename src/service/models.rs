@@ -88,6 +88,15 @@ impl From<UnknownModel> for ApiError {
     }
 }
 
+/// Every model a server holds, and which is the default.
+#[derive(Clone, Debug, Serialize)]
+pub struct ModelList {
+    /// The default model's id.
+    pub default: String,
+    /// Every model, the default first, then the extras as configured.
+    pub models: Vec<ModelInfo>,
+}
+
 /// The models a source plans with: the default first, then the extras in
 /// the order they were configured.
 #[derive(Clone, Debug)]
@@ -134,6 +143,11 @@ impl ModelSet {
 
     pub fn default_model(&self) -> &ModelInfo {
         &self.models[0]
+    }
+
+    /// `GET /v1/models`' answer (and gRPC's `ListModels`).
+    pub fn listing(&self) -> ModelList {
+        ModelList { default: self.default_model().model_id.clone(), models: self.models.clone() }
     }
 
     /// Every model, the default first.

@@ -6,12 +6,14 @@
 use crate::core::grid::{Cell, Coord};
 use crate::core::validator::StepChecker;
 use crate::core::{PlanMetrics, Solution};
-use crate::service::error::ErrorBody;
+use crate::service::error::{ApiError, ErrorBody, Refusal};
 use crate::service::events::{Accepted, AgentSummary, PlanEvent, Step, Summary};
 use crate::service::request::PlanRequest;
 use crate::service::source::{PlanRun, SearchReport, SourceError};
 use crate::service::state::AppState;
-use crate::service::store::PlanEntry;
+use crate::service::plan_view::PlanInstance;
+use crate::service::store::{PlanEntry, Watcher};
+use axum::http::StatusCode;
 use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::OwnedSemaphorePermit;
@@ -51,6 +53,42 @@ pub struct PlanJob {
     pub run: Box<dyn PlanRun>,
     pub permit: OwnedSemaphorePermit,
     pub model_id: String,
+}
+
+/// 503 `shutting_down` once the drain has begun: no new plan or session.
+pub fn refuse_if_draining(state: &AppState) -> Result<(), Refusal> {
+    if state.shutdown.is_begun() {
+        return Err(("shutting_down", ApiError::shutting_down()));
+    }
+    Ok(())
+}
+
+/// Starts a parsed plan, the same for every transport: refused while
+/// draining, its model picked (422 for an unknown `options.model`), a
+/// live-plan permit taken (503 with Retry-After at once when none is free,
+/// never a queue), the run started and recorded. The watcher it returns
+/// keeps the plan alive: the caller's stream holds it.
+pub fn admit(state: &Arc<AppState>, request: PlanRequest, request_id: String) -> Result<Watcher, Refusal> {
+    refuse_if_draining(state)?;
+    // Before any metric is labelled with the model: an unknown id never is.
+    let model = state
+        .source
+        .models()
+        .select(request.options.model.as_deref(), request.instance.grid())
+        .map_err(|e| ("invalid", e.into()))?;
+    let permit = state
+        .live
+        .clone()
+        .try_acquire_owned()
+        .map_err(|_| ("overloaded", ApiError::overloaded(state.settings.limits.retry_after_seconds)))?;
+    let plan_run = state.source.start(&request, model).map_err(|e| {
+        ("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "planner_unavailable", e.to_string()))
+    })?;
+    let entry = state.store.create(PlanInstance::of(&request));
+    let watcher = entry.watch();
+    let job = PlanJob { entry, request, run: plan_run, permit, model_id: model.model_id.clone() };
+    spawn(state.clone(), job, request_id);
+    Ok(watcher)
 }
 
 /// Spawns the plan onto the runtime, in a span carrying its plan id.

@@ -1,4 +1,5 @@
-//! Where an SSE event is built: a plan's events as a `text/event-stream`,
+//! Where an SSE event is built: a plan's events (the follower's stream
+//! [`events`], which gRPC's `Plan` relays too) as a `text/event-stream`,
 //! from the start or resumed after a `Last-Event-ID` (a step number), with
 //! keep-alive comments. The stream holds a [`Watcher`], so a client that goes
 //! away (the stream is dropped) lets the plan be cancelled.
@@ -6,8 +7,9 @@
 use crate::service::events::PlanEvent;
 use crate::service::store::Watcher;
 use axum::response::sse::{Event, KeepAlive, Sse};
-use futures_util::stream::{self, Stream};
+use futures_util::stream::{self, Stream, StreamExt};
 use std::convert::Infallible;
+use std::sync::Arc;
 use std::time::Duration;
 
 /// Where a stream starts.
@@ -80,19 +82,26 @@ pub fn to_sse(event: &PlanEvent) -> Event {
     }
 }
 
-/// The stream of a plan's events for one client; it ends after the final event.
+/// The plan's events as SSE events, for one client.
 pub fn stream(watcher: Watcher, resume: Resume) -> impl Stream<Item = Result<Event, Infallible>> {
+    events(watcher, resume).map(|e| Ok(to_sse(&e)))
+}
+
+/// The plan's events for one follower, whatever the transport (SSE here,
+/// gRPC's `Plan`): from `resume` on, ending after the final event. The
+/// stream holds the watcher, so dropping it lets the plan be cancelled.
+pub fn events(watcher: Watcher, resume: Resume) -> impl Stream<Item = Arc<PlanEvent>> {
     struct State {
         watcher: Watcher,
         next: usize,
-        pending: std::collections::VecDeque<Event>,
+        pending: std::collections::VecDeque<Arc<PlanEvent>>,
         done: bool,
     }
     let init = State { watcher, next: 0, pending: Default::default(), done: false };
     stream::unfold(init, move |mut s| async move {
         loop {
             if let Some(e) = s.pending.pop_front() {
-                return Some((Ok(e), s));
+                return Some((e, s));
             }
             if s.done {
                 return None;
@@ -109,7 +118,7 @@ pub fn stream(watcher: Watcher, resume: Resume) -> impl Stream<Item = Result<Eve
                     s.done = true;
                 }
                 if resume.wants(&ev) {
-                    s.pending.push_back(to_sse(&ev));
+                    s.pending.push_back(ev);
                 }
             }
         }

@@ -26,14 +26,29 @@ pub enum StartupError {
     Model(String),
     #[error("serving: {0}")]
     Serve(std::io::Error),
+    #[error("serving gRPC: {0}")]
+    Grpc(#[from] tonic::transport::Error),
 }
 
 pub struct Application {
     state: Arc<AppState>,
     api: TcpListener,
     ops: Option<TcpListener>,
+    grpc: Option<TcpListener>,
     api_addr: SocketAddr,
     ops_addr: Option<SocketAddr>,
+    grpc_addr: Option<SocketAddr>,
+}
+
+async fn bind(addr: Option<SocketAddr>) -> Result<Option<TcpListener>, StartupError> {
+    match addr {
+        Some(addr) => Ok(Some(TcpListener::bind(addr).await.map_err(|source| StartupError::Bind { addr, source })?)),
+        None => Ok(None),
+    }
+}
+
+fn local(listener: &Option<TcpListener>) -> Result<Option<SocketAddr>, StartupError> {
+    listener.as_ref().map(|l| l.local_addr().map_err(StartupError::Serve)).transpose()
 }
 
 impl Application {
@@ -64,15 +79,10 @@ impl Application {
     ) -> Result<Application, StartupError> {
         let addr = settings.listen_addr()?;
         let api = TcpListener::bind(addr).await.map_err(|source| StartupError::Bind { addr, source })?;
-        let ops = match settings.ops_addr()? {
-            Some(addr) => Some(TcpListener::bind(addr).await.map_err(|source| StartupError::Bind { addr, source })?),
-            None => None,
-        };
+        let ops = bind(settings.ops_addr()?).await?;
+        let grpc = bind(settings.grpc_addr()?).await?;
         let api_addr = api.local_addr().map_err(StartupError::Serve)?;
-        let ops_addr = match &ops {
-            Some(l) => Some(l.local_addr().map_err(StartupError::Serve)?),
-            None => None,
-        };
+        let (ops_addr, grpc_addr) = (local(&ops)?, local(&grpc)?);
         let metrics = Metrics::new(source.clone());
         let state = Arc::new(AppState {
             store: PlanStore::new(settings.retention(), settings.plans.max_retained),
@@ -86,7 +96,7 @@ impl Application {
             shutdown: Shutdown::new(),
             settings,
         });
-        Ok(Application { state, api, ops, api_addr, ops_addr })
+        Ok(Application { state, api, ops, grpc, api_addr, ops_addr, grpc_addr })
     }
 
     pub fn address(&self) -> SocketAddr {
@@ -97,6 +107,11 @@ impl Application {
         self.ops_addr
     }
 
+    /// The gRPC listener's address, None when gRPC is off.
+    pub fn grpc_address(&self) -> Option<SocketAddr> {
+        self.grpc_addr
+    }
+
     pub fn state(&self) -> Arc<AppState> {
         self.state.clone()
     }
@@ -105,10 +120,11 @@ impl Application {
     /// `/readyz`, lets live plans run
     /// for the drain time, ends the rest with an `error` event, and returns.
     pub async fn run_until_stopped(self, stop: impl Future<Output = ()> + Send + 'static) -> Result<(), StartupError> {
-        let Application { state, api, ops, .. } = self;
+        let Application { state, api, ops, grpc, .. } = self;
         tracing::info!(
             addr = %self.api_addr,
             ops_addr = ?self.ops_addr,
+            grpc_addr = %self.grpc_addr.map(|a| a.to_string()).unwrap_or_default(),
             model_id = %state.source.models().default_model().model_id,
             models = state.source.models().all().len(),
             max_live_plans = state.settings.limits.max_live_plans,
@@ -139,13 +155,21 @@ impl Application {
             async move { axum::serve(listener, router).with_graceful_shutdown(async move { shutdown.closed().await }).await }
         };
         let api_server = serve(api, routes::api_router(state.clone(), ops.is_none()));
-        let result = match ops {
-            Some(ops) => {
-                let (a, b) = tokio::join!(api_server, serve(ops, routes::ops_router(state.clone())));
-                a.and(b)
+        let ops_server = async {
+            match ops {
+                Some(ops) => serve(ops, routes::ops_router(state.clone())).await,
+                None => Ok(()),
             }
-            None => api_server.await,
         };
+        // gRPC closes with the HTTP listeners (the drain's last phase).
+        let grpc_server = async {
+            match grpc {
+                Some(grpc) => crate::service::grpc::serve(grpc, state.clone()).await,
+                None => Ok(()),
+            }
+        };
+        let (api_result, ops_result, grpc_result) = tokio::join!(api_server, ops_server, grpc_server);
+        let result = api_result.and(ops_result).map_err(StartupError::Serve).and(grpc_result.map_err(StartupError::from));
         // Connections are closed; make sure no plan is left running.
         state.shutdown.force();
         let _ = tokio::time::timeout(
@@ -155,6 +179,6 @@ impl Application {
         .await;
         drainer.abort();
         tracing::info!("stopped");
-        result.map_err(StartupError::Serve)
+        result
     }
 }

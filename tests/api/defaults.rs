@@ -14,6 +14,7 @@ use serde_json::json;
 async fn spawn_default() -> TestApp {
     let mut s = Settings::defaults();
     s.server.listen = "127.0.0.1:0".into();
+    s.server.grpc_listen = "127.0.0.1:0".into();
     s.model.path = model().0.clone();
     s.workers.torch_threads = 1;
     finish_spawn(Application::build(s).await.expect("the default server builds"), None)

@@ -108,6 +108,7 @@ impl PlanRun for GreedyRun {
 pub struct TestApp {
     pub addr: SocketAddr,
     pub ops_addr: Option<SocketAddr>,
+    pub grpc_addr: Option<SocketAddr>,
     pub client: reqwest::Client,
     pub token: Option<String>,
     stop: Option<oneshot::Sender<()>>,
@@ -118,6 +119,7 @@ pub struct TestApp {
 pub fn test_settings() -> Settings {
     let mut s = Settings::defaults();
     s.server.listen = "127.0.0.1:0".into();
+    s.server.grpc_listen = "127.0.0.1:0".into();
     s.server.keepalive_seconds = 0.5;
     s.limits.max_live_plans = 4;
     s.limits.max_agents = 64;
@@ -135,13 +137,13 @@ pub async fn spawn_app(settings: Settings, source: Arc<dyn PlanSource>) -> TestA
 
 /// Runs a built application until the test stops it.
 pub fn finish_spawn(app: Application, token: Option<String>) -> TestApp {
-    let (addr, ops_addr) = (app.address(), app.ops_address());
+    let (addr, ops_addr, grpc_addr) = (app.address(), app.ops_address(), app.grpc_address());
     let (tx, rx) = oneshot::channel::<()>();
     let server = tokio::spawn(app.run_until_stopped(async move {
         let _ = rx.await;
     }));
     let client = reqwest::Client::builder().no_proxy().timeout(Duration::from_secs(60)).build().expect("client");
-    TestApp { addr, ops_addr, client, token, stop: Some(tx), server: Some(server) }
+    TestApp { addr, ops_addr, grpc_addr, client, token, stop: Some(tx), server: Some(server) }
 }
 
 pub async fn spawn_greedy(configure: impl FnOnce(&mut Settings), delay: Duration) -> TestApp {

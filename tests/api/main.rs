@@ -1,5 +1,6 @@
 //! One integration-test binary: every test starts a real server on an
-//! ephemeral loopback port (`helpers::spawn_app`) and talks HTTP/SSE to it.
+//! ephemeral loopback port (`helpers::spawn_app`) and talks HTTP/SSE (and,
+//! in `grpc`, gRPC) to it.
 #[path = "../common/mod.rs"]
 #[allow(dead_code)]
 mod common;
@@ -8,6 +9,7 @@ mod bad_input;
 mod defaults;
 mod engine;
 mod fuzz;
+mod grpc;
 mod helpers;
 mod limits;
 mod models;

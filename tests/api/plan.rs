@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 /// The instance of `plan_body(agents, _)`, rebuilt on the client side.
-fn instance(agents: usize) -> Instance {
+pub fn instance(agents: usize) -> Instance {
     let body = plan_body(agents, 1);
     let text = format!("type octile\nheight 10\nwidth 10\nmap\n{}\n", rows_10().join("\n"));
     let grid = Arc::new(parse_map(&text).unwrap());

@@ -27,6 +27,7 @@ mod plans;
 mod sessions;
 mod view;
 
+use crate::service::auth;
 use crate::service::error::ApiError;
 use crate::service::state::AppState;
 use crate::service::telemetry;
@@ -164,31 +165,12 @@ async fn track(State(state): State<Arc<AppState>>, req: Request, next: Next) -> 
 
 /// `Authorization: Bearer <token>` when `server.auth_token` is set.
 async fn authenticate(State(state): State<Arc<AppState>>, req: Request, next: Next) -> Response {
-    let expected = state.settings.server.auth_token.expose();
-    if expected.is_empty() {
+    let given = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
+    if auth::bearer_accepted(state.settings.server.auth_token.expose(), given) {
         return next.run(req).await;
     }
-    let given = req
-        .headers()
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "))
-        .map(str::trim);
-    match given {
-        Some(token) if constant_time_eq(token.as_bytes(), expected.as_bytes()) => next.run(req).await,
-        _ => {
-            state.metrics.rejected.with_label_values(&["unauthorized"]).inc();
-            ApiError::unauthorized().into_response()
-        }
-    }
-}
-
-/// Compares without an early exit on the first differing byte.
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    if a.len() != b.len() {
-        return false;
-    }
-    a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    state.metrics.rejected.with_label_values(&["unauthorized"]).inc();
+    ApiError::unauthorized().into_response()
 }
 
 /// A plan id from the path: a 404 naming `id` when it is not a uuid (a

@@ -1,12 +1,10 @@
-//! `POST /plan`: read the body (bounded), validate it, pick its model (422 for
-//! an unknown `options.model`), take a live-plan permit (503 with Retry-After
-//! at once when none is free), start the plan, and answer with its event
-//! stream or, for JSON clients, the whole plan when it ends.
+//! `POST /plan`: read the body (bounded), validate it, admit it
+//! ([`run::admit`]: its model, a live-plan permit, the start), and answer
+//! with its event stream or, for JSON clients, the whole plan when it ends.
 
-use crate::service::error::ApiError;
-use crate::service::plan_view::PlanInstance;
+use crate::service::error::{ApiError, Refusal};
 use crate::service::request::PlanRequest;
-use crate::service::run::{self, PlanJob};
+use crate::service::run;
 use crate::service::sse::{self, Resume};
 use crate::service::state::AppState;
 use crate::service::telemetry::RequestId;
@@ -33,42 +31,19 @@ pub async fn post_plan(
     }
 }
 
-/// A refusal's metric reason and its answer.
-pub(super) type Refusal = (&'static str, ApiError);
-
 async fn admit(
     state: &Arc<AppState>,
     headers: &HeaderMap,
     body: Body,
     request_id: String,
 ) -> Result<Response, Refusal> {
-    if state.shutdown.is_begun() {
-        return Err(("shutting_down", ApiError::shutting_down()));
-    }
+    run::refuse_if_draining(state)?;
     let bytes = read_body(headers, body, state.settings.server.body_limit_bytes).await?;
     let seed = rand::random::<u32>() as u64;
     let request = PlanRequest::parse(&bytes, &state.settings.limits, &state.settings.defaults, seed)
         .map_err(|e| ("invalid", e))?;
-    // Before any metric is labelled with the model: an unknown id never is.
-    let model = state
-        .source
-        .models()
-        .select(request.options.model.as_deref(), request.instance.grid())
-        .map_err(|e| ("invalid", e.into()))?;
-    // The bound on live plans: a permit or an immediate 503, never a queue.
-    let permit = state
-        .live
-        .clone()
-        .try_acquire_owned()
-        .map_err(|_| ("overloaded", ApiError::overloaded(state.settings.limits.retry_after_seconds)))?;
-    let plan_run = state.source.start(&request, model).map_err(|e| {
-        ("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "planner_unavailable", e.to_string()))
-    })?;
-    let entry = state.store.create(PlanInstance::of(&request));
-    let watcher = entry.watch();
-    let id = entry.id;
-    let job = PlanJob { entry, request, run: plan_run, permit, model_id: model.model_id.clone() };
-    run::spawn(state.clone(), job, request_id);
+    let watcher = run::admit(state, request, request_id)?;
+    let id = watcher.entry.id;
 
     let location = HeaderValue::from_str(&format!("/plans/{id}")).ok();
     let plan_id = HeaderValue::from_str(&id.to_string()).ok();
@@ -86,7 +61,7 @@ async fn admit(
         match watcher.entry.document() {
             Some(doc) => match &doc.error {
                 None => Json(doc).into_response(),
-                Some(err) => ended_early(err.clone(), state.settings.limits.retry_after_seconds).into_response(),
+                Some(err) => crate::service::error::ended_early(err.clone(), state.settings.limits.retry_after_seconds).into_response(),
             },
             None => {
                 ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "the plan left no record").into_response()
@@ -105,16 +80,7 @@ async fn admit(
 /// found while reading.
 pub(super) async fn read_body(headers: &HeaderMap, body: Body, limit: usize) -> Result<axum::body::Bytes, Refusal> {
     check_content_type(headers).map_err(|e| ("invalid", e))?;
-    let too_large = || {
-        (
-            "too_large",
-            ApiError::new(
-                StatusCode::PAYLOAD_TOO_LARGE,
-                "body_too_large",
-                format!("the request body is over this server's limit of {limit} bytes"),
-            ),
-        )
-    };
+    let too_large = || ("too_large", ApiError::body_too_large(limit));
     let announced =
         headers.get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()).and_then(|v| v.parse::<u64>().ok());
     if announced.is_some_and(|n| n > limit as u64) {
@@ -134,23 +100,6 @@ pub(super) async fn read_body(headers: &HeaderMap, body: Body, limit: usize) -> 
             ("invalid", ApiError::bad_request("unreadable_body", format!("the request body could not be read: {e}")))
         }
     })
-}
-
-/// The JSON-mode answer for a plan that ended with an `error` event (its code
-/// is the event's): the statuses the README's table names.
-fn ended_early(body: crate::service::error::ErrorBody, retry_after: u64) -> ApiError {
-    let status = match body.code.as_str() {
-        "deadline_exceeded" => StatusCode::GATEWAY_TIMEOUT,
-        "no_plan" => StatusCode::UNPROCESSABLE_ENTITY,
-        "shutting_down" => StatusCode::SERVICE_UNAVAILABLE,
-        _ => StatusCode::INTERNAL_SERVER_ERROR,
-    };
-    let mut error = ApiError::new(status, &body.code, body.message);
-    error.body.field = body.field;
-    if status == StatusCode::SERVICE_UNAVAILABLE {
-        error.retry_after = Some(retry_after);
-    }
-    error
 }
 
 /// Longest Content-Type echoed back in a 415's message.

@@ -1,6 +1,7 @@
 //! Fleet sessions: robots that run all shift under one planner session each.
 //!
-//! `routes/sessions` parses a request (`request::session`) and calls the
+//! `api` (called by `routes/sessions` and gRPC) parses a request
+//! (`request::session`) and calls the
 //! [`SessionHub`]: [`SessionHub::start`] builds the planner's session on a
 //! thread of its own (`actor`), which from then on owns it, steps it and
 //! writes what happened to the session's `log`; handlers send it
@@ -9,6 +10,7 @@
 //! ones (readable, no longer commandable).
 
 pub mod actor;
+pub mod api;
 pub mod events;
 pub mod log;
 pub mod sse;

@@ -3,11 +3,13 @@
 //! (the whole fleet; its id is the last event it includes); a client within
 //! the window gets exactly the events it missed. The stream ends after the
 //! `ended` event, and counts as a client for the idle timeout while it lives.
+//! [`events`] is that stream whatever the transport (gRPC's `OpenSession`
+//! relays it too); [`response`] writes it as SSE.
 
 use crate::service::session::log::{Since, WatchGuard};
 use crate::service::session::SessionHandle;
 use axum::response::sse::{Event, KeepAlive, Sse};
-use futures_util::stream::{self, Stream};
+use futures_util::stream::{self, Stream, StreamExt};
 use std::collections::VecDeque;
 use std::convert::Infallible;
 use std::sync::Arc;
@@ -18,7 +20,18 @@ pub fn response(
     resume_after: Option<u64>,
     keepalive: Duration,
 ) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
-    Sse::new(stream(handle, resume_after)).keep_alive(KeepAlive::new().interval(keepalive).text("keep-alive"))
+    let sse = events(handle, resume_after)
+        .map(|e| Ok::<_, Infallible>(Event::default().id(e.seq.to_string()).event(e.name).data(&*e.data)));
+    Sse::new(sse).keep_alive(KeepAlive::new().interval(keepalive).text("keep-alive"))
+}
+
+/// One event for a follower: its number in the session (the SSE id), its
+/// name (`snapshot`, `step`, ...) and its JSON data.
+#[derive(Clone, Debug)]
+pub struct Followed {
+    pub seq: u64,
+    pub name: &'static str,
+    pub data: Arc<str>,
 }
 
 struct Follow {
@@ -27,11 +40,13 @@ struct Follow {
     latest: tokio::sync::watch::Receiver<u64>,
     /// The last event sent (or included in the snapshot sent).
     after: u64,
-    pending: VecDeque<Event>,
+    pending: VecDeque<Followed>,
     done: bool,
 }
 
-fn stream(handle: Arc<SessionHandle>, resume_after: Option<u64>) -> impl Stream<Item = Result<Event, Infallible>> {
+/// The session's events for one follower, after event `resume_after` when it
+/// is still in the window, else from a snapshot.
+pub fn events(handle: Arc<SessionHandle>, resume_after: Option<u64>) -> impl Stream<Item = Followed> {
     let guard = handle.log.watch();
     let latest = handle.log.subscribe();
     let mut follow = Follow { handle, _guard: guard, latest, after: 0, pending: VecDeque::new(), done: false };
@@ -42,7 +57,7 @@ fn stream(handle: Arc<SessionHandle>, resume_after: Option<u64>) -> impl Stream<
     stream::unfold(follow, |mut f| async move {
         loop {
             if let Some(e) = f.pending.pop_front() {
-                return Some((Ok(e), f));
+                return Some((e, f));
             }
             if f.done {
                 return None;
@@ -60,7 +75,7 @@ fn stream(handle: Arc<SessionHandle>, resume_after: Option<u64>) -> impl Stream<
                     for e in events {
                         f.after = e.seq;
                         f.done |= e.name == "ended";
-                        f.pending.push_back(Event::default().id(e.seq.to_string()).event(e.name).data(&*e.data));
+                        f.pending.push_back(Followed { seq: e.seq, name: e.name, data: e.data.clone() });
                     }
                 }
             }
@@ -71,10 +86,10 @@ fn stream(handle: Arc<SessionHandle>, resume_after: Option<u64>) -> impl Stream<
 impl Follow {
     fn send_snapshot(&mut self) {
         let snapshot = self.handle.log.snapshot();
-        let data = snapshot.to_json(&self.handle.grid, &self.handle.robots).to_string();
+        let data: Arc<str> = snapshot.to_json(&self.handle.grid, &self.handle.robots).to_string().into();
         self.after = snapshot.seq;
         // An ended session's snapshot includes its `ended` event: nothing follows.
         self.done = matches!(snapshot.status, crate::service::session::events::Status::Ended(_));
-        self.pending.push_back(Event::default().id(snapshot.seq.to_string()).event("snapshot").data(data));
+        self.pending.push_back(Followed { seq: snapshot.seq, name: "snapshot", data });
     }
 }

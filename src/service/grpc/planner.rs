@@ -1,0 +1,141 @@
+//! `himap.v1.Planner`: each call converts its request to the HTTP API's
+//! JSON body, calls what the HTTP route calls (`run::admit`,
+//! `session::api`, the store), and converts the answer back; it plans
+//! nothing itself.
+
+use super::convert::{self, from_json};
+use super::pb::planner_server::Planner;
+use super::{deadline, pb, session_stream, status};
+use crate::service::error::{ApiError, Refusal};
+use crate::service::request::PlanRequest;
+use crate::service::session::api;
+use crate::service::sse::{self, Resume};
+use crate::service::state::AppState;
+use crate::service::telemetry::REQUEST_ID;
+use futures_util::stream::{BoxStream, StreamExt};
+use prost::Message;
+use std::sync::Arc;
+use std::time::Duration;
+use tonic::metadata::{MetadataMap, MetadataValue};
+use tonic::{Request, Response, Status, Streaming};
+use uuid::Uuid;
+
+pub struct PlannerService {
+    pub(super) state: Arc<AppState>,
+}
+
+/// What every call carries: its request id (the client's `x-request-id`
+/// when it is a uuid, as over HTTP) and the client's deadline.
+pub(super) struct Call {
+    pub request_id: String,
+    pub deadline: Option<Duration>,
+}
+
+impl Call {
+    fn of<T>(request: &Request<T>) -> Call {
+        let request_id = request
+            .metadata()
+            .get(REQUEST_ID)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|s| Uuid::parse_str(s.trim()).ok())
+            .unwrap_or_else(Uuid::new_v4)
+            .to_string();
+        Call { request_id, deadline: deadline::of(request.metadata()) }
+    }
+
+    /// The answer, with the request id in its metadata.
+    fn answer<T>(&self, message: T) -> Response<T> {
+        let mut response = Response::new(message);
+        self.stamp(response.metadata_mut());
+        response
+    }
+
+    fn stamp(&self, metadata: &mut MetadataMap) {
+        if let Ok(v) = MetadataValue::try_from(self.request_id.as_str()) {
+            metadata.insert(REQUEST_ID, v);
+        }
+    }
+
+    /// A refusal as the call's status, counted as HTTP counts it.
+    pub(super) fn refuse(&self, state: &AppState, (reason, error): Refusal) -> Status {
+        state.metrics.rejected.with_label_values(&[reason]).inc();
+        tracing::info!(request_id = %self.request_id, code = %error.body.code, field = ?error.body.field, "grpc request refused");
+        self.error(&error)
+    }
+
+    pub(super) fn error(&self, error: &ApiError) -> Status {
+        let mut status = status::to_status(error);
+        self.stamp(status.metadata_mut());
+        status
+    }
+}
+
+/// A uuid given in a request field (404 naming the field otherwise, as a
+/// path that is not an id is over HTTP).
+pub(super) fn parse_id(text: &str, what: &str, field: &str) -> Result<Uuid, ApiError> {
+    Uuid::parse_str(text.trim()).map_err(|_| ApiError::not_found(format!("`{text}` is not a {what} id")).with_field(field))
+}
+
+#[tonic::async_trait]
+impl Planner for PlannerService {
+    type PlanStream = BoxStream<'static, Result<pb::PlanEvent, Status>>;
+    type OpenSessionStream = BoxStream<'static, Result<pb::SessionReply, Status>>;
+
+    async fn plan(&self, request: Request<pb::PlanRequest>) -> Result<Response<Self::PlanStream>, Status> {
+        let call = Call::of(&request);
+        let state = &self.state;
+        crate::service::run::refuse_if_draining(state).map_err(|r| call.refuse(state, r))?;
+        let limit = state.settings.server.body_limit_bytes;
+        if request.get_ref().encoded_len() > limit {
+            return Err(call.refuse(state, ("too_large", ApiError::body_too_large(limit))));
+        }
+        let body = convert::body_bytes(&convert::plan_request(request.get_ref()));
+        let seed = rand::random::<u32>() as u64;
+        let parsed = PlanRequest::parse(&body, &state.settings.limits, &state.settings.defaults, seed)
+            .map_err(|e| call.refuse(state, ("invalid", e)))?;
+        let watcher = crate::service::run::admit(state, parsed, call.request_id.clone())
+            .map_err(|r| call.refuse(state, r))?;
+        let plan_id = watcher.entry.id.to_string();
+        let events = sse::events(watcher, Resume::FromStart).map(|e| convert::plan_event(&e));
+        let mut response = call.answer(deadline::bounded(events, call.deadline));
+        if let Ok(v) = MetadataValue::try_from(plan_id.as_str()) {
+            response.metadata_mut().insert("x-plan-id", v);
+        }
+        Ok(response)
+    }
+
+    async fn get_plan(&self, request: Request<pb::GetPlanRequest>) -> Result<Response<pb::PlanDocument>, Status> {
+        let call = Call::of(&request);
+        let id = parse_id(&request.get_ref().plan_id, "plan", "plan_id").map_err(|e| call.error(&e))?;
+        let missing = |message: String| call.error(&ApiError::not_found(message).with_field("plan_id"));
+        let entry =
+            self.state.store.get(&id).ok_or_else(|| missing(format!("no plan {id} (unknown, or past its retention time)")))?;
+        let document = entry.document().ok_or_else(|| missing(format!("plan {id} has not started yet")))?;
+        let json = serde_json::to_value(document).map_err(|e| Status::internal(e.to_string()))?;
+        Ok(call.answer(from_json("himap.v1.PlanDocument", json)?))
+    }
+
+    async fn list_models(&self, request: Request<()>) -> Result<Response<pb::ModelList>, Status> {
+        let call = Call::of(&request);
+        let json = serde_json::to_value(self.state.source.models().listing())
+            .map_err(|e| Status::internal(e.to_string()))?;
+        Ok(call.answer(from_json("himap.v1.ModelList", json)?))
+    }
+
+    async fn open_session(
+        &self,
+        request: Request<Streaming<pb::SessionCommand>>,
+    ) -> Result<Response<Self::OpenSessionStream>, Status> {
+        let call = Call::of(&request);
+        let replies = session_stream::open(self.state.clone(), &call, request.into_inner()).await?;
+        Ok(call.answer(deadline::bounded(replies, call.deadline)))
+    }
+
+    async fn get_session(&self, request: Request<pb::GetSessionRequest>) -> Result<Response<pb::SessionState>, Status> {
+        let call = Call::of(&request);
+        let handle = parse_id(&request.get_ref().session_id, "session", "session_id")
+            .and_then(|id| api::find(&self.state, &id, "session_id"))
+            .map_err(|e| call.error(&e))?;
+        Ok(call.answer(from_json("himap.v1.SessionState", api::latest_state(&handle))?))
+    }
+}
