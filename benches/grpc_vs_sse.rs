@@ -191,10 +191,10 @@ async fn main() {
         ("HIMAP_SERVER__BODY_LIMIT_BYTES", (8 << 20).to_string()),
     ]);
     let grpc_addr = server.grpc_addr.clone().expect("the server's gRPC address");
-    let plans = [("64 agents, room-64-64-8", plan_body("room-64-64-8", 64, &o.mode)), (
-        "1 000 robots, warehouse-20-40-10-2-1",
-        plan_body("warehouse-20-40-10-2-1", 1000, &o.mode),
-    )];
+    let plans = [
+        ("64 agents, room-64-64-8", plan_body("room-64-64-8", 64, &o.mode)),
+        ("1 000 robots, warehouse-20-40-10-2-1", plan_body("warehouse-20-40-10-2-1", 1000, &o.mode)),
+    ];
     println!(
         "| plan | transport | steps | bytes / step | ms between steps: mean | p99 | stream s | bytes gRPC / SSE | mean gap gRPC / SSE |"
     );

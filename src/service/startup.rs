@@ -169,7 +169,8 @@ impl Application {
             }
         };
         let (api_result, ops_result, grpc_result) = tokio::join!(api_server, ops_server, grpc_server);
-        let result = api_result.and(ops_result).map_err(StartupError::Serve).and(grpc_result.map_err(StartupError::from));
+        let result =
+            api_result.and(ops_result).map_err(StartupError::Serve).and(grpc_result.map_err(StartupError::from));
         // Connections are closed; make sure no plan is left running.
         state.shutdown.force();
         let _ = tokio::time::timeout(

@@ -106,7 +106,10 @@ async fn concurrent_plans_share_the_engine_and_the_same_seed_gives_the_same_plan
 
 pub fn serve(env: &[(&str, &str)]) -> std::process::Child {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_himap"));
-    cmd.arg("serve").env("HIMAP_SERVER__LISTEN", "127.0.0.1:0").env("HIMAP_SERVER__GRPC_LISTEN", "127.0.0.1:0").env("HIMAP_WORKERS__TORCH_THREADS", "1");
+    cmd.arg("serve")
+        .env("HIMAP_SERVER__LISTEN", "127.0.0.1:0")
+        .env("HIMAP_SERVER__GRPC_LISTEN", "127.0.0.1:0")
+        .env("HIMAP_WORKERS__TORCH_THREADS", "1");
     cmd.env_remove("RUST_LOG");
     for (k, v) in env {
         cmd.env(k, v);

@@ -15,6 +15,7 @@ use serde_json::{json, Value};
 use std::time::Duration;
 use tonic::transport::Channel;
 use tonic::{Code, Status};
+use tonic_types::StatusExt;
 
 async fn client(app: &TestApp) -> PlannerClient<Channel> {
     let addr = app.grpc_addr.expect("a gRPC listener");
@@ -103,8 +104,10 @@ async fn the_real_engine_plans_the_same_over_grpc_and_sse_for_one_seed() {
     body["options"]["seed"] = json!(11);
     let response = client(&app).await.plan(request(&app, plan_request(&body))).await.expect("accepted");
     let events = all_events(&mut response.into_inner()).await;
-    let grpc: Vec<Vec<Coord>> =
-        events.iter().filter_map(|e| if let plan_event::Event::Step(s) = e { Some(positions(s)) } else { None }).collect();
+    let grpc: Vec<Vec<Coord>> = events
+        .iter()
+        .filter_map(|e| if let plan_event::Event::Step(s) = e { Some(positions(s)) } else { None })
+        .collect();
     validate(&instance(6), &Solution::from_configurations(&grpc)).expect("valid");
     let (_, _, mut sse) = app.post_sse(&body).await;
     let sse: Vec<Vec<Coord>> = collect_events(&mut sse)
@@ -127,7 +130,10 @@ async fn each_error_class_has_its_status_code_and_the_contract_in_its_details() 
     let status = grpc.plan(request(&app, plan_request(&body))).await.expect_err("a wall goal is refused");
     assert_eq!(status.code(), Code::InvalidArgument);
     let http = app.post_json(&body).await.json::<Value>().await.unwrap();
-    assert_eq!(contract(&status), (http["code"].as_str().unwrap().to_owned(), http["field"].as_str().map(str::to_owned)));
+    assert_eq!(
+        contract(&status),
+        (http["code"].as_str().unwrap().to_owned(), http["field"].as_str().map(str::to_owned))
+    );
     let violation = &status.get_details_bad_request().expect("a BadRequest").field_violations[0];
     assert_eq!(Some(violation.field.as_str()), http["field"].as_str());
 
@@ -160,7 +166,8 @@ async fn each_error_class_has_its_status_code_and_the_contract_in_its_details() 
 
 #[tokio::test]
 async fn without_the_token_calls_are_unauthenticated_but_health_answers() {
-    let app = spawn_greedy(|s| s.server.auth_token = himap::service::config::Secret::new("s3cret"), Duration::ZERO).await;
+    let app =
+        spawn_greedy(|s| s.server.auth_token = himap::service::config::Secret::new("s3cret"), Duration::ZERO).await;
     let mut grpc = client(&app).await;
     let status = grpc.list_models(()).await.expect_err("no token");
     assert_eq!((status.code(), contract(&status).0.as_str()), (Code::Unauthenticated, "unauthorized"));
@@ -219,7 +226,8 @@ async fn draining_refuses_new_calls_as_unavailable_and_health_turns_not_serving(
     app.trigger_stop();
     let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
     loop {
-        if health(&app, "himap.v1.Planner").await == tonic_health::pb::health_check_response::ServingStatus::NotServing {
+        if health(&app, "himap.v1.Planner").await == tonic_health::pb::health_check_response::ServingStatus::NotServing
+        {
             break;
         }
         assert!(tokio::time::Instant::now() < deadline, "health never turned not serving");
@@ -249,8 +257,12 @@ async fn reflection_lists_the_planner_for_grpcurl() {
     use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
     use tonic_reflection::pb::v1::ServerReflectionRequest;
     let app = spawn_greedy(|_| {}, Duration::ZERO).await;
-    let mut reflection = ServerReflectionClient::connect(format!("http://{}", app.grpc_addr.unwrap())).await.unwrap();
-    let ask = ServerReflectionRequest { host: String::new(), message_request: Some(MessageRequest::ListServices(String::new())) };
+    let channel = Channel::from_shared(format!("http://{}", app.grpc_addr.unwrap())).unwrap().connect().await.unwrap();
+    let mut reflection = ServerReflectionClient::new(channel);
+    let ask = ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(MessageRequest::ListServices(String::new())),
+    };
     let mut answers = reflection.server_reflection_info(futures_util::stream::iter([ask])).await.unwrap().into_inner();
     let Some(MessageResponse::ListServicesResponse(list)) = answers.message().await.unwrap().unwrap().message_response
     else {
@@ -264,8 +276,7 @@ async fn reflection_lists_the_planner_for_grpcurl() {
 /// Four robots and twelve tasks on the 10 x 10 map, fast steps.
 fn session_body() -> Value {
     let robots: Vec<Value> = (0..4).map(|i| json!({"id": format!("r{i}"), "at": xy(i, 0)})).collect();
-    let tasks: Vec<Value> =
-        (0..12).map(|k| json!({"errands": [xy(k % 10, 9), xy((k * 3) % 10, 1)]})).collect();
+    let tasks: Vec<Value> = (0..12).map(|k| json!({"errands": [xy(k % 10, 9), xy((k * 3) % 10, 1)]})).collect();
     json!({"map": {"rows": rows_10()}, "robots": robots, "tasks": tasks,
         "options": {"clock": "fast", "horizon": 200, "seed": 2, "start_paused": true}})
 }
@@ -319,7 +330,9 @@ async fn a_session_runs_over_one_bidirectional_stream() {
 
     let mut checker = himap::core::validator::StepChecker::new(&grid);
     let (mut answers, mut steps, mut last_event, mut ended) = (Vec::new(), 0, 0u64, None);
-    while let Some(reply) = tokio::time::timeout(Duration::from_secs(60), replies.message()).await.expect("in time").unwrap() {
+    while let Some(reply) =
+        tokio::time::timeout(Duration::from_secs(60), replies.message()).await.expect("in time").unwrap()
+    {
         match reply.reply.expect("a reply") {
             R::Event(event) => {
                 let id = reply.event_id.expect("events carry their number");
@@ -349,14 +362,18 @@ async fn a_session_runs_over_one_bidirectional_stream() {
     let (n, R::Error(error)) = &answers[1] else { panic!("the bad goal answered second: {answers:?}") };
     assert_eq!((*n, error.code.as_str(), error.field.as_deref()), (2, "unknown_robot", Some("goals[0].robot")));
     let (n, R::State(resumed)) = &answers[2] else { panic!("resume answered third") };
-    assert_eq!((*n, resumed.status.as_str()), (3, "running"));
+    // The latest state, as over HTTP: on the fast clock the run may already be over.
+    assert_eq!(*n, 3);
+    assert!(["running", "ended"].contains(&resumed.status.as_str()), "{resumed:?}");
     let ended = ended.expect("the stream ends after `ended`");
     assert_eq!((ended.reason.as_str(), steps), ("horizon", 200));
     assert!(ended.tasks_done >= 12, "{ended:?}");
 }
 
 /// A stream of what is sent on `receiver`, for a client's side of a call.
-fn tokio_stream_of<T: Send + 'static>(mut receiver: tokio::sync::mpsc::Receiver<T>) -> impl futures_util::Stream<Item = T> {
+fn tokio_stream_of<T: Send + 'static>(
+    mut receiver: tokio::sync::mpsc::Receiver<T>,
+) -> impl futures_util::Stream<Item = T> {
     futures_util::stream::poll_fn(move |cx| receiver.poll_recv(cx))
 }
 
@@ -373,8 +390,12 @@ async fn attaching_follows_a_running_session_and_leaving_does_not_end_it() {
     let attach = pb::SessionCommand {
         command: Some(session_command::Command::Attach(pb::AttachSession { session_id: id.clone(), after: None })),
     };
-    let mut replies =
-        client(&app).await.open_session(request(&app, futures_util::stream::iter([attach]))).await.unwrap().into_inner();
+    let mut replies = client(&app)
+        .await
+        .open_session(request(&app, futures_util::stream::iter([attach])))
+        .await
+        .unwrap()
+        .into_inner();
     let first = replies.message().await.unwrap().unwrap();
     assert!(matches!(first.reply, Some(session_reply::Reply::State(_))));
     // Without a position to resume from, the events start with a snapshot.

@@ -73,7 +73,8 @@ impl Call {
 /// A uuid given in a request field (404 naming the field otherwise, as a
 /// path that is not an id is over HTTP).
 pub(super) fn parse_id(text: &str, what: &str, field: &str) -> Result<Uuid, ApiError> {
-    Uuid::parse_str(text.trim()).map_err(|_| ApiError::not_found(format!("`{text}` is not a {what} id")).with_field(field))
+    Uuid::parse_str(text.trim())
+        .map_err(|_| ApiError::not_found(format!("`{text}` is not a {what} id")).with_field(field))
 }
 
 #[tonic::async_trait]
@@ -93,8 +94,8 @@ impl Planner for PlannerService {
         let seed = rand::random::<u32>() as u64;
         let parsed = PlanRequest::parse(&body, &state.settings.limits, &state.settings.defaults, seed)
             .map_err(|e| call.refuse(state, ("invalid", e)))?;
-        let watcher = crate::service::run::admit(state, parsed, call.request_id.clone())
-            .map_err(|r| call.refuse(state, r))?;
+        let watcher =
+            crate::service::run::admit(state, parsed, call.request_id.clone()).map_err(|r| call.refuse(state, r))?;
         let plan_id = watcher.entry.id.to_string();
         let events = sse::events(watcher, Resume::FromStart).map(|e| convert::plan_event(&e));
         let mut response = call.answer(deadline::bounded(events, call.deadline));
@@ -108,8 +109,11 @@ impl Planner for PlannerService {
         let call = Call::of(&request);
         let id = parse_id(&request.get_ref().plan_id, "plan", "plan_id").map_err(|e| call.error(&e))?;
         let missing = |message: String| call.error(&ApiError::not_found(message).with_field("plan_id"));
-        let entry =
-            self.state.store.get(&id).ok_or_else(|| missing(format!("no plan {id} (unknown, or past its retention time)")))?;
+        let entry = self
+            .state
+            .store
+            .get(&id)
+            .ok_or_else(|| missing(format!("no plan {id} (unknown, or past its retention time)")))?;
         let document = entry.document().ok_or_else(|| missing(format!("plan {id} has not started yet")))?;
         let json = serde_json::to_value(document).map_err(|e| Status::internal(e.to_string()))?;
         Ok(call.answer(from_json("himap.v1.PlanDocument", json)?))
@@ -117,8 +121,8 @@ impl Planner for PlannerService {
 
     async fn list_models(&self, request: Request<()>) -> Result<Response<pb::ModelList>, Status> {
         let call = Call::of(&request);
-        let json = serde_json::to_value(self.state.source.models().listing())
-            .map_err(|e| Status::internal(e.to_string()))?;
+        let json =
+            serde_json::to_value(self.state.source.models().listing()).map_err(|e| Status::internal(e.to_string()))?;
         Ok(call.answer(from_json("himap.v1.ModelList", json)?))
     }
 

@@ -39,8 +39,11 @@ pub async fn open(
     mut commands: Streaming<pb::SessionCommand>,
 ) -> Result<BoxStream<'static, Result<SessionReply, Status>>, Status> {
     let misplaced = || {
-        ApiError::bad_request("misplaced_command", "an OpenSession stream starts with `create` or `attach`, and only there")
-            .with_field("command")
+        ApiError::bad_request(
+            "misplaced_command",
+            "an OpenSession stream starts with `create` or `attach`, and only there",
+        )
+        .with_field("command")
     };
     let first = commands.message().await?.ok_or_else(|| call.error(&misplaced()))?;
     let limit = state.settings.sessions.body_limit_bytes;
@@ -159,7 +162,9 @@ async fn answer(state: &AppState, handle: &SessionHandle, command: Option<Comman
     };
     match answered {
         Ok(Ok(reply)) => reply,
-        Ok(Err(status)) => Reply::Error(pb::Error { code: "internal".into(), message: status.message().into(), field: None }),
+        Ok(Err(status)) => {
+            Reply::Error(pb::Error { code: "internal".into(), message: status.message().into(), field: None })
+        }
         Err(error) => error_reply(&error),
     }
 }

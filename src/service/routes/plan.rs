@@ -61,7 +61,8 @@ async fn admit(
         match watcher.entry.document() {
             Some(doc) => match &doc.error {
                 None => Json(doc).into_response(),
-                Some(err) => crate::service::error::ended_early(err.clone(), state.settings.limits.retry_after_seconds).into_response(),
+                Some(err) => crate::service::error::ended_early(err.clone(), state.settings.limits.retry_after_seconds)
+                    .into_response(),
             },
             None => {
                 ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "the plan left no record").into_response()
