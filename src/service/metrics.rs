@@ -16,10 +16,29 @@ use prometheus::{
 };
 use std::sync::Arc;
 
+/// How a request came, as the `transport` label of the series that count
+/// requests (`himap_plans_total`, `himap_plans_rejected_total`): each
+/// request is counted once, under its own transport, so gRPC adds label
+/// values, not series of its own.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Transport {
+    Http,
+    Grpc,
+}
+
+impl Transport {
+    pub fn label(self) -> &'static str {
+        match self {
+            Transport::Http => "http",
+            Transport::Grpc => "grpc",
+        }
+    }
+}
+
 pub struct Metrics {
     registry: Registry,
-    /// Finished plans by model, mode and outcome: solved, step_limit, no_plan,
-    /// cancelled, deadline_exceeded, shutting_down, failed.
+    /// Finished plans by model, mode, outcome (solved, step_limit, no_plan,
+    /// cancelled, deadline_exceeded, shutting_down, failed) and transport.
     pub plans: IntCounterVec,
     /// Searches by kind (`whole`, `fallback`) and result (`found`, `timeout`,
     /// `stopped`, `memory`, `unsolvable`, `failed`, `postponed`).
@@ -28,8 +47,9 @@ pub struct Metrics {
     pub search_duration: HistogramVec,
     /// Requests refused before planning, by reason: invalid (4xx on the body), too_large (413),
     /// overloaded (503, no free live-plan permit), shutting_down, unavailable (the planner
-    /// refused to start the plan), unauthorized (401).
-    pub rejected: IntCounterVec,
+    /// refused to start the plan), unauthorized (401); and by transport. Counted with
+    /// [`Metrics::reject`].
+    rejected: IntCounterVec,
     pub live_plans: IntGauge,
     /// This and the next four: by model.
     pub plan_duration: HistogramVec,
@@ -58,13 +78,18 @@ fn exp_buckets(start: f64, factor: f64, n: usize) -> Vec<f64> {
 }
 
 impl Metrics {
+    /// One request refused before planning.
+    pub fn reject(&self, reason: &str, transport: Transport) {
+        self.rejected.with_label_values(&[reason, transport.label()]).inc();
+    }
+
     /// `source` is read at every scrape for the inference batch sizes.
     pub fn new(source: Arc<dyn PlanSource>) -> Metrics {
         let model_ids: Vec<String> = source.models().all().iter().map(|m| m.model_id.clone()).collect();
         let registry = Registry::new();
         let plans = IntCounterVec::new(
             Opts::new("himap_plans_total", "Plans finished, by model, mode and outcome"),
-            &["model_id", "mode", "outcome"],
+            &["model_id", "mode", "outcome", "transport"],
         )
         .expect("metric");
         let searches = IntCounterVec::new(
@@ -79,8 +104,8 @@ impl Metrics {
         )
         .expect("metric");
         let rejected = IntCounterVec::new(
-            Opts::new("himap_plans_rejected_total", "Plan requests refused without planning, by reason"),
-            &["reason"],
+            Opts::new("himap_plans_rejected_total", "Plan requests refused without planning, by reason and transport"),
+            &["reason", "transport"],
         )
         .expect("metric");
         let live_plans = IntGauge::new("himap_live_plans", "Plans running now").expect("metric");

@@ -8,6 +8,7 @@ use crate::core::validator::StepChecker;
 use crate::core::{PlanMetrics, Solution};
 use crate::service::error::{ApiError, ErrorBody, Refusal};
 use crate::service::events::{Accepted, AgentSummary, PlanEvent, Step, Summary};
+use crate::service::metrics::Transport;
 use crate::service::plan_view::PlanInstance;
 use crate::service::request::PlanRequest;
 use crate::service::source::{PlanRun, SearchReport, SourceError};
@@ -53,6 +54,8 @@ pub struct PlanJob {
     pub run: Box<dyn PlanRun>,
     pub permit: OwnedSemaphorePermit,
     pub model_id: String,
+    /// How the plan was asked for (a label of `himap_plans_total`).
+    pub transport: Transport,
 }
 
 /// 503 `shutting_down` once the drain has begun: no new plan or session.
@@ -68,7 +71,12 @@ pub fn refuse_if_draining(state: &AppState) -> Result<(), Refusal> {
 /// live-plan permit taken (503 with Retry-After at once when none is free,
 /// never a queue), the run started and recorded. The watcher it returns
 /// keeps the plan alive: the caller's stream holds it.
-pub fn admit(state: &Arc<AppState>, request: PlanRequest, request_id: String) -> Result<Watcher, Refusal> {
+pub fn admit(
+    state: &Arc<AppState>,
+    request: PlanRequest,
+    transport: Transport,
+    request_id: String,
+) -> Result<Watcher, Refusal> {
     refuse_if_draining(state)?;
     // Before any metric is labelled with the model: an unknown id never is.
     let model = state
@@ -86,7 +94,7 @@ pub fn admit(state: &Arc<AppState>, request: PlanRequest, request_id: String) ->
     })?;
     let entry = state.store.create(PlanInstance::of(&request));
     let watcher = entry.watch();
-    let job = PlanJob { entry, request, run: plan_run, permit, model_id: model.model_id.clone() };
+    let job = PlanJob { entry, request, run: plan_run, permit, model_id: model.model_id.clone(), transport };
     spawn(state.clone(), job, request_id);
     Ok(watcher)
 }
@@ -98,7 +106,7 @@ pub fn spawn(state: Arc<AppState>, job: PlanJob, request_id: String) {
 }
 
 async fn run(state: Arc<AppState>, job: PlanJob) {
-    let PlanJob { entry, request, mut run, permit, model_id } = job;
+    let PlanJob { entry, request, mut run, permit, model_id, transport } = job;
     let started = Instant::now();
     let metrics = &state.metrics;
     // The plan's series, labelled once with its model (chosen from the loaded ones).
@@ -247,7 +255,7 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
             outcome
         }
     };
-    metrics.plans.with_label_values(&[model_id.as_str(), opts.mode.as_str(), label.label()]).inc();
+    metrics.plans.with_label_values(&[model_id.as_str(), opts.mode.as_str(), label.label(), transport.label()]).inc();
     metrics.plan_duration.with_label_values(&by_model).observe(wall);
     metrics.live_plans.dec();
     state.store.finished(entry.id);

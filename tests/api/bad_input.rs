@@ -91,8 +91,8 @@ async fn every_bad_input_class_is_a_clear_4xx() {
     // Nothing else broke: a good plan still runs, and refusals were counted.
     let ok = app.post_json(&plan_body(2, 20)).await;
     assert_eq!(ok.status(), 200);
-    assert!(app.metric("himap_plans_rejected_total{reason=\"invalid\"}").await >= 18.0);
-    assert_eq!(app.metric("himap_plans_rejected_total{reason=\"too_large\"}").await, 1.0);
+    assert!(app.metric(&rejected("invalid", "http")).await >= 18.0);
+    assert_eq!(app.metric(&rejected("too_large", "http")).await, 1.0);
 }
 
 #[tokio::test]
@@ -164,7 +164,7 @@ async fn a_body_not_declared_as_json_is_a_415() {
     for ct in ["application/json; charset=utf-8", "Application/JSON"] {
         assert_eq!(app.post_typed(&body, Some(ct)).await.status(), 200, "{ct}");
     }
-    assert_eq!(app.metric("himap_plans_rejected_total{reason=\"invalid\"}").await, 4.0);
+    assert_eq!(app.metric(&rejected("invalid", "http")).await, 4.0);
 }
 
 /// Objects where the schema has objects; missing and repeated keys named;

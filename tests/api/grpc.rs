@@ -90,6 +90,9 @@ async fn a_plan_streams_to_its_end_valid_and_the_same_as_over_sse() {
     assert_eq!(sse_steps, configs);
     let done = data(sse.last().unwrap());
     assert_eq!(done["sum_of_costs"].as_u64(), Some(summary.sum_of_costs));
+    // Each plan counted once, under the transport it came by.
+    app.wait_for_metric(&plans_total("solved"), Duration::from_secs(5), |v| v == 1.0).await;
+    assert_eq!(app.metric(&grpc_plans_total("solved")).await, 1.0);
 
     // GetPlan: the document as GET /plans/{id} gives it.
     let doc = client(&app).await.get_plan(request(&app, pb::GetPlanRequest { plan_id })).await.unwrap().into_inner();
@@ -161,7 +164,7 @@ async fn each_error_class_has_its_status_code_and_the_contract_in_its_details() 
     big["map"] = json!({"movingai": "x".repeat(70 * 1024)});
     let status = grpc.plan(request(&app, plan_request(&big))).await.unwrap_err();
     assert_eq!((status.code(), contract(&status).0.as_str()), (Code::InvalidArgument, "body_too_large"));
-    assert!(app.metric("himap_plans_rejected_total{reason=\"invalid\"}").await >= 3.0);
+    assert!(app.metric(&rejected("invalid", "grpc")).await >= 3.0);
 }
 
 #[tokio::test]
@@ -176,7 +179,7 @@ async fn without_the_token_calls_are_unauthenticated_but_health_answers() {
     assert_eq!(grpc.list_models(wrong).await.unwrap_err().code(), Code::Unauthenticated);
     let models = grpc.list_models(request(&app, ())).await.expect("with the token").into_inner();
     assert_eq!((models.default.as_str(), models.models[0].model_id.as_str()), (GREEDY_MODEL, GREEDY_MODEL));
-    assert!(app.metric("himap_plans_rejected_total{reason=\"unauthorized\"}").await >= 2.0);
+    assert!(app.metric(&rejected("unauthorized", "grpc")).await >= 2.0);
     assert_eq!(health(&app, "").await, tonic_health::pb::health_check_response::ServingStatus::Serving);
 }
 
@@ -191,11 +194,11 @@ async fn beyond_the_live_plan_bound_a_plan_is_resource_exhausted_with_retry_info
     assert_eq!((status.code(), contract(&status).0.as_str()), (Code::ResourceExhausted, "overloaded"));
     let retry = status.get_details_retry_info().and_then(|r| r.retry_delay);
     assert_eq!(retry, Some(Duration::from_secs(1)));
-    assert_eq!(app.metric("himap_plans_rejected_total{reason=\"overloaded\"}").await, 1.0);
+    assert_eq!(app.metric(&rejected("overloaded", "grpc")).await, 1.0);
 
     // Cancelling the call (dropping its stream) cancels the plan, as an SSE disconnect does.
     drop(live);
-    app.wait_for_metric(&plans_total("cancelled"), Duration::from_secs(5), |v| v == 1.0).await;
+    app.wait_for_metric(&grpc_plans_total("cancelled"), Duration::from_secs(5), |v| v == 1.0).await;
     assert_eq!(app.metric("himap_live_plans").await, 0.0);
 }
 
@@ -213,7 +216,7 @@ async fn a_client_deadline_ends_the_stream_and_the_plan() {
         }
     };
     assert_eq!(status.code(), Code::DeadlineExceeded);
-    app.wait_for_metric(&plans_total("cancelled"), Duration::from_secs(5), |v| v == 1.0).await;
+    app.wait_for_metric(&grpc_plans_total("cancelled"), Duration::from_secs(5), |v| v == 1.0).await;
 }
 
 #[tokio::test]

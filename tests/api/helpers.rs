@@ -394,15 +394,32 @@ pub async fn poll_until<F: std::future::Future<Output = f64>>(
     }
 }
 
-/// One `himap_plans_total` series, its labels in the exposition's order (by name).
+/// One `himap_plans_total` series of a plan asked for over HTTP, its labels
+/// in the exposition's order (by name).
 pub fn plans_series(model_id: &str, mode: &str, outcome: &str) -> String {
-    format!("himap_plans_total{{mode=\"{mode}\",model_id=\"{model_id}\",outcome=\"{outcome}\"}}")
+    plans_series_over(model_id, mode, outcome, "http")
+}
+
+pub fn plans_series_over(model_id: &str, mode: &str, outcome: &str, transport: &str) -> String {
+    format!(
+        "himap_plans_total{{mode=\"{mode}\",model_id=\"{model_id}\",outcome=\"{outcome}\",transport=\"{transport}\"}}"
+    )
 }
 
 /// The `himap_plans_total` series of the greedy source's model, the server's
-/// default mode (a request without `options.mode`) and `outcome`.
+/// default mode (a request without `options.mode`) and `outcome`, over HTTP.
 pub fn plans_total(outcome: &str) -> String {
     plans_series(GREEDY_MODEL, himap::planner::DEFAULT_MODE.as_str(), outcome)
+}
+
+/// The same over gRPC.
+pub fn grpc_plans_total(outcome: &str) -> String {
+    plans_series_over(GREEDY_MODEL, himap::planner::DEFAULT_MODE.as_str(), outcome, "grpc")
+}
+
+/// The `himap_plans_rejected_total` series of `reason` over `transport`.
+pub fn rejected(reason: &str, transport: &str) -> String {
+    format!("himap_plans_rejected_total{{reason=\"{reason}\",transport=\"{transport}\"}}")
 }
 
 /// A series of one model: `name{model_id="…"}`.

@@ -22,7 +22,7 @@ async fn beyond_the_live_plan_bound_the_answer_is_503_at_once() {
     assert_eq!(r.status(), 503);
     assert_eq!(r.headers()["retry-after"], "1");
     assert_eq!(r.json::<Value>().await.unwrap()["code"], "overloaded");
-    assert_eq!(app.metric("himap_plans_rejected_total{reason=\"overloaded\"}").await, 1.0);
+    assert_eq!(app.metric(&rejected("overloaded", "http")).await, 1.0);
     assert_eq!(app.metric("himap_live_plans").await, 2.0);
     drop(streams);
     app.wait_for_metric("himap_live_plans", Duration::from_secs(5), |v| v == 0.0).await;

@@ -69,7 +69,7 @@ async fn bearer_authentication_guards_the_api_but_not_health_or_metrics() {
     assert_eq!(app.get("/healthz").await.status(), 200);
     assert_eq!(app.get("/metrics").await.status(), 200);
     app.token = token;
-    assert_eq!(app.metric("himap_plans_rejected_total{reason=\"unauthorized\"}").await, 2.0);
+    assert_eq!(app.metric(&rejected("unauthorized", "http")).await, 2.0);
 }
 
 #[tokio::test]

@@ -18,6 +18,7 @@ mod session_stream;
 pub mod status;
 
 use crate::service::auth;
+use crate::service::metrics::Transport;
 use crate::service::state::AppState;
 use pb::planner_server::PlannerServer;
 use std::sync::Arc;
@@ -81,7 +82,7 @@ fn authenticate(state: &AppState, request: Request<()>) -> Result<Request<()>, S
     if auth::bearer_accepted(state.settings.server.auth_token.expose(), given) {
         return Ok(request);
     }
-    state.metrics.rejected.with_label_values(&["unauthorized"]).inc();
+    state.metrics.reject("unauthorized", Transport::Grpc);
     Err(status::to_status(&crate::service::error::ApiError::unauthorized()))
 }
 

@@ -7,6 +7,7 @@ use super::convert::{self, from_json};
 use super::pb::planner_server::Planner;
 use super::{deadline, pb, session_stream, status};
 use crate::service::error::{ApiError, Refusal};
+use crate::service::metrics::Transport;
 use crate::service::request::PlanRequest;
 use crate::service::session::api;
 use crate::service::sse::{self, Resume};
@@ -58,7 +59,7 @@ impl Call {
 
     /// A refusal as the call's status, counted as HTTP counts it.
     pub(super) fn refuse(&self, state: &AppState, (reason, error): Refusal) -> Status {
-        state.metrics.rejected.with_label_values(&[reason]).inc();
+        state.metrics.reject(reason, Transport::Grpc);
         tracing::info!(request_id = %self.request_id, code = %error.body.code, field = ?error.body.field, "grpc request refused");
         self.error(&error)
     }
@@ -94,8 +95,8 @@ impl Planner for PlannerService {
         let seed = rand::random::<u32>() as u64;
         let parsed = PlanRequest::parse(&body, &state.settings.limits, &state.settings.defaults, seed)
             .map_err(|e| call.refuse(state, ("invalid", e)))?;
-        let watcher =
-            crate::service::run::admit(state, parsed, call.request_id.clone()).map_err(|r| call.refuse(state, r))?;
+        let watcher = crate::service::run::admit(state, parsed, Transport::Grpc, call.request_id.clone())
+            .map_err(|r| call.refuse(state, r))?;
         let plan_id = watcher.entry.id.to_string();
         let events = sse::events(watcher, Resume::FromStart).map(|e| convert::plan_event(&e));
         let mut response = call.answer(deadline::bounded(events, call.deadline));

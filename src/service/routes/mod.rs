@@ -29,6 +29,7 @@ mod view;
 
 use crate::service::auth;
 use crate::service::error::ApiError;
+use crate::service::metrics::Transport;
 use crate::service::state::AppState;
 use crate::service::telemetry;
 use axum::extract::rejection::PathRejection;
@@ -169,7 +170,7 @@ async fn authenticate(State(state): State<Arc<AppState>>, req: Request, next: Ne
     if auth::bearer_accepted(state.settings.server.auth_token.expose(), given) {
         return next.run(req).await;
     }
-    state.metrics.rejected.with_label_values(&["unauthorized"]).inc();
+    state.metrics.reject("unauthorized", Transport::Http);
     ApiError::unauthorized().into_response()
 }
 

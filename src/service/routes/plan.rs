@@ -3,6 +3,7 @@
 //! with its event stream or, for JSON clients, the whole plan when it ends.
 
 use crate::service::error::{ApiError, Refusal};
+use crate::service::metrics::Transport;
 use crate::service::request::PlanRequest;
 use crate::service::run;
 use crate::service::sse::{self, Resume};
@@ -24,7 +25,7 @@ pub async fn post_plan(
     match admit(&state, &headers, body, request_id).await {
         Ok(response) => response,
         Err((reason, e)) => {
-            state.metrics.rejected.with_label_values(&[reason]).inc();
+            state.metrics.reject(reason, Transport::Http);
             tracing::info!(code = %e.body.code, field = ?e.body.field, "plan request refused");
             e.into_response()
         }
@@ -42,7 +43,7 @@ async fn admit(
     let seed = rand::random::<u32>() as u64;
     let request = PlanRequest::parse(&bytes, &state.settings.limits, &state.settings.defaults, seed)
         .map_err(|e| ("invalid", e))?;
-    let watcher = run::admit(state, request, request_id)?;
+    let watcher = run::admit(state, request, Transport::Http, request_id)?;
     let id = watcher.entry.id;
 
     let location = HeaderValue::from_str(&format!("/plans/{id}")).ok();

@@ -18,6 +18,7 @@
 
 use super::plan::read_body;
 use crate::service::error::{ApiError, Refusal};
+use crate::service::metrics::Transport;
 use crate::service::session::api::{self, Control};
 use crate::service::session::SessionHandle;
 use crate::service::state::AppState;
@@ -39,7 +40,7 @@ pub async fn create(State(state): State<Arc<AppState>>, headers: HeaderMap, body
     match admit(&state, &headers, body).await {
         Ok(response) => response,
         Err((reason, e)) => {
-            state.metrics.rejected.with_label_values(&[reason]).inc();
+            state.metrics.reject(reason, Transport::Http);
             tracing::info!(code = %e.body.code, field = ?e.body.field, "session refused");
             e.into_response()
         }
