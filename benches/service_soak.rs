@@ -2,7 +2,7 @@
 //! loopback), with the RSS curve and the searches' cancellation latency.
 //!
 //! ```text
-//! cargo bench --bench service_soak -- [--plans 2000] [--concurrency 8] [--max-seconds 1500]
+//! cargo bench --bench service_soak -- [--plans 2000] [--concurrency 8] [--max-seconds 1500] [--grpc]
 //! ```
 //!
 //! The workload mixes every mode (shielded, himap, pibt, lacam, eecbs) over
@@ -16,6 +16,12 @@
 //! client once its search (or its stepping) is under way, and the time until
 //! the server reports no live plan and no running search is the cancellation
 //! latency. Traffic goes to 127.0.0.1 only; every loop is bounded.
+//!
+//! With `--grpc`, half the plans go over gRPC instead (the same body, as its
+//! proto message, streamed to its end or cancelled after five steps as the
+//! SSE clients that leave are), a quarter over SSE and a quarter in JSON
+//! mode (the documents are sampled from these), on a pool of channels: `--concurrency 400` keeps about 200 gRPC
+//! plans live beside about 200 HTTP ones.
 
 #[path = "common/server.rs"]
 mod server;
@@ -24,6 +30,7 @@ use eventsource_stream::Eventsource;
 use futures_util::StreamExt;
 use himap::core::formats::map::write_map;
 use himap::core::generator::{generate_agents, generate_map, map_rng, scenario_rng, MapStyle};
+use himap::service::grpc::pb;
 use serde_json::{json, Value};
 use server::Server;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -37,10 +44,11 @@ struct Opts {
     concurrency: usize,
     retained: usize,
     max_seconds: f64,
+    grpc: bool,
 }
 
 fn parse_args() -> Opts {
-    let mut o = Opts { plans: 2000, concurrency: 8, retained: 1000, max_seconds: 1500.0 };
+    let mut o = Opts { plans: 2000, concurrency: 8, retained: 1000, max_seconds: 1500.0, grpc: false };
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
     while i < args.len() {
@@ -52,6 +60,11 @@ fn parse_args() -> Opts {
             "--concurrency" => o.concurrency = num() as usize,
             "--retained" => o.retained = num() as usize,
             "--max-seconds" => o.max_seconds = num(),
+            "--grpc" => {
+                o.grpc = true;
+                i += 1;
+                continue;
+            }
             _ => {
                 i += 1;
                 continue;
@@ -83,14 +96,66 @@ async fn metric(client: &reqwest::Client, addr: &str, series: &str) -> f64 {
         .unwrap_or(0.0)
 }
 
-/// One plan of the soak: its body, and whether its client is SSE and leaves early.
-fn job(i: usize) -> (Value, bool, bool) {
-    let mode = MODES[i % MODES.len()];
-    let body = if i % 25 == 24 { hard_search_body() } else { generated_body(i as u64, mode) };
-    (body, i.is_multiple_of(2), i % 10 == 4)
+/// How one plan of the soak is asked for.
+#[derive(Clone, Copy, PartialEq)]
+enum Client {
+    Sse,
+    Json,
+    Grpc,
 }
 
-async fn run_one(client: &reqwest::Client, url: &str, (body, sse, leave): (Value, bool, bool)) -> Option<String> {
+/// One plan of the soak: its body, its client, and whether that client leaves early.
+fn job(i: usize, grpc: bool) -> (Value, Client, bool) {
+    let mode = MODES[i % MODES.len()];
+    let body = if i % 25 == 24 { hard_search_body() } else { generated_body(i as u64, mode) };
+    let client = match (i % 4, grpc) {
+        (0, _) | (2, false) => Client::Sse,
+        (1, _) | (3, false) => Client::Json,
+        _ => Client::Grpc,
+    };
+    (body, client, client != Client::Json && i % 10 == 4)
+}
+
+/// A gRPC plan streamed to its end (or left after five steps); never retained
+/// for the document sample (its id is not needed).
+async fn run_grpc(channel: tonic::transport::Channel, body: &Value, leave: bool) {
+    let descriptor = grpc_pool().get_message_by_name("himap.v1.PlanRequest").expect("PlanRequest");
+    let request: pb::PlanRequest = prost_reflect::DynamicMessage::deserialize(descriptor, body.clone())
+        .expect("the body fits the proto")
+        .transcode_to()
+        .expect("a PlanRequest");
+    let mut client = pb::planner_client::PlannerClient::new(channel).max_decoding_message_size(64 << 20);
+    let Ok(response) = client.plan(request).await else { return };
+    let mut stream = response.into_inner();
+    let mut steps = 0;
+    while let Ok(Ok(Some(message))) = tokio::time::timeout(Duration::from_secs(120), stream.message()).await {
+        match message.event {
+            Some(pb::plan_event::Event::Step(_)) => steps += 1,
+            Some(pb::plan_event::Event::Done(_) | pb::plan_event::Event::Error(_)) => break,
+            _ => {}
+        }
+        if leave && steps == 5 {
+            return;
+        }
+    }
+}
+
+fn grpc_pool() -> &'static prost_reflect::DescriptorPool {
+    static POOL: std::sync::OnceLock<prost_reflect::DescriptorPool> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| prost_reflect::DescriptorPool::decode(pb::FILE_DESCRIPTOR_SET).expect("descriptors"))
+}
+
+async fn run_one(
+    client: &reqwest::Client,
+    url: &str,
+    channel: &tonic::transport::Channel,
+    (body, kind, leave): (Value, Client, bool),
+) -> Option<String> {
+    if kind == Client::Grpc {
+        run_grpc(channel.clone(), &body, leave).await;
+        return None;
+    }
+    let sse = kind == Client::Sse;
     let mut req = client.post(url).json(&body);
     if sse {
         req = req.header("accept", "text/event-stream");
@@ -161,9 +226,23 @@ async fn main() {
     ]);
     let addr = server.addr.clone();
     let client = reqwest::Client::builder().no_proxy().build().expect("client");
+    // HTTP/2 caps the streams of one connection: a pool of channels, each
+    // far below hyper's default of 200 streams.
+    let grpc_addr = server.grpc_addr.clone().expect("the server's gRPC address");
+    let mut channels = Vec::new();
+    for _ in 0..(o.concurrency / 50 + 1) {
+        let endpoint = tonic::transport::Endpoint::from_shared(format!("http://{grpc_addr}")).expect("an address");
+        channels.push(endpoint.connect().await.expect("the gRPC channel connects"));
+    }
     tokio::time::sleep(Duration::from_millis(500)).await;
     let start_rss = server.rss_mib();
-    println!("soak: {} plans, concurrency {}, max_retained {}", o.plans, o.concurrency, o.retained);
+    println!(
+        "soak: {} plans, concurrency {}, max_retained {}, {}",
+        o.plans,
+        o.concurrency,
+        o.retained,
+        if o.grpc { "half the plans over gRPC" } else { "HTTP only" }
+    );
     println!("plans_done\tseconds\trss_mib\tsearches_running");
     println!("0\t0.0\t{start_rss:.1}\t0");
     let next = Arc::new(AtomicUsize::new(0));
@@ -172,8 +251,10 @@ async fn main() {
     let started = Instant::now();
     let deadline = started + Duration::from_secs_f64(o.max_seconds);
     let mut tasks = Vec::new();
-    for _ in 0..o.concurrency {
+    for worker in 0..o.concurrency {
         let (client, next, done, ids) = (client.clone(), next.clone(), done.clone(), ids.clone());
+        let channel = channels[worker % channels.len()].clone();
+        let grpc = o.grpc;
         let url = format!("http://{addr}/plan");
         tasks.push(tokio::spawn(async move {
             loop {
@@ -181,7 +262,7 @@ async fn main() {
                 if i >= o.plans || Instant::now() >= deadline {
                     return;
                 }
-                if let Some(id) = run_one(&client, &url, job(i)).await {
+                if let Some(id) = run_one(&client, &url, &channel, job(i, grpc)).await {
                     ids.lock().unwrap().push(id);
                 }
                 done.fetch_add(1, Ordering::SeqCst);

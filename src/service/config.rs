@@ -51,6 +51,10 @@ pub struct ServerSettings {
     pub body_limit_bytes: usize,
     pub auth_token: Secret,
     pub keepalive_seconds: f64,
+    /// The longest a short request (a document, a session command) may take
+    /// before it is answered 504; never applied to plans, streams or a
+    /// session's creation, which have their own budgets.
+    pub request_timeout_seconds: f64,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -274,6 +278,7 @@ impl Settings {
             ("sessions.max_step_seconds", ss.max_step_seconds),
             ("sessions.retention_seconds", ss.retention_seconds),
             ("server.keepalive_seconds", self.server.keepalive_seconds),
+            ("server.request_timeout_seconds", self.server.request_timeout_seconds),
             ("limits.plan_deadline_seconds", self.limits.plan_deadline_seconds),
             ("limits.search_seconds", self.limits.search_seconds),
             ("limits.fallback_seconds", self.limits.fallback_seconds),
@@ -309,6 +314,10 @@ impl Settings {
 
     pub fn keepalive(&self) -> Duration {
         Duration::from_secs_f64(self.server.keepalive_seconds.max(0.05))
+    }
+
+    pub fn request_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.server.request_timeout_seconds.max(0.001))
     }
 
     pub fn plan_deadline(&self) -> Duration {

@@ -22,6 +22,7 @@ pub mod engine;
 pub mod error;
 pub mod events;
 pub mod grpc;
+pub mod layers;
 pub mod metrics;
 pub mod models;
 pub mod plan_view;

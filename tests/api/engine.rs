@@ -129,6 +129,8 @@ fn failed_start(model_path: &Path) -> String {
 pub struct ChildServer {
     child: std::process::Child,
     pub addr: String,
+    /// The gRPC listener's address, when it has one.
+    pub grpc_addr: Option<String>,
     lines: std::sync::mpsc::Receiver<String>,
     client: reqwest::Client,
 }
@@ -144,16 +146,17 @@ impl ChildServer {
             }
         });
         let deadline = std::time::Instant::now() + Duration::from_secs(30);
-        let addr = loop {
+        let (addr, grpc_addr) = loop {
             assert!(std::time::Instant::now() < deadline, "the server did not log its address");
             let Ok(line) = lines.recv_timeout(Duration::from_secs(1)) else { continue };
             let v: serde_json::Value = serde_json::from_str(&line).unwrap_or_default();
             if v["fields"]["message"] == "listening" {
-                break v["fields"]["addr"].as_str().expect("addr").to_string();
+                let grpc = v["fields"]["grpc_addr"].as_str().filter(|a| !a.is_empty()).map(str::to_owned);
+                break (v["fields"]["addr"].as_str().expect("addr").to_string(), grpc);
             }
         };
         let client = reqwest::Client::builder().no_proxy().build().unwrap();
-        ChildServer { child, addr, lines, client }
+        ChildServer { child, addr, grpc_addr, lines, client }
     }
 
     pub fn pid(&self) -> u32 {
@@ -293,6 +296,69 @@ fn sigterm_drains_and_exits_zero() {
     for v in &plan_lines {
         assert_eq!(v["span"]["plan_id"], plan_id.as_str(), "{v}");
         assert!(uuid::Uuid::parse_str(v["span"]["request_id"].as_str().unwrap()).is_ok(), "{v}");
+    }
+}
+
+/// One request id per request, whichever transport: the client's (a uuid)
+/// in the HTTP answer's header, in the gRPC answer's metadata (an error's
+/// too), and on the server's log lines of the plan it started.
+#[test]
+fn request_ids_reach_the_answer_and_the_log_over_both_transports() {
+    use himap::service::grpc::pb;
+    let mut server =
+        ChildServer::start(serve(&[("HIMAP_MODEL__PATH", model().0.to_str().unwrap()), ("HIMAP_LOG__FORMAT", "json")]));
+    let (addr, grpc_addr) = (server.addr.clone(), server.grpc_addr.clone().expect("a gRPC listener"));
+    let (http_id, grpc_id, error_id) = (
+        "11111111-2222-4333-8444-555555555555",
+        "66666666-7777-4888-9999-aaaaaaaaaaaa",
+        "bbbbbbbb-cccc-4ddd-8eee-ffffffffffff",
+    );
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    let (http_plan, grpc_plan) = rt.block_on(async {
+        let client = reqwest::Client::builder().no_proxy().build().unwrap();
+        let r = client
+            .post(format!("http://{addr}/plan"))
+            .header("x-request-id", http_id)
+            .json(&plan_body(4, 10))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!((r.status().as_u16(), r.headers()["x-request-id"].to_str().unwrap()), (200, http_id));
+        let doc: serde_json::Value = r.json().await.unwrap();
+
+        let mut grpc = pb::planner_client::PlannerClient::connect(format!("http://{grpc_addr}")).await.unwrap();
+        let pool = prost_reflect::DescriptorPool::decode(pb::FILE_DESCRIPTOR_SET).unwrap();
+        let descriptor = pool.get_message_by_name("himap.v1.PlanRequest").unwrap();
+        let request: pb::PlanRequest =
+            prost_reflect::DynamicMessage::deserialize(descriptor, plan_body(4, 10)).unwrap().transcode_to().unwrap();
+        let mut call = tonic::Request::new(request);
+        call.metadata_mut().insert("x-request-id", grpc_id.parse().unwrap());
+        let response = grpc.plan(call).await.expect("accepted");
+        assert_eq!(response.metadata().get("x-request-id").unwrap(), grpc_id);
+        let grpc_plan = response.metadata().get("x-plan-id").unwrap().to_str().unwrap().to_owned();
+        let mut stream = response.into_inner();
+        while stream.message().await.expect("the stream").is_some() {}
+
+        let mut call = tonic::Request::new(pb::GetPlanRequest { plan_id: "nope".into() });
+        call.metadata_mut().insert("x-request-id", error_id.parse().unwrap());
+        let status = grpc.get_plan(call).await.expect_err("not a plan id");
+        assert_eq!(status.metadata().get("x-request-id").unwrap(), error_id);
+        (doc["plan_id"].as_str().unwrap().to_owned(), grpc_plan)
+    });
+    // The gRPC connection stays open and its runtime idle (it answers no
+    // HTTP/2 ping): the server still exits, after its close grace.
+    server.terminate();
+    server.wait_exit(Duration::from_secs(20)).expect("the server exits after SIGTERM");
+    drop(rt);
+    let lines: Vec<serde_json::Value> =
+        server.log().iter().filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()).collect();
+    for (plan, id) in [(&http_plan, http_id), (&grpc_plan, grpc_id)] {
+        let of_plan: Vec<&serde_json::Value> =
+            lines.iter().filter(|v| v["span"]["name"] == "plan" && v["span"]["plan_id"] == plan.as_str()).collect();
+        assert!(of_plan.len() >= 2, "plan accepted and finished for {plan}: {lines:?}");
+        for v in of_plan {
+            assert_eq!(v["span"]["request_id"], id, "{v}");
+        }
     }
 }
 

@@ -11,6 +11,7 @@ mod engine;
 mod fuzz;
 mod grpc;
 mod helpers;
+mod layers;
 mod limits;
 mod models;
 mod ops;

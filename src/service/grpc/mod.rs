@@ -17,14 +17,14 @@ mod planner;
 mod session_stream;
 pub mod status;
 
-use crate::service::auth;
+use crate::service::layers::{self, RequireBearer};
 use crate::service::metrics::Transport;
 use crate::service::state::AppState;
 use pb::planner_server::PlannerServer;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::net::TcpListener;
-use tonic::{Request, Status};
+use tonic::service::LayerExt;
 use tonic_health::ServingStatus;
 
 /// The generated messages, server and client.
@@ -41,6 +41,11 @@ pub const PLANNER: &str = "himap.v1.Planner";
 /// How often health is brought in line with readiness, besides at once when
 /// the drain begins.
 const HEALTH_INTERVAL: Duration = Duration::from_secs(1);
+
+/// How long connections get to close once the listeners have: HTTP/2's
+/// graceful close waits for the client to answer a ping, and a client that
+/// stopped answering must not hold the process's exit.
+const CLOSE_GRACE: Duration = Duration::from_secs(2);
 
 /// Serves gRPC on `listener` until the listeners close (the drain's last phase).
 pub async fn serve(listener: TcpListener, state: Arc<AppState>) -> Result<(), tonic::transport::Error> {
@@ -60,30 +65,50 @@ pub async fn serve(listener: TcpListener, state: Arc<AppState>) -> Result<(), to
     let planner = PlannerServer::new(planner::PlannerService { state: state.clone() })
         .max_decoding_message_size(limit)
         .max_encoding_message_size(usize::MAX);
-    let token_state = state.clone();
-    let planner = tonic::service::interceptor::InterceptedService::new(planner, move |request: Request<()>| {
-        authenticate(&token_state, request)
-    });
-    let shutdown = state.shutdown.clone();
-    tonic::transport::Server::builder()
+    // The Planner only: health and reflection take no token, as /readyz takes none.
+    let planner = bearer(&state).named_layer(planner);
+    let (shutdown, closing) = (state.shutdown.clone(), state.shutdown.clone());
+    // The same request-id and span layers as HTTP (`layers`), around every service.
+    let stack = tower::ServiceBuilder::new()
+        .map_request(layers::keep_only_uuid_ids::<tonic::body::Body>)
+        .layer(layers::set_request_id())
+        .layer(
+            tower_http::trace::TraceLayer::new_for_grpc()
+                .make_span_with(layers::request_span::<tonic::body::Body>)
+                .on_request(())
+                .on_response(tower_http::trace::DefaultOnResponse::new().level(tracing::Level::DEBUG))
+                .on_failure(tower_http::trace::DefaultOnFailure::new().level(tracing::Level::DEBUG)),
+        )
+        .layer(layers::propagate_request_id());
+    let serving = tonic::transport::Server::builder()
+        .layer(stack)
         .add_service(health)
         .add_optional_service(reflection_v1)
         .add_optional_service(reflection_v1alpha)
         .add_service(planner)
         .serve_with_incoming_shutdown(tonic::transport::server::TcpIncoming::from(listener), async move {
             shutdown.closed().await
-        })
-        .await
+        });
+    tokio::select! {
+        result = serving => result,
+        _ = async { closing.closed().await; tokio::time::sleep(CLOSE_GRACE).await } => {
+            tracing::warn!("gRPC connections still open {CLOSE_GRACE:?} after the listeners closed: dropped");
+            Ok(())
+        }
+    }
 }
 
-/// `authorization: Bearer <token>` when `server.auth_token` is set.
-fn authenticate(state: &AppState, request: Request<()>) -> Result<Request<()>, Status> {
-    let given = request.metadata().get("authorization").and_then(|v| v.to_str().ok());
-    if auth::bearer_accepted(state.settings.server.auth_token.expose(), given) {
-        return Ok(request);
-    }
-    state.metrics.reject("unauthorized", Transport::Grpc);
-    Err(status::to_status(&crate::service::error::ApiError::unauthorized()))
+/// `authorization: Bearer <token>` when `server.auth_token` is set: the
+/// HTTP API's layer, answering `UNAUTHENTICATED`.
+fn bearer(state: &Arc<AppState>) -> RequireBearer<tonic::body::Body> {
+    let counted = state.clone();
+    RequireBearer::new(
+        state.settings.server.auth_token.expose(),
+        Arc::new(move || {
+            counted.metrics.reject("unauthorized", Transport::Grpc);
+            status::to_status(&crate::service::error::ApiError::unauthorized()).into_http()
+        }),
+    )
 }
 
 /// Health follows `/readyz`: serving while the model is loaded and the

@@ -7,26 +7,27 @@ use super::convert::{self, from_json};
 use super::pb::planner_server::Planner;
 use super::{deadline, pb, session_stream, status};
 use crate::service::error::{ApiError, Refusal};
+use crate::service::layers;
 use crate::service::metrics::Transport;
 use crate::service::request::PlanRequest;
 use crate::service::session::api;
 use crate::service::sse::{self, Resume};
 use crate::service::state::AppState;
-use crate::service::telemetry::REQUEST_ID;
 use futures_util::stream::{BoxStream, StreamExt};
 use prost::Message;
 use std::sync::Arc;
 use std::time::Duration;
-use tonic::metadata::{MetadataMap, MetadataValue};
+use tonic::metadata::MetadataValue;
 use tonic::{Request, Response, Status, Streaming};
+use tower_http::request_id::RequestId;
 use uuid::Uuid;
 
 pub struct PlannerService {
     pub(super) state: Arc<AppState>,
 }
 
-/// What every call carries: its request id (the client's `x-request-id`
-/// when it is a uuid, as over HTTP) and the client's deadline.
+/// What every call carries: its request id (set by the request-id layer,
+/// which also puts it in the answer's metadata) and the client's deadline.
 pub(super) struct Call {
     pub request_id: String,
     pub deadline: Option<Duration>,
@@ -34,27 +35,12 @@ pub(super) struct Call {
 
 impl Call {
     fn of<T>(request: &Request<T>) -> Call {
-        let request_id = request
-            .metadata()
-            .get(REQUEST_ID)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|s| Uuid::parse_str(s.trim()).ok())
-            .unwrap_or_else(Uuid::new_v4)
-            .to_string();
+        let request_id = request.extensions().get::<RequestId>().map(layers::request_id_of).unwrap_or_default();
         Call { request_id, deadline: deadline::of(request.metadata()) }
     }
 
-    /// The answer, with the request id in its metadata.
     fn answer<T>(&self, message: T) -> Response<T> {
-        let mut response = Response::new(message);
-        self.stamp(response.metadata_mut());
-        response
-    }
-
-    fn stamp(&self, metadata: &mut MetadataMap) {
-        if let Ok(v) = MetadataValue::try_from(self.request_id.as_str()) {
-            metadata.insert(REQUEST_ID, v);
-        }
+        Response::new(message)
     }
 
     /// A refusal as the call's status, counted as HTTP counts it.
@@ -65,9 +51,7 @@ impl Call {
     }
 
     pub(super) fn error(&self, error: &ApiError) -> Status {
-        let mut status = status::to_status(error);
-        self.stamp(status.metadata_mut());
-        status
+        status::to_status(error)
     }
 }
 

@@ -12,10 +12,12 @@
 //! | `GET /healthz`, `GET /readyz` | `health.rs` |
 //! | `GET /metrics` | `metrics.rs` |
 //!
-//! Middleware, outermost first: request id and span, request metrics, the
-//! error contract (every non-2xx is a `{code, message, field}` body), then
-//! bearer authentication on the API routes only (every route that answers
-//! with plan data; the viewer's page and assets are the same for everyone).
+//! Middleware, outermost first (`finish`): request id and span, request
+//! metrics, compression, the error contract (every non-2xx is a `{code,
+//! message, field}` body), the panic catcher; then, per route group, bearer
+//! authentication on the API routes only (every route that answers with plan
+//! data; the viewer's page and assets are the same for everyone), the body
+//! limit, and the request timeout where one applies.
 
 mod health;
 mod instance;
@@ -27,11 +29,11 @@ mod plans;
 mod sessions;
 mod view;
 
-use crate::service::auth;
 use crate::service::error::ApiError;
+use crate::service::layers::{self, RequireBearer};
 use crate::service::metrics::Transport;
 use crate::service::state::AppState;
-use crate::service::telemetry;
+use axum::body::Body;
 use axum::extract::rejection::PathRejection;
 use axum::extract::{MatchedPath, Path, Request, State};
 use axum::http::{header, StatusCode};
@@ -41,28 +43,54 @@ use axum::routing::{get, post};
 use axum::Router;
 use std::sync::Arc;
 use std::time::Instant;
+use tower::ServiceBuilder;
+use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::compression::CompressionLayer;
+use tower_http::limit::RequestBodyLimitLayer;
+use tower_http::timeout::TimeoutLayer;
+use tower_http::trace::{DefaultOnFailure, DefaultOnResponse, TraceLayer};
 use uuid::Uuid;
 
 /// The API routes, plus the ops routes when they have no listener of their own.
 pub fn api_router(state: Arc<AppState>, with_ops: bool) -> Router {
-    let api = Router::new()
+    let server = &state.settings.server;
+    let timeout = || TimeoutLayer::with_status_code(StatusCode::GATEWAY_TIMEOUT, state.settings.request_timeout());
+    // Plans: the plan body limit; no timeout (a JSON-mode plan answers when
+    // it ends, within `limits.plan_deadline_seconds`).
+    let plans = Router::new()
         .route("/plan", post(plan::post_plan))
-        .route("/plans", get(plan_list::list_plans))
-        .route("/plans/{id}", get(plans::get_plan))
-        .route("/plans/{id}/instance", get(instance::get_instance))
+        .route_layer(RequestBodyLimitLayer::new(server.body_limit_bytes));
+    // Session commands carry up to a fleet's worth of tasks: their own limit.
+    // Creation (distance tables for a large map) and the event stream are
+    // not cut by the request timeout.
+    let session_limit = RequestBodyLimitLayer::new(state.settings.sessions.body_limit_bytes);
+    let session_streams = Router::new()
         .route("/sessions", post(sessions::create))
-        .route("/sessions/{id}", get(sessions::read).delete(sessions::end))
         .route("/sessions/{id}/events", get(sessions::events))
+        .route_layer(session_limit.clone());
+    let session_commands = Router::new()
+        .route("/sessions/{id}", get(sessions::read).delete(sessions::end))
         .route("/sessions/{id}/map", get(sessions::map))
         .route("/sessions/{id}/goals", post(sessions::goals))
         .route("/sessions/{id}/tasks", post(sessions::tasks))
         .route("/sessions/{id}/positions", post(sessions::positions))
         .route("/sessions/{id}/pause", post(sessions::pause))
         .route("/sessions/{id}/resume", post(sessions::resume))
+        .route_layer(session_limit)
+        .route_layer(timeout());
+    let documents = Router::new()
+        .route("/plans", get(plan_list::list_plans))
+        .route("/plans/{id}", get(plans::get_plan))
+        .route("/plans/{id}/instance", get(instance::get_instance))
         .route("/v1/model", get(model::get_model))
         .route("/v1/models", get(model::list_models))
-        .route_layer(middleware::from_fn_with_state(state.clone(), authenticate))
-        .merge(view_routes());
+        .route_layer(timeout());
+    let api = plans
+        .merge(session_streams)
+        .merge(session_commands)
+        .merge(documents)
+        .route_layer(http_bearer(&state))
+        .merge(view_routes().route_layer(timeout()));
     let router = if with_ops { api.merge(ops_routes()) } else { api.merge(health_routes()) };
     finish(router, state)
 }
@@ -89,13 +117,53 @@ fn ops_routes() -> Router<Arc<AppState>> {
     health_routes().route("/metrics", get(metrics::get_metrics))
 }
 
+/// The bearer check on the API routes, answering the contract's 401.
+fn http_bearer(state: &Arc<AppState>) -> RequireBearer<Body> {
+    let counted = state.clone();
+    RequireBearer::new(
+        state.settings.server.auth_token.expose(),
+        Arc::new(move || {
+            counted.metrics.reject("unauthorized", Transport::Http);
+            ApiError::unauthorized().into_response()
+        }),
+    )
+}
+
+/// The stack every route runs in, outermost first: the client's request id
+/// kept only when it is a uuid, then set (tower-http) and the `request` span
+/// (TraceLayer); the id copied onto the answer; request metrics; gzip for
+/// answers the client accepts it for (tower-http's default predicate: not
+/// SSE, not tiny bodies); the error contract; and innermost the panic
+/// catcher, so a handler's panic is a 500 `internal` that the layers above
+/// count, stamp and log like any answer.
 fn finish(router: Router<Arc<AppState>>, state: Arc<AppState>) -> Router {
-    router
-        .fallback(|| async { ApiError::not_found("no such route") })
-        .layer(middleware::from_fn_with_state(state.clone(), error_contract))
+    let stack = ServiceBuilder::new()
+        .map_request(layers::keep_only_uuid_ids::<Body>)
+        .layer(layers::set_request_id())
+        .layer(
+            TraceLayer::new_for_http()
+                .make_span_with(layers::request_span::<Body>)
+                .on_request(())
+                .on_response(DefaultOnResponse::new().level(tracing::Level::DEBUG))
+                .on_failure(DefaultOnFailure::new().level(tracing::Level::DEBUG)),
+        )
+        .layer(layers::propagate_request_id())
         .layer(middleware::from_fn_with_state(state.clone(), track))
-        .layer(middleware::from_fn(telemetry::request_id))
-        .with_state(state)
+        .layer(CompressionLayer::new())
+        .layer(middleware::from_fn_with_state(state.clone(), error_contract))
+        .layer(CatchPanicLayer::custom(panicked));
+    router.fallback(|| async { ApiError::not_found("no such route") }).layer(stack).with_state(state)
+}
+
+/// A handler's panic, answered in the contract (the connection stays up).
+fn panicked(panic: Box<dyn std::any::Any + Send + 'static>) -> Response {
+    let what = panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_default();
+    tracing::error!(panic = %what, "a handler panicked");
+    ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "the server failed on this request").into_response()
 }
 
 /// Largest framework error body kept as the message (axum's rejections are one line).
@@ -121,7 +189,14 @@ async fn error_contract(State(state): State<Arc<AppState>>, req: Request, next: 
         return response;
     }
     let (mut parts, body) = response.into_parts();
-    let message = if status == StatusCode::METHOD_NOT_ALLOWED {
+    let message = if status == StatusCode::PAYLOAD_TOO_LARGE {
+        // The body-limit layer's answer (it refuses by Content-Length before
+        // any handler runs): counted as a handler's refusal would be.
+        state.metrics.reject("too_large", Transport::Http);
+        "the request body is over this server's limit for the route (`server.body_limit_bytes` for plans, \
+         `sessions.body_limit_bytes` for sessions)"
+            .to_owned()
+    } else if status == StatusCode::METHOD_NOT_ALLOWED {
         format!("`{method}` is not allowed on `{path}`; the `Allow` header lists the methods it takes")
     } else {
         framework_message(body, status).await
@@ -162,16 +237,6 @@ async fn track(State(state): State<Arc<AppState>>, req: Request, next: Next) -> 
         .with_label_values(&[route.as_str(), response.status().as_str()])
         .observe(started.elapsed().as_secs_f64());
     response
-}
-
-/// `Authorization: Bearer <token>` when `server.auth_token` is set.
-async fn authenticate(State(state): State<Arc<AppState>>, req: Request, next: Next) -> Response {
-    let given = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
-    if auth::bearer_accepted(state.settings.server.auth_token.expose(), given) {
-        return next.run(req).await;
-    }
-    state.metrics.reject("unauthorized", Transport::Http);
-    ApiError::unauthorized().into_response()
 }
 
 /// A plan id from the path: a 404 naming `id` when it is not a uuid (a

@@ -3,26 +3,27 @@
 //! with its event stream or, for JSON clients, the whole plan when it ends.
 
 use crate::service::error::{ApiError, Refusal};
+use crate::service::layers;
 use crate::service::metrics::Transport;
 use crate::service::request::PlanRequest;
 use crate::service::run;
 use crate::service::sse::{self, Resume};
 use crate::service::state::AppState;
-use crate::service::telemetry::RequestId;
 use axum::body::Body;
 use axum::extract::{Extension, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use std::sync::Arc;
+use tower_http::request_id::RequestId;
 
 pub async fn post_plan(
     State(state): State<Arc<AppState>>,
-    Extension(RequestId(request_id)): Extension<RequestId>,
+    Extension(request_id): Extension<RequestId>,
     headers: HeaderMap,
     body: Body,
 ) -> Response {
-    match admit(&state, &headers, body, request_id).await {
+    match admit(&state, &headers, body, layers::request_id_of(&request_id)).await {
         Ok(response) => response,
         Err((reason, e)) => {
             state.metrics.reject(reason, Transport::Http);
@@ -82,12 +83,10 @@ async fn admit(
 /// found while reading.
 pub(super) async fn read_body(headers: &HeaderMap, body: Body, limit: usize) -> Result<axum::body::Bytes, Refusal> {
     check_content_type(headers).map_err(|e| ("invalid", e))?;
+    // The route's body-limit layer refuses an announced length over the limit
+    // before this runs, and ends a longer chunked body with a length-limit
+    // error; `limit` here says the same for a body read by other means.
     let too_large = || ("too_large", ApiError::body_too_large(limit));
-    let announced =
-        headers.get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()).and_then(|v| v.parse::<u64>().ok());
-    if announced.is_some_and(|n| n > limit as u64) {
-        return Err(too_large());
-    }
     axum::body::to_bytes(body, limit).await.map_err(|e| {
         // axum reports the limit as an error whose chain says "length limit exceeded".
         let mut is_limit = false;
