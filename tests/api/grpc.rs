@@ -17,13 +17,13 @@ use tonic::transport::Channel;
 use tonic::{Code, Status};
 use tonic_types::StatusExt;
 
-async fn client(app: &TestApp) -> PlannerClient<Channel> {
+pub async fn client(app: &TestApp) -> PlannerClient<Channel> {
     let addr = app.grpc_addr.expect("a gRPC listener");
     PlannerClient::connect(format!("http://{addr}")).await.expect("the gRPC client connects")
 }
 
 /// A request carrying the app's token, if it has one.
-fn request<T>(app: &TestApp, message: T) -> tonic::Request<T> {
+pub fn request<T>(app: &TestApp, message: T) -> tonic::Request<T> {
     let mut r = tonic::Request::new(message);
     if let Some(token) = &app.token {
         r.metadata_mut().insert("authorization", format!("Bearer {token}").parse().expect("ascii"));
@@ -39,7 +39,7 @@ fn proto<M: prost::Message + Default>(name: &str, body: &Value) -> M {
     DynamicMessage::deserialize(descriptor, body.clone()).expect("the body fits the proto").transcode_to().expect("M")
 }
 
-fn plan_request(body: &Value) -> pb::PlanRequest {
+pub fn plan_request(body: &Value) -> pb::PlanRequest {
     proto("himap.v1.PlanRequest", body)
 }
 

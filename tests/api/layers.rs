@@ -52,6 +52,18 @@ async fn a_panicking_handler_answers_500_internal_and_the_server_answers_the_nex
     assert_eq!(app.post_json(&plan_body(2, 20)).await.status(), 200);
     let series = "himap_http_request_duration_seconds_count{route=\"/plan\",status=\"500\"}";
     assert_eq!(app.metric(series).await, 1.0, "the 500 is counted like any answer");
+
+    // Over gRPC: INTERNAL with the request id, and the channel goes on.
+    use crate::grpc::{client, plan_request, request};
+    let mut grpc = client(&app).await;
+    let mut call = request(&app, plan_request(&plan_body(3, 20)));
+    call.metadata_mut().insert("x-request-id", id.parse().unwrap());
+    let status = grpc.plan(call).await.expect_err("the handler panicked");
+    assert_eq!(status.code(), tonic::Code::Internal);
+    assert_eq!(status.metadata().get("x-request-id").unwrap(), id);
+    let mut stream =
+        grpc.plan(request(&app, plan_request(&plan_body(2, 20)))).await.expect("the next call").into_inner();
+    while stream.message().await.expect("a clean stream").is_some() {}
 }
 
 async fn get_with(app: &TestApp, path: &str, encoding: Option<&str>) -> reqwest::Response {

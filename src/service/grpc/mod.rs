@@ -79,7 +79,10 @@ pub async fn serve(listener: TcpListener, state: Arc<AppState>) -> Result<(), to
                 .on_response(tower_http::trace::DefaultOnResponse::new().level(tracing::Level::DEBUG))
                 .on_failure(tower_http::trace::DefaultOnFailure::new().level(tracing::Level::DEBUG)),
         )
-        .layer(layers::propagate_request_id());
+        .layer(layers::propagate_request_id())
+        // Innermost, as over HTTP: a call whose handler panics is answered
+        // INTERNAL, with its request id, and the connection stays up.
+        .layer(tower_http::catch_panic::CatchPanicLayer::custom(panicked));
     let serving = tonic::transport::Server::builder()
         .layer(stack)
         .add_service(health)
@@ -96,6 +99,13 @@ pub async fn serve(listener: TcpListener, state: Arc<AppState>) -> Result<(), to
             Ok(())
         }
     }
+}
+
+/// A handler's panic as an `INTERNAL` status.
+fn panicked(panic: Box<dyn std::any::Any + Send + 'static>) -> axum::http::Response<tonic::body::Body> {
+    let what = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned());
+    tracing::error!(panic = %what.unwrap_or_default(), "a gRPC handler panicked");
+    tonic::Status::internal("the server failed on this call").into_http()
 }
 
 /// `authorization: Bearer <token>` when `server.auth_token` is set: the
