@@ -116,16 +116,16 @@ fn job(i: usize, grpc: bool) -> (Value, Client, bool) {
     (body, client, client != Client::Json && i % 10 == 4)
 }
 
-/// A gRPC plan streamed to its end (or left after five steps); never retained
-/// for the document sample (its id is not needed).
-async fn run_grpc(channel: tonic::transport::Channel, body: &Value, leave: bool) {
+/// A gRPC plan streamed to its end (or left after five steps): its id.
+async fn run_grpc(channel: tonic::transport::Channel, body: &Value, leave: bool) -> Option<String> {
     let descriptor = grpc_pool().get_message_by_name("himap.v1.PlanRequest").expect("PlanRequest");
     let request: pb::PlanRequest = prost_reflect::DynamicMessage::deserialize(descriptor, body.clone())
         .expect("the body fits the proto")
         .transcode_to()
         .expect("a PlanRequest");
     let mut client = pb::planner_client::PlannerClient::new(channel).max_decoding_message_size(64 << 20);
-    let Ok(response) = client.plan(request).await else { return };
+    let response = client.plan(request).await.ok()?;
+    let id = response.metadata().get("x-plan-id").and_then(|v| v.to_str().ok()).map(str::to_owned);
     let mut stream = response.into_inner();
     let mut steps = 0;
     while let Ok(Ok(Some(message))) = tokio::time::timeout(Duration::from_secs(120), stream.message()).await {
@@ -135,9 +135,10 @@ async fn run_grpc(channel: tonic::transport::Channel, body: &Value, leave: bool)
             _ => {}
         }
         if leave && steps == 5 {
-            return;
+            break;
         }
     }
+    id
 }
 
 fn grpc_pool() -> &'static prost_reflect::DescriptorPool {
@@ -152,8 +153,7 @@ async fn run_one(
     (body, kind, leave): (Value, Client, bool),
 ) -> Option<String> {
     if kind == Client::Grpc {
-        run_grpc(channel.clone(), &body, leave).await;
-        return None;
+        return run_grpc(channel.clone(), &body, leave).await;
     }
     let sse = kind == Client::Sse;
     let mut req = client.post(url).json(&body);
@@ -165,18 +165,16 @@ async fn run_one(
         let doc: Value = r.json().await.ok()?;
         return doc["plan_id"].as_str().map(String::from);
     }
+    let id = r.headers().get("x-plan-id").and_then(|v| v.to_str().ok()).map(str::to_owned);
     let mut events = r.bytes_stream().eventsource();
     let mut steps = 0;
     while let Ok(Some(Ok(e))) = tokio::time::timeout(Duration::from_secs(120), events.next()).await {
         steps += (e.event == "step") as usize;
-        if leave && steps == 5 {
-            return None;
-        }
-        if e.event == "done" || e.event == "error" {
+        if (leave && steps == 5) || e.event == "done" || e.event == "error" {
             break;
         }
     }
-    None
+    id
 }
 
 /// Abandons a plan of `mode` on the hard instance once it is under way;
@@ -286,7 +284,14 @@ async fn main() {
     let finished = done.load(Ordering::SeqCst);
     tokio::time::sleep(Duration::from_millis(500)).await;
     let end_rss = server.rss_mib();
-    // The retained documents: the JSON plans still retrievable (at most max_retained, newest last).
+    // The clients' idle keep-alive connections hold the server's buffers for
+    // each of them: closed, what stays is what the plans left.
+    drop((channels, client));
+    let client = reqwest::Client::builder().no_proxy().build().expect("client");
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    let closed_rss = server.rss_mib();
+    // The retained documents: the plans still retrievable (at most max_retained,
+    // newest last), of every client kind, as their JSON documents.
     let ids = ids.lock().unwrap().clone();
     let mut retained_bytes = 0usize;
     let mut retained = 0usize;
@@ -297,11 +302,12 @@ async fn main() {
             retained_bytes += r.bytes().await.unwrap().len();
         }
     }
-    // Every plan (SSE ones too) is retained: scale the JSON sample to the cap.
+    // Every plan is retained: scale the sample to the cap.
     let per_doc = retained_bytes as f64 / retained.max(1) as f64;
     let docs_mib = per_doc * o.retained.min(finished) as f64 / (1 << 20) as f64;
     println!(
-        "\n{finished} plans in {wall:.0} s; RSS start {start_rss:.1} MiB, end {end_rss:.1} MiB, peak {peak:.1} MiB; \
+        "\n{finished} plans in {wall:.0} s; RSS start {start_rss:.1} MiB, end {end_rss:.1} MiB \
+         ({closed_rss:.1} MiB once the clients' connections closed), peak {peak:.1} MiB; \
          retained documents ~{docs_mib:.1} MiB ({per_doc:.0} bytes per JSON document over {retained} sampled); \
          bound 1.5 x start + documents = {:.1} MiB",
         1.5 * start_rss + docs_mib

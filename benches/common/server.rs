@@ -44,6 +44,7 @@ impl Server {
         Server { child, addr, grpc_addr }
     }
 
+    #[allow(dead_code)]
     pub fn rss_mib(&self) -> f64 {
         let statm = std::fs::read_to_string(format!("/proc/{}/statm", self.child.id())).unwrap_or_default();
         let pages: f64 = statm.split_whitespace().nth(1).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
