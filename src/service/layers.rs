@@ -14,6 +14,7 @@ use std::sync::Arc;
 use std::task::{Context, Poll};
 use tower::{Layer, Service};
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, RequestId, SetRequestIdLayer};
+use tower_http::trace::{DefaultOnBodyChunk, DefaultOnEos, DefaultOnFailure, DefaultOnResponse, TraceLayer};
 use uuid::Uuid;
 
 pub const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
@@ -54,6 +55,36 @@ pub fn request_span<B>(request: &Request<B>) -> tracing::Span {
         .map(|p| p.as_str().to_owned())
         .unwrap_or_else(|| request.uri().path().to_owned());
     tracing::info_span!("request", request_id = %id, method = %request.method(), route = %route)
+}
+
+/// `trace` (tower-http's `TraceLayer` for HTTP or for gRPC) with the
+/// service's span and levels: no line per request at `info` (a plan logs
+/// its own), the answer and failures at `debug`.
+pub fn traced<M, B>(
+    trace: TraceLayer<M>,
+) -> TraceLayer<
+    M,
+    fn(&Request<B>) -> tracing::Span,
+    (),
+    DefaultOnResponse,
+    DefaultOnBodyChunk,
+    DefaultOnEos,
+    DefaultOnFailure,
+> {
+    trace
+        .make_span_with(request_span::<B> as fn(&Request<B>) -> tracing::Span)
+        .on_request(())
+        .on_response(DefaultOnResponse::new().level(tracing::Level::DEBUG))
+        .on_failure(DefaultOnFailure::new().level(tracing::Level::DEBUG))
+}
+
+/// A caught panic's message, for its log line.
+pub fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
+    panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_default()
 }
 
 /// The answer to a request without the configured token, in its transport's

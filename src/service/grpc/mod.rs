@@ -72,13 +72,7 @@ pub async fn serve(listener: TcpListener, state: Arc<AppState>) -> Result<(), to
     let stack = tower::ServiceBuilder::new()
         .map_request(layers::keep_only_uuid_ids::<tonic::body::Body>)
         .layer(layers::set_request_id())
-        .layer(
-            tower_http::trace::TraceLayer::new_for_grpc()
-                .make_span_with(layers::request_span::<tonic::body::Body>)
-                .on_request(())
-                .on_response(tower_http::trace::DefaultOnResponse::new().level(tracing::Level::DEBUG))
-                .on_failure(tower_http::trace::DefaultOnFailure::new().level(tracing::Level::DEBUG)),
-        )
+        .layer(layers::traced::<_, tonic::body::Body>(tower_http::trace::TraceLayer::new_for_grpc()))
         .layer(layers::propagate_request_id())
         // Innermost, as over HTTP: a call whose handler panics is answered
         // INTERNAL, with its request id, and the connection stays up.
@@ -103,8 +97,7 @@ pub async fn serve(listener: TcpListener, state: Arc<AppState>) -> Result<(), to
 
 /// A handler's panic as an `INTERNAL` status.
 fn panicked(panic: Box<dyn std::any::Any + Send + 'static>) -> axum::http::Response<tonic::body::Body> {
-    let what = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned());
-    tracing::error!(panic = %what.unwrap_or_default(), "a gRPC handler panicked");
+    tracing::error!(panic = %layers::panic_message(panic.as_ref()), "a gRPC handler panicked");
     tonic::Status::internal("the server failed on this call").into_http()
 }
 

@@ -48,7 +48,7 @@ use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::compression::CompressionLayer;
 use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::timeout::TimeoutLayer;
-use tower_http::trace::{DefaultOnFailure, DefaultOnResponse, TraceLayer};
+use tower_http::trace::TraceLayer;
 use uuid::Uuid;
 
 /// The API routes, plus the ops routes when they have no listener of their own.
@@ -140,13 +140,7 @@ fn finish(router: Router<Arc<AppState>>, state: Arc<AppState>) -> Router {
     let stack = ServiceBuilder::new()
         .map_request(layers::keep_only_uuid_ids::<Body>)
         .layer(layers::set_request_id())
-        .layer(
-            TraceLayer::new_for_http()
-                .make_span_with(layers::request_span::<Body>)
-                .on_request(())
-                .on_response(DefaultOnResponse::new().level(tracing::Level::DEBUG))
-                .on_failure(DefaultOnFailure::new().level(tracing::Level::DEBUG)),
-        )
+        .layer(layers::traced::<_, Body>(TraceLayer::new_for_http()))
         .layer(layers::propagate_request_id())
         .layer(middleware::from_fn_with_state(state.clone(), track))
         .layer(CompressionLayer::new())
@@ -157,12 +151,7 @@ fn finish(router: Router<Arc<AppState>>, state: Arc<AppState>) -> Router {
 
 /// A handler's panic, answered in the contract (the connection stays up).
 fn panicked(panic: Box<dyn std::any::Any + Send + 'static>) -> Response {
-    let what = panic
-        .downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| panic.downcast_ref::<String>().cloned())
-        .unwrap_or_default();
-    tracing::error!(panic = %what, "a handler panicked");
+    tracing::error!(panic = %layers::panic_message(panic.as_ref()), "a handler panicked");
     ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", "the server failed on this request").into_response()
 }
 
