@@ -3,8 +3,10 @@
 //! it is one), the `request` span carrying it (tower-http's `TraceLayer`),
 //! and the bearer check ([`RequireBearer`], ours: the library's
 //! `ValidateRequestHeader` compares tokens with `==`, which leaks by timing).
-//! The HTTP-only layers (compression, body limits, timeouts, the panic
-//! catcher, the error contract, request metrics) are stacked in `routes`.
+//! Each transport stacks them with its own (`routes::finish` for HTTP:
+//! compression, body limits, timeouts, the error contract, request metrics;
+//! `grpc::serve`), and each has tower-http's panic catcher answering in its
+//! own error form.
 
 use crate::service::auth;
 use axum::http::{header, HeaderName, HeaderValue, Request, Response};
