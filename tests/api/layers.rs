@@ -94,7 +94,7 @@ async fn a_plan_document_is_gzip_encoded_when_asked_and_plain_otherwise() {
     flate2::read::GzDecoder::new(&zipped[..]).read_to_end(&mut unzipped).unwrap();
     assert_eq!(unzipped, plain, "the same document");
 
-    // An error answer is compressible too, and stays the contract's JSON.
+    // An error answer to a client that did not ask for gzip stays plain JSON in the contract.
     let missing = get_with(&app, "/plans/00000000-0000-0000-0000-000000000000", None).await;
     assert_eq!(missing.json::<Value>().await.unwrap()["code"], "not_found");
 }

@@ -39,19 +39,11 @@ impl Call {
         Call { request_id, deadline: deadline::of(request.metadata()) }
     }
 
-    fn answer<T>(&self, message: T) -> Response<T> {
-        Response::new(message)
-    }
-
     /// A refusal as the call's status, counted as HTTP counts it.
     pub(super) fn refuse(&self, state: &AppState, (reason, error): Refusal) -> Status {
         state.metrics.reject(reason, Transport::Grpc);
         tracing::info!(request_id = %self.request_id, code = %error.body.code, field = ?error.body.field, "grpc request refused");
-        self.error(&error)
-    }
-
-    pub(super) fn error(&self, error: &ApiError) -> Status {
-        status::to_status(error)
+        status::to_status(&error)
     }
 }
 
@@ -83,7 +75,7 @@ impl Planner for PlannerService {
             .map_err(|r| call.refuse(state, r))?;
         let plan_id = watcher.entry.id.to_string();
         let events = sse::events(watcher, Resume::FromStart).map(|e| convert::plan_event(&e));
-        let mut response = call.answer(deadline::bounded(events, call.deadline));
+        let mut response = Response::new(deadline::bounded(events, call.deadline));
         if let Ok(v) = MetadataValue::try_from(plan_id.as_str()) {
             response.metadata_mut().insert("x-plan-id", v);
         }
@@ -91,9 +83,8 @@ impl Planner for PlannerService {
     }
 
     async fn get_plan(&self, request: Request<pb::GetPlanRequest>) -> Result<Response<pb::PlanDocument>, Status> {
-        let call = Call::of(&request);
-        let id = parse_id(&request.get_ref().plan_id, "plan", "plan_id").map_err(|e| call.error(&e))?;
-        let missing = |message: String| call.error(&ApiError::not_found(message).with_field("plan_id"));
+        let id = parse_id(&request.get_ref().plan_id, "plan", "plan_id").map_err(|e| status::to_status(&e))?;
+        let missing = |message: String| status::to_status(&ApiError::not_found(message).with_field("plan_id"));
         let entry = self
             .state
             .store
@@ -101,14 +92,13 @@ impl Planner for PlannerService {
             .ok_or_else(|| missing(format!("no plan {id} (unknown, or past its retention time)")))?;
         let document = entry.document().ok_or_else(|| missing(format!("plan {id} has not started yet")))?;
         let json = serde_json::to_value(document).map_err(|e| Status::internal(e.to_string()))?;
-        Ok(call.answer(from_json("himap.v1.PlanDocument", json)?))
+        Ok(Response::new(from_json("himap.v1.PlanDocument", json)?))
     }
 
-    async fn list_models(&self, request: Request<()>) -> Result<Response<pb::ModelList>, Status> {
-        let call = Call::of(&request);
+    async fn list_models(&self, _: Request<()>) -> Result<Response<pb::ModelList>, Status> {
         let json =
             serde_json::to_value(self.state.source.models().listing()).map_err(|e| Status::internal(e.to_string()))?;
-        Ok(call.answer(from_json("himap.v1.ModelList", json)?))
+        Ok(Response::new(from_json("himap.v1.ModelList", json)?))
     }
 
     async fn open_session(
@@ -117,14 +107,13 @@ impl Planner for PlannerService {
     ) -> Result<Response<Self::OpenSessionStream>, Status> {
         let call = Call::of(&request);
         let replies = session_stream::open(self.state.clone(), &call, request.into_inner()).await?;
-        Ok(call.answer(deadline::bounded(replies, call.deadline)))
+        Ok(Response::new(deadline::bounded(replies, call.deadline)))
     }
 
     async fn get_session(&self, request: Request<pb::GetSessionRequest>) -> Result<Response<pb::SessionState>, Status> {
-        let call = Call::of(&request);
         let handle = parse_id(&request.get_ref().session_id, "session", "session_id")
             .and_then(|id| api::find(&self.state, &id, "session_id"))
-            .map_err(|e| call.error(&e))?;
-        Ok(call.answer(from_json("himap.v1.SessionState", api::latest_state(&handle))?))
+            .map_err(|e| status::to_status(&e))?;
+        Ok(Response::new(from_json("himap.v1.SessionState", api::latest_state(&handle))?))
     }
 }

@@ -17,6 +17,7 @@ use super::pb::session_command::Command;
 use super::pb::session_reply::Reply;
 use super::pb::{self, SessionReply};
 use super::planner::{parse_id, Call};
+use super::status;
 use crate::service::error::ApiError;
 use crate::service::session::api::{self, Control};
 use crate::service::session::SessionHandle;
@@ -45,7 +46,7 @@ pub async fn open(
         )
         .with_field("command")
     };
-    let first = commands.message().await?.ok_or_else(|| call.error(&misplaced()))?;
+    let first = commands.message().await?.ok_or_else(|| status::to_status(&misplaced()))?;
     let limit = state.settings.sessions.body_limit_bytes;
     if first.encoded_len() > limit {
         return Err(call.refuse(&state, ("too_large", ApiError::body_too_large(limit))));
@@ -61,11 +62,11 @@ pub async fn open(
             let field = "attach.session_id";
             let handle = parse_id(&attach.session_id, "session", field)
                 .and_then(|id| api::find(&state, &id, field))
-                .map_err(|e| call.error(&e))?;
+                .map_err(|e| status::to_status(&e))?;
             let document = api::latest_state(&handle);
             (handle, document, attach.after)
         }
-        _ => return Err(call.error(&misplaced())),
+        _ => return Err(status::to_status(&misplaced())),
     };
     let first_reply = SessionReply {
         reply: Some(Reply::State(from_json("himap.v1.SessionState", document)?)),
