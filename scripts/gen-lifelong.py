@@ -4,6 +4,7 @@ planning without touching the shared test problems.
 
     scripts/gen-lifelong.py OUT_DIR --layout warehouse|sortation|random \
         --rows R --cols C --robots N [--tasks K] [--seed S]
+        [--errands layout|uniform] [--reveal R]
 
 warehouse: blocks of shelves (2 rows deep) separated by one-cell aisles,
 inside a three-cell ring road, with drop-off stations along the left and
@@ -13,7 +14,11 @@ induction stations on the left and right ends; each task loads at a
 station, then drops beside a chute. random: a fifth of the cells blocked
 at random (pockets and dead ends, as on the benchmark's random maps), the
 largest connected part kept; each task has two errands anywhere on it.
-Robots start on distinct free cells.
+Robots start on distinct free cells. `--errands uniform` replaces the
+layout's errands by one errand a task, uniform over the free cells (POGEMA's
+lifelong goals); `--reveal 1` keeps exactly one open task per robot, so a
+robot that finishes takes the task revealed in its place, as POGEMA hands
+each agent its next random goal.
 Writes NAME.map, NAME.agents, NAME.tasks and NAME.json (NAME from the
 layout, size and robots).
 """
@@ -95,19 +100,24 @@ def main():
     ap.add_argument("--robots", type=int, required=True)
     ap.add_argument("--tasks", type=int, default=100000)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--errands", choices=["layout", "uniform"], default="layout")
+    ap.add_argument("--reveal", type=float, default=1.5)
     a = ap.parse_args()
     rng = random.Random(a.seed)
     if a.layout == "random":
         grid, task = random_floor(a.rows, a.cols, a.seed)
     else:
         grid, task = (warehouse if a.layout == "warehouse" else sortation)(a.rows, a.cols)
-    name = f"gen_{a.layout}_{a.rows}x{a.cols}_{a.robots}_s{a.seed}"
+    errands = "" if a.errands == "layout" else f"_{a.errands}"
+    name = f"gen_{a.layout}{errands}_{a.rows}x{a.cols}_{a.robots}_s{a.seed}"
     os.makedirs(a.out, exist_ok=True)
     loc = lambda yx: yx[0] * a.cols + yx[1]
     with open(os.path.join(a.out, name + ".map"), "w") as f:
         f.write(f"type octile\nheight {a.rows}\nwidth {a.cols}\nmap\n")
         f.write("".join("".join(row) + "\n" for row in grid))
     free = [(y, x) for y in range(a.rows) for x in range(a.cols) if grid[y][x] == "."]
+    if a.errands == "uniform":
+        task = lambda rng: [rng.choice(free)]
     if a.robots > len(free):
         raise SystemExit(f"{a.robots} robots on {len(free)} free cells")
     with open(os.path.join(a.out, name + ".agents"), "w") as f:
@@ -118,7 +128,7 @@ def main():
         for _ in range(a.tasks):
             f.write(",".join(str(loc(c)) for c in task(rng)) + "\n")
     problem = {"mapFile": name + ".map", "agentFile": name + ".agents", "teamSize": a.robots,
-               "taskFile": name + ".tasks", "numTasksReveal": 1.5, "version": "2024 LoRR"}
+               "taskFile": name + ".tasks", "numTasksReveal": a.reveal, "version": "2024 LoRR"}
     with open(os.path.join(a.out, name + ".json"), "w") as f:
         json.dump(problem, f, indent=4)
     print(os.path.join(a.out, name + ".json"))

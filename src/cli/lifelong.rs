@@ -9,7 +9,7 @@ use crate::core::motion::ActionModel;
 use crate::planner::eval::quantile;
 use crate::planner::lifelong::bound::congestion_free_tasks;
 use crate::planner::lifelong::{self, Session, SessionOptions, SESSION_MODES};
-use crate::planner::{Mode, PlanSettings};
+use crate::planner::{Mode, PlanSettings, PolicyOrder};
 use crate::policy::observation::NO_OBSERVATION;
 use crate::policy::BatchPolicy;
 use crate::solvers::flow::FlowWeights;
@@ -39,6 +39,11 @@ pub struct Args {
     model: PathBuf,
     #[command(flatten)]
     inference: InferenceArgs,
+    /// `shielded`: how the policy orders a robot's cells (as `plan --blend`):
+    /// `ties` lets it pick only among cells PIBT's own rules leave equal; a
+    /// weight W orders by distance − W·ln p, so the policy may overrule PIBT.
+    #[arg(long, default_value_t = PlanSettings::default().order, value_parser = PolicyOrder::parse)]
+    blend: PolicyOrder,
     /// How robots move: `grid` (four moves and a wait) or `rotation`
     /// (LoRR's `MAPF_T`: forward, quarter turns, wait; `pibt` only).
     #[arg(long, default_value = "grid", value_parser = parse_action_model)]
@@ -112,7 +117,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     } else {
         (None, NO_OBSERVATION)
     };
-    let base = SessionOptions::for_mode(args.mode, &PlanSettings::default(), spec)
+    let settings = PlanSettings { order: args.blend, ..PlanSettings::default() };
+    let base = SessionOptions::for_mode(args.mode, &settings, spec)
         .with_context(|| format!("{} does not plan sessions", args.mode))?;
     let options = SessionOptions {
         step_seconds: args.step_seconds,
