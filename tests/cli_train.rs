@@ -203,6 +203,53 @@ fn pipeline_aggregation_rounds_label_the_models_mistakes_and_resume() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Aggregation with session rollouts: the model runs each generated
+/// instance as a fleet session (robots given new goals as they reach
+/// theirs), its stuck windows are labelled from where they began and ended,
+/// and the round trains on those labels.
+#[test]
+fn pipeline_session_rollouts_label_stuck_windows() {
+    let dir = scratch("aggregate-sessions");
+    let test_set = test_set(&dir);
+    let cfg = config(&dir, &test_set.join("agents-003"));
+    // stuck_share = 0: every window counts as stuck, so every one is labelled
+    // (up to max_windows_per_rollout).
+    let aggregate = "[dataset]\nview = 9\nobservation = \"cost-to-go\"\n\
+        [aggregate]\nrounds = 1\nrollout = \"sessions\"\nsession_steps = 24\ncheck_every = 4\n\
+        stuck_share = 0.0\nmax_windows_per_rollout = 3\nrecord_steps = 4\nepochs = 1\nexpert_seconds = 2.0\n\
+        [[aggregate.maps]]\nsize = 12\nmaps = 2\nagents = [6]\nseed = 5\n";
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("[dataset]\nview = 9\n", aggregate);
+    std::fs::write(&cfg, text).unwrap();
+    ok(himap().arg("pipeline").arg("--config").arg(&cfg).arg("--quiet").output().unwrap());
+    let run = dir.join("run");
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("aggregate/manifest.json")).unwrap()).unwrap();
+    let round = &manifest["rounds"][0];
+    let rollouts = &round["rollouts"];
+    assert_eq!(rollouts["rollouts"], 2, "{round}");
+    // 6 robots on a 12x12 map for 24 steps reach goals and are given new ones.
+    assert!(rollouts["goals_reached"].as_u64().unwrap() > 6, "{round}");
+    // Three windows labelled per rollout, back to back: the first from its
+    // start, each from its end (the next one's start), so 4 configurations.
+    assert_eq!(rollouts["windows_triggered"], 6, "{round}");
+    assert_eq!(rollouts["triggers"]["stuck"], 6, "{round}");
+    let labelled = rollouts["configurations"].as_u64().unwrap();
+    assert_eq!(labelled + rollouts["expert_failures"].as_u64().unwrap(), 8, "{round}");
+    assert!(labelled > 0 && round["new_samples"].as_u64().unwrap() > 0, "{round}");
+    // Each configuration is a one-shot instance: distinct goals, one per robot.
+    for entry in std::fs::read_dir(run.join("aggregate/round-01/configs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "scen") {
+            let text = std::fs::read_to_string(&path).unwrap();
+            let goals: std::collections::HashSet<String> =
+                text.lines().skip(1).map(|l| l.split('\t').skip(6).take(2).collect::<Vec<_>>().join(",")).collect();
+            assert_eq!(goals.len(), 6, "{}", path.display());
+        }
+    }
+    assert!(round["validation"]["val_accuracy"].is_number(), "{round}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `himap finetune` on one small map: a model bound to that map by its
 /// cells, with the base, the data and the comparison in its metadata; a
 /// rerun resumes from the work folder; a map too small for the robots and a

@@ -22,6 +22,13 @@
 //! 5. `round.json`: what the round did (the manifest's record of it).
 //!
 //! `OUT/aggregate/manifest.json` lists every finished round.
+//!
+//! With `rollout = "sessions"` step 2 rolls the model out in all-day
+//! operation instead ([`sessions`]): the fleet session in `shielded`, each
+//! robot given a new goal as it reaches one, windows judged by throughput
+//! and stuck robots.
+
+mod sessions;
 
 use crate::core::formats::folder::{list_instances, solution_path};
 use crate::core::formats::{map::write_map, scen::write_scen};
@@ -66,6 +73,28 @@ pub struct AggregateConfig {
     /// Training per round, from the last round's best weights.
     pub epochs: usize,
     pub learning_rate: f64,
+    /// What a round rolls out on its instances: one-shot episodes, or sessions.
+    pub rollout: RolloutKind,
+    /// Sessions: steps of each rollout.
+    pub session_steps: usize,
+    /// Sessions: a window reaching fewer goals than (1 − this) × the mean of
+    /// the earlier windows is a throughput drop.
+    pub throughput_drop: f64,
+    /// Sessions: a window after which at least this share of the robots
+    /// stand where they stood, heading for the same goal, is stuck.
+    pub stuck_share: f64,
+}
+
+/// What the rounds roll the model out in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RolloutKind {
+    /// One-shot plans in paper mode, every robot to its goal.
+    #[default]
+    Episodes,
+    /// Fleet sessions in `shielded`, each robot given its next goal as it
+    /// reaches one (the instance gives the starts and first goals).
+    Sessions,
 }
 
 impl Default for AggregateConfig {
@@ -80,6 +109,10 @@ impl Default for AggregateConfig {
             max_windows_per_rollout: 6,
             epochs: 2,
             learning_rate: 3e-4,
+            rollout: RolloutKind::Episodes,
+            session_steps: 256,
+            throughput_drop: 0.2,
+            stuck_share: 0.15,
         }
     }
 }
@@ -97,6 +130,13 @@ impl AggregateConfig {
         }
         if !(self.expert_seconds > 0.0 && self.expert_seconds.is_finite()) {
             return Err(format!("[aggregate] expert_seconds must be positive, got {}", self.expert_seconds));
+        }
+        if self.rollout == RolloutKind::Sessions && self.session_steps < self.check_every {
+            return Err("[aggregate] session_steps must cover at least one check_every window".into());
+        }
+        let share = |x: f64| (0.0..=1.0).contains(&x);
+        if !share(self.throughput_drop) || !share(self.stuck_share) {
+            return Err("[aggregate] throughput_drop and stuck_share are shares in [0, 1]".into());
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return Err(format!("[aggregate] learning_rate must be positive, got {}", self.learning_rate));
@@ -118,6 +158,10 @@ pub enum Trigger {
     CostJump,
     /// The rollout hit its step limit with robots away from their goals.
     ShortOfGoal,
+    /// Sessions: the window reached markedly fewer goals than the earlier ones.
+    ThroughputDrop,
+    /// Sessions: many robots stood still the whole window, goals unchanged.
+    Stuck,
 }
 
 /// Counts per trigger (a window may have several; each counts).
@@ -127,6 +171,10 @@ pub struct TriggerCounts {
     pub stall: usize,
     pub cost_jump: usize,
     pub short_of_goal: usize,
+    #[serde(default)]
+    pub throughput_drop: usize,
+    #[serde(default)]
+    pub stuck: usize,
 }
 
 impl TriggerCounts {
@@ -136,6 +184,8 @@ impl TriggerCounts {
             Trigger::Stall => self.stall += 1,
             Trigger::CostJump => self.cost_jump += 1,
             Trigger::ShortOfGoal => self.short_of_goal += 1,
+            Trigger::ThroughputDrop => self.throughput_drop += 1,
+            Trigger::Stuck => self.stuck += 1,
         }
     }
 
@@ -144,6 +194,8 @@ impl TriggerCounts {
         self.stall += o.stall;
         self.cost_jump += o.cost_jump;
         self.short_of_goal += o.short_of_goal;
+        self.throughput_drop += o.throughput_drop;
+        self.stuck += o.stuck;
     }
 }
 
@@ -155,8 +207,11 @@ pub struct RolloutReport {
     pub rollouts: usize,
     /// Rollouts that got every robot home within the step limit.
     pub all_home: usize,
-    /// Robots home at the end, over robots.
+    /// Robots home at the end, over robots (episodes).
     pub robots_home_share: f64,
+    /// Goals reached over every rollout (sessions).
+    #[serde(default)]
+    pub goals_reached: usize,
     pub checks: usize,
     /// Windows with at least one trigger, up to `max_windows_per_rollout`
     /// per rollout (the ones labelled; later ones are not judged further).
@@ -306,9 +361,13 @@ fn run_round(
             r
         }
     };
+    let outcome = match ctx.config.rollout {
+        RolloutKind::Episodes => format!("{} all home", report.all_home),
+        RolloutKind::Sessions => format!("{} goals reached", report.goals_reached),
+    };
     say(format!(
-        "aggregate: round {round}: {} rollouts, {} all home, {} windows triggered ({:?}), {} configurations labelled, {:.0} s",
-        report.rollouts, report.all_home, report.windows_triggered, report.triggers, report.configurations, report.seconds
+        "aggregate: round {round}: {} rollouts, {outcome}, {} windows triggered ({:?}), {} configurations labelled, {:.0} s",
+        report.rollouts, report.windows_triggered, report.triggers, report.configurations, report.seconds
     ));
 
     // 3. The round's dataset.
@@ -379,6 +438,7 @@ struct Found {
     all_home: bool,
     robots: usize,
     home: usize,
+    goals_reached: usize,
     checks: usize,
     windows_triggered: usize,
     triggers: TriggerCounts,
@@ -405,6 +465,13 @@ fn roll_out(
     };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let (precision, config) = (ctx.precision, ctx.config);
+    let session_rules = sessions::SessionRollout {
+        steps: config.session_steps,
+        check_every: config.check_every,
+        throughput_drop: config.throughput_drop,
+        stuck_share: config.stuck_share,
+        max_windows: config.max_windows_per_rollout,
+    };
     let found: Vec<Result<Found, String>> = pool.install(|| {
         instances
             .into_par_iter()
@@ -415,8 +482,10 @@ fn roll_out(
                     crate::policy::torch::set_threads(1);
                     TorchPolicy::new(&file, precision)
                 },
-                |policy, (i, instance)| {
-                    rollout(Arc::new(instance), policy, &options, config, &expert, i as u64).map_err(|e| e.to_string())
+                |policy, (i, instance)| match config.rollout {
+                    RolloutKind::Episodes => rollout(Arc::new(instance), policy, &options, config, &expert, i as u64)
+                        .map_err(|e| e.to_string()),
+                    RolloutKind::Sessions => sessions::rollout(&instance, policy, session_rules, &expert, i as u64),
                 },
             )
             .collect()
@@ -431,6 +500,7 @@ fn roll_out(
         report.all_home += f.all_home as usize;
         robots += f.robots;
         home += f.home;
+        report.goals_reached += f.goals_reached;
         report.checks += f.checks;
         report.windows_triggered += f.windows_triggered;
         report.triggers.merge(&f.triggers);

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Issue 27's recipe: the traffic model, models/himap-traffic.safetensors
+# (config/pipeline-traffic.toml: the shipped model trained on with one-shot
+# labels on warehouse-like floors, then aggregation rounds whose rollouts
+# are fleet sessions). Then the comparison on the generated POGEMA-sized
+# sets (scripts/bench-traffic.sh): pibt, the shipped model and the traffic
+# model, each model in the `ties` order and with blend weight 1.
+#
+# Interrupted? Run it again: every stage resumes (the pipeline's own rules).
+#   scripts/train-traffic-model.sh            # COMPARE=0 to skip the comparison
+set -euo pipefail
+cd "$(dirname "$0")/.."
+[ -x target/release/himap ] || bash scripts/setup.sh
+floors=runs/traffic-floors
+python3 scripts/gen-lifelong.py "$floors" --layout warehouse --rows 30 --cols 40 --robots 1 --seed 0 --tasks 1 >/dev/null
+python3 scripts/gen-lifelong.py "$floors" --layout warehouse --rows 36 --cols 52 --robots 1 --seed 0 --tasks 1 >/dev/null
+target/release/himap pipeline --config config/pipeline-traffic.toml
+last=$(ls -d runs/traffic-model/aggregate/round-* | sort | tail -1)
+cp "$last/train/best.safetensors" models/himap-traffic.safetensors
+cp runs/traffic-model/aggregate/manifest.json models/himap-traffic.aggregate.json
+if [ "${COMPARE:-1}" = 1 ]; then
+  MODELS="models/himap-default.safetensors models/himap-traffic.safetensors" BLENDS="ties 1" \
+    scripts/bench-traffic.sh runs/traffic-compare
+fi

@@ -1,0 +1,186 @@
+//! Session rollouts (issue 27): the model rolled out in all-day operation
+//! rather than on one-shot plans. A generated instance gives the robots'
+//! starts and first goals; the fleet session steps them in `shielded` (the
+//! policy under the PIBT shield), and a robot that reaches its goal is given
+//! the next one at once, uniform over the free cells no other robot is
+//! heading for (POGEMA's lifelong goals; distinct goals keep every
+//! configuration a one-shot instance the expert can plan).
+//!
+//! Every `check_every` steps the window since the last check is judged
+//! ([`judge_window`]): did throughput fall, did robots stand stuck? A
+//! triggered window stores the configuration where it began (what the
+//! expert would have done) and where it ended (how to recover), each with
+//! the expert's plan from there to the robots' current goals: a window
+//! ahead labelled by search from the current configuration.
+
+use super::{Found, Labelled, Trigger};
+use crate::core::distance::UNREACHABLE;
+use crate::core::{Cell, Coord, Instance, Solution};
+use crate::planner::lifelong::{Session, SessionOptions};
+use crate::planner::{Mode, PlanSettings};
+use crate::policy::BatchPolicy;
+use rand::seq::IndexedRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// What judging a session's windows needs of the round's config.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct SessionRollout {
+    pub steps: usize,
+    pub check_every: usize,
+    pub throughput_drop: f64,
+    pub stuck_share: f64,
+    pub max_windows: usize,
+}
+
+/// One window of a session, as [`judge_window`] sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Window {
+    /// Goals reached in the window.
+    pub reached: usize,
+    /// Robots that stand where they stood when it began, their goal unchanged.
+    pub stuck: usize,
+    pub robots: usize,
+}
+
+/// The triggers of `now`, after the `earlier` windows' goals reached: a
+/// throughput drop (fewer goals than `1 − throughput_drop` of the earlier
+/// windows' mean, once two are behind it: the first window starts from
+/// rest) and stuck robots (at least `stuck_share` of them).
+pub(super) fn judge_window(earlier: &[usize], now: Window, throughput_drop: f64, stuck_share: f64) -> Vec<Trigger> {
+    let mut out = Vec::new();
+    if earlier.len() >= 2 {
+        let mean = earlier.iter().sum::<usize>() as f64 / earlier.len() as f64;
+        if (now.reached as f64) < (1.0 - throughput_drop) * mean {
+            out.push(Trigger::ThroughputDrop);
+        }
+    }
+    if now.robots > 0 && now.stuck as f64 >= stuck_share * now.robots as f64 {
+        out.push(Trigger::Stuck);
+    }
+    out
+}
+
+/// Rolls `policy` out on `instance` as a session and labels its triggered
+/// windows with `expert`.
+pub(super) fn rollout(
+    instance: &Instance,
+    policy: &mut dyn BatchPolicy,
+    rules: SessionRollout,
+    expert: &(dyn Fn(&Instance) -> Option<Solution> + Sync),
+    seed: u64,
+) -> Result<Found, String> {
+    let grid = instance.shared_grid().clone();
+    let n = instance.num_agents();
+    let options = SessionOptions::for_mode(Mode::Shielded, &PlanSettings::default(), policy.spec())
+        .expect("shielded plans sessions");
+    // Training data should not depend on how busy the machine is: a budget
+    // this wide gives every robot its policy row at every step.
+    let options = SessionOptions { step_seconds: 60.0, seed, ..options };
+    let mut session =
+        Session::new(grid.clone(), instance.starts(), Vec::new(), 0, options).map_err(|e| e.to_string())?;
+    let mut goals = instance.goals().to_vec();
+    let first: Vec<(usize, Option<Cell>)> = goals.iter().enumerate().map(|(r, &g)| (r, Some(g))).collect();
+    session.set_goals(&first).map_err(|e| e.to_string())?;
+    // Goals come from the robots' own part of the map (they all share one).
+    let reachable = |c: Cell| grid.is_passable(c) && instance.distances().get(0, c) != UNREACHABLE;
+    let free: Vec<Cell> = (0..grid.num_cells() as u32).map(Cell).filter(|&c| reachable(c)).collect();
+    let mut heading_for = vec![false; grid.num_cells()];
+    goals.iter().for_each(|g| heading_for[g.index()] = true);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6A05_1500);
+
+    let mut found = Found { robots: n, ..Found::default() };
+    let mut window_start = (session.positions().to_vec(), goals.clone());
+    let mut reached_in_window = 0;
+    let mut earlier = Vec::new();
+    let mut labelled_windows = 0;
+    let mut last_labelled = false;
+    for t in 1..=rules.steps {
+        let report = session.step(Some(&mut *policy)).map_err(|e| e.to_string())?;
+        let mut next = Vec::with_capacity(report.reached.len());
+        for &r in &report.reached {
+            heading_for[goals[r].index()] = false;
+            // Its own goal was just freed, so a cell is always open.
+            let cell = draw_goal(&free, &heading_for, &mut rng).unwrap_or(goals[r]);
+            heading_for[cell.index()] = true;
+            goals[r] = cell;
+            next.push((r, Some(cell)));
+        }
+        session.set_goals(&next).map_err(|e| e.to_string())?;
+        reached_in_window += report.reached.len();
+        found.goals_reached += report.reached.len();
+        if t % rules.check_every != 0 || labelled_windows == rules.max_windows {
+            continue;
+        }
+        found.checks += 1;
+        let positions = session.positions();
+        let stuck = (0..n).filter(|&r| positions[r] == window_start.0[r] && goals[r] == window_start.1[r]).count();
+        let window = Window { reached: reached_in_window, stuck, robots: n };
+        let triggers = judge_window(&earlier, window, rules.throughput_drop, rules.stuck_share);
+        if !triggers.is_empty() {
+            labelled_windows += 1;
+            found.windows_triggered += 1;
+            triggers.iter().for_each(|&t| found.triggers.add(t));
+            // A window's start is the last window's end, already labelled
+            // if that window was.
+            let start = (!last_labelled).then_some((&window_start.0[..], &window_start.1[..]));
+            for (at, towards) in start.into_iter().chain([(positions, &goals[..])]) {
+                let plan = configuration(instance, at, towards).and_then(|i| expert(&i).map(|p| (i, p)));
+                match plan {
+                    Some((instance, plan)) => found.labelled.push(Labelled { instance, plan }),
+                    None => found.expert_failures += 1,
+                }
+            }
+        }
+        last_labelled = !triggers.is_empty();
+        earlier.push(reached_in_window);
+        reached_in_window = 0;
+        window_start = (positions.to_vec(), goals.clone());
+    }
+    Ok(found)
+}
+
+/// A free cell no robot is heading for, uniform over those: rejection
+/// draws first (goals are few next to free cells), then a scan.
+fn draw_goal(free: &[Cell], heading_for: &[bool], rng: &mut ChaCha8Rng) -> Option<Cell> {
+    for _ in 0..16 {
+        let &cell = free.choose(rng)?;
+        if !heading_for[cell.index()] {
+            return Some(cell);
+        }
+    }
+    let open: Vec<Cell> = free.iter().copied().filter(|c| !heading_for[c.index()]).collect();
+    open.choose(rng).copied()
+}
+
+/// The one-shot instance of robots on `at` heading for `goals` (None if one
+/// cannot reach its goal, which goals drawn from the connected map never are).
+fn configuration(instance: &Instance, at: &[Cell], goals: &[Cell]) -> Option<Instance> {
+    let g = instance.grid();
+    let pairs: Vec<(Coord, Coord)> = at.iter().zip(goals).map(|(&p, &q)| (g.coord(p), g.coord(q))).collect();
+    Instance::new(instance.shared_grid().clone(), &pairs).ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn window(reached: usize, stuck: usize) -> Window {
+        Window { reached, stuck, robots: 100 }
+    }
+
+    #[test]
+    fn a_window_well_below_the_earlier_mean_is_a_throughput_drop() {
+        assert_eq!(judge_window(&[10, 12], window(8, 0), 0.2, 0.25), vec![Trigger::ThroughputDrop]);
+        assert!(judge_window(&[10, 12], window(9, 0), 0.2, 0.25).is_empty(), "8.8 is the line");
+        // One window behind is not enough to judge (the first starts from rest).
+        assert!(judge_window(&[10], window(0, 0), 0.2, 0.25).is_empty());
+    }
+
+    #[test]
+    fn a_window_with_many_robots_standing_still_is_stuck() {
+        assert_eq!(judge_window(&[], window(5, 25), 0.2, 0.25), vec![Trigger::Stuck]);
+        assert!(judge_window(&[], window(5, 24), 0.2, 0.25).is_empty());
+        assert_eq!(judge_window(&[10, 10], window(0, 30), 0.2, 0.25), vec![Trigger::ThroughputDrop, Trigger::Stuck]);
+    }
+}
