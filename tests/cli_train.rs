@@ -205,18 +205,18 @@ fn pipeline_aggregation_rounds_label_the_models_mistakes_and_resume() {
 
 /// Aggregation with session rollouts: the model runs each generated
 /// instance as a fleet session (robots given new goals as they reach
-/// theirs), its stuck windows are labelled from where they began and ended,
+/// theirs), its delayed windows are labelled from where they began and ended,
 /// and the round trains on those labels.
 #[test]
-fn pipeline_session_rollouts_label_stuck_windows() {
+fn pipeline_session_rollouts_label_delayed_windows() {
     let dir = scratch("aggregate-sessions");
     let test_set = test_set(&dir);
     let cfg = config(&dir, &test_set.join("agents-003"));
-    // stuck_share = 0: every window counts as stuck, so every one is labelled
-    // (up to max_windows_per_rollout).
+    // delayed_share = 0: every window counts as delayed, so every one is
+    // labelled (up to max_windows_per_rollout).
     let aggregate = "[dataset]\nview = 9\nobservation = \"cost-to-go\"\n\
         [aggregate]\nrounds = 1\nrollout = \"sessions\"\nsession_steps = 24\ncheck_every = 4\n\
-        stuck_share = 0.0\nmax_windows_per_rollout = 3\nrecord_steps = 4\nepochs = 1\nexpert_seconds = 2.0\n\
+        delayed_share = 0.0\nmax_windows_per_rollout = 3\nrecord_steps = 4\nepochs = 1\nexpert_seconds = 2.0\n\
         [[aggregate.maps]]\nsize = 12\nmaps = 2\nagents = [6]\nseed = 5\n";
     let text = std::fs::read_to_string(&cfg).unwrap().replace("[dataset]\nview = 9\n", aggregate);
     std::fs::write(&cfg, text).unwrap();
@@ -232,7 +232,7 @@ fn pipeline_session_rollouts_label_stuck_windows() {
     // Three windows labelled per rollout, back to back: the first from its
     // start, each from its end (the next one's start), so 4 configurations.
     assert_eq!(rollouts["windows_triggered"], 6, "{round}");
-    assert_eq!(rollouts["triggers"]["stuck"], 6, "{round}");
+    assert_eq!(rollouts["triggers"]["delayed"], 6, "{round}");
     let labelled = rollouts["configurations"].as_u64().unwrap();
     assert_eq!(labelled + rollouts["expert_failures"].as_u64().unwrap(), 8, "{round}");
     assert!(labelled > 0 && round["new_samples"].as_u64().unwrap() > 0, "{round}");

@@ -26,7 +26,7 @@
 //! With `rollout = "sessions"` step 2 rolls the model out in all-day
 //! operation instead ([`sessions`]): the fleet session in `shielded`, each
 //! robot given a new goal as it reaches one, windows judged by throughput
-//! and stuck robots.
+//! and robots held up.
 
 mod sessions;
 
@@ -80,9 +80,9 @@ pub struct AggregateConfig {
     /// Sessions: a window reaching fewer goals than (1 − this) × the mean of
     /// the earlier windows is a throughput drop.
     pub throughput_drop: f64,
-    /// Sessions: a window after which at least this share of the robots
-    /// stand where they stood, heading for the same goal, is stuck.
-    pub stuck_share: f64,
+    /// Sessions: a window in which at least this share of the robots heading
+    /// for one goal throughout came at most half its steps nearer is delayed.
+    pub delayed_share: f64,
 }
 
 /// What the rounds roll the model out in.
@@ -112,7 +112,7 @@ impl Default for AggregateConfig {
             rollout: RolloutKind::Episodes,
             session_steps: 256,
             throughput_drop: 0.2,
-            stuck_share: 0.15,
+            delayed_share: 0.25,
         }
     }
 }
@@ -135,8 +135,8 @@ impl AggregateConfig {
             return Err("[aggregate] session_steps must cover at least one check_every window".into());
         }
         let share = |x: f64| (0.0..=1.0).contains(&x);
-        if !share(self.throughput_drop) || !share(self.stuck_share) {
-            return Err("[aggregate] throughput_drop and stuck_share are shares in [0, 1]".into());
+        if !share(self.throughput_drop) || !share(self.delayed_share) {
+            return Err("[aggregate] throughput_drop and delayed_share are shares in [0, 1]".into());
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
             return Err(format!("[aggregate] learning_rate must be positive, got {}", self.learning_rate));
@@ -160,8 +160,8 @@ pub enum Trigger {
     ShortOfGoal,
     /// Sessions: the window reached markedly fewer goals than the earlier ones.
     ThroughputDrop,
-    /// Sessions: many robots stood still the whole window, goals unchanged.
-    Stuck,
+    /// Sessions: many robots came at most half the window nearer their goal.
+    Delayed,
 }
 
 /// Counts per trigger (a window may have several; each counts).
@@ -174,7 +174,7 @@ pub struct TriggerCounts {
     #[serde(default)]
     pub throughput_drop: usize,
     #[serde(default)]
-    pub stuck: usize,
+    pub delayed: usize,
 }
 
 impl TriggerCounts {
@@ -185,7 +185,7 @@ impl TriggerCounts {
             Trigger::CostJump => self.cost_jump += 1,
             Trigger::ShortOfGoal => self.short_of_goal += 1,
             Trigger::ThroughputDrop => self.throughput_drop += 1,
-            Trigger::Stuck => self.stuck += 1,
+            Trigger::Delayed => self.delayed += 1,
         }
     }
 
@@ -195,7 +195,7 @@ impl TriggerCounts {
         self.cost_jump += o.cost_jump;
         self.short_of_goal += o.short_of_goal;
         self.throughput_drop += o.throughput_drop;
-        self.stuck += o.stuck;
+        self.delayed += o.delayed;
     }
 }
 
@@ -212,6 +212,10 @@ pub struct RolloutReport {
     /// Goals reached over every rollout (sessions).
     #[serde(default)]
     pub goals_reached: usize,
+    /// Sessions: the share of robots delayed (heading for one goal and
+    /// coming at most half the window nearer), over every window judged.
+    #[serde(default)]
+    pub delayed_share: f64,
     pub checks: usize,
     /// Windows with at least one trigger, up to `max_windows_per_rollout`
     /// per rollout (the ones labelled; later ones are not judged further).
@@ -306,7 +310,9 @@ pub fn run_rounds(ctx: &Context<'_>, say: &mut dyn FnMut(String)) -> Result<Roun
                 r
             }
         };
-        datasets.push(dir.join("dataset"));
+        if record.new_samples > 0 {
+            datasets.push(dir.join("dataset"));
+        }
         model = record.model.clone();
         records.push(record);
     }
@@ -363,12 +369,29 @@ fn run_round(
     };
     let outcome = match ctx.config.rollout {
         RolloutKind::Episodes => format!("{} all home", report.all_home),
-        RolloutKind::Sessions => format!("{} goals reached", report.goals_reached),
+        RolloutKind::Sessions => {
+            format!("{} goals reached, {:.3} of robots delayed", report.goals_reached, report.delayed_share)
+        }
     };
     say(format!(
         "aggregate: round {round}: {} rollouts, {outcome}, {} windows triggered ({:?}), {} configurations labelled, {:.0} s",
         report.rollouts, report.windows_triggered, report.triggers, report.configurations, report.seconds
     ));
+
+    if report.configurations == 0 {
+        // A round whose rollouts went well has nothing to teach.
+        say(format!("aggregate: round {round}: nothing to label; the model stays as it was"));
+        return Ok(Some(RoundRecord {
+            round,
+            instances: count,
+            rollouts: report,
+            new_samples: 0,
+            model: model.to_path_buf(),
+            best_epoch: None,
+            validation: None,
+            seconds: started.elapsed().as_secs_f64(),
+        }));
+    }
 
     // 3. The round's dataset.
     let dataset = dir.join("dataset");
@@ -439,6 +462,9 @@ struct Found {
     robots: usize,
     home: usize,
     goals_reached: usize,
+    /// Sessions: robots heading for one goal over judged windows, and those delayed.
+    heading: usize,
+    delayed: usize,
     checks: usize,
     windows_triggered: usize,
     triggers: TriggerCounts,
@@ -469,7 +495,7 @@ fn roll_out(
         steps: config.session_steps,
         check_every: config.check_every,
         throughput_drop: config.throughput_drop,
-        stuck_share: config.stuck_share,
+        delayed_share: config.delayed_share,
         max_windows: config.max_windows_per_rollout,
     };
     let found: Vec<Result<Found, String>> = pool.install(|| {
@@ -492,7 +518,7 @@ fn roll_out(
     });
     let mut report =
         RolloutReport { model: model.to_path_buf(), model_id: file.meta.model_id.clone(), ..RolloutReport::default() };
-    let (mut robots, mut home) = (0, 0);
+    let (mut robots, mut home, mut heading, mut delayed) = (0, 0, 0, 0);
     let mut written = 0usize;
     for f in found {
         let f = f.map_err(PipelineError::Aggregate)?;
@@ -501,6 +527,8 @@ fn roll_out(
         robots += f.robots;
         home += f.home;
         report.goals_reached += f.goals_reached;
+        heading += f.heading;
+        delayed += f.delayed;
         report.checks += f.checks;
         report.windows_triggered += f.windows_triggered;
         report.triggers.merge(&f.triggers);
@@ -512,6 +540,7 @@ fn roll_out(
     }
     report.configurations = written;
     report.robots_home_share = if robots > 0 { home as f64 / robots as f64 } else { 0.0 };
+    report.delayed_share = if heading > 0 { delayed as f64 / heading as f64 } else { 0.0 };
     report.seconds = started.elapsed().as_secs_f64();
     Ok(report)
 }

@@ -7,7 +7,7 @@
 //! configuration a one-shot instance the expert can plan).
 //!
 //! Every `check_every` steps the window since the last check is judged
-//! ([`judge_window`]): did throughput fall, did robots stand stuck? A
+//! ([`judge_window`]): did throughput fall, were many robots held up? A
 //! triggered window stores the configuration where it began (what the
 //! expert would have done) and where it ended (how to recover), each with
 //! the expert's plan from there to the robots' current goals: a window
@@ -15,6 +15,7 @@
 
 use super::{Found, Labelled, Trigger};
 use crate::core::distance::UNREACHABLE;
+use crate::core::goal_tables::GoalTables;
 use crate::core::{Cell, Coord, Instance, Solution};
 use crate::planner::lifelong::{Session, SessionOptions};
 use crate::planner::{Mode, PlanSettings};
@@ -29,7 +30,7 @@ pub(super) struct SessionRollout {
     pub steps: usize,
     pub check_every: usize,
     pub throughput_drop: f64,
-    pub stuck_share: f64,
+    pub delayed_share: f64,
     pub max_windows: usize,
 }
 
@@ -38,16 +39,20 @@ pub(super) struct SessionRollout {
 pub(super) struct Window {
     /// Goals reached in the window.
     pub reached: usize,
-    /// Robots that stand where they stood when it began, their goal unchanged.
-    pub stuck: usize,
-    pub robots: usize,
+    /// Robots that headed for one goal the whole window (the others reached
+    /// theirs in it).
+    pub heading: usize,
+    /// Those of them that came at most half the window's steps nearer to it
+    /// (held up for half the window or more; standing still included).
+    pub delayed: usize,
 }
 
 /// The triggers of `now`, after the `earlier` windows' goals reached: a
 /// throughput drop (fewer goals than `1 − throughput_drop` of the earlier
 /// windows' mean, once two are behind it: the first window starts from
-/// rest) and stuck robots (at least `stuck_share` of them).
-pub(super) fn judge_window(earlier: &[usize], now: Window, throughput_drop: f64, stuck_share: f64) -> Vec<Trigger> {
+/// rest) and delayed robots (at least `delayed_share` of those heading for
+/// one goal throughout).
+pub(super) fn judge_window(earlier: &[usize], now: Window, throughput_drop: f64, delayed_share: f64) -> Vec<Trigger> {
     let mut out = Vec::new();
     if earlier.len() >= 2 {
         let mean = earlier.iter().sum::<usize>() as f64 / earlier.len() as f64;
@@ -55,8 +60,8 @@ pub(super) fn judge_window(earlier: &[usize], now: Window, throughput_drop: f64,
             out.push(Trigger::ThroughputDrop);
         }
     }
-    if now.robots > 0 && now.stuck as f64 >= stuck_share * now.robots as f64 {
-        out.push(Trigger::Stuck);
+    if now.heading > 0 && now.delayed as f64 >= delayed_share * now.heading as f64 {
+        out.push(Trigger::Delayed);
     }
     out
 }
@@ -85,6 +90,11 @@ pub(super) fn rollout(
     // Goals come from the robots' own part of the map (they all share one).
     let reachable = |c: Cell| grid.is_passable(c) && instance.distances().get(0, c) != UNREACHABLE;
     let free: Vec<Cell> = (0..grid.num_cells() as u32).map(Cell).filter(|&c| reachable(c)).collect();
+    let mut tables = GoalTables::new(grid.clone(), 64 << 20);
+    let mut distance = |cell: Cell, goal: Cell| {
+        let table = tables.get(goal);
+        tables.free_cells().distance(&table, cell)
+    };
     let mut heading_for = vec![false; grid.num_cells()];
     goals.iter().for_each(|g| heading_for[g.index()] = true);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6A05_1500);
@@ -114,9 +124,16 @@ pub(super) fn rollout(
         }
         found.checks += 1;
         let positions = session.positions();
-        let stuck = (0..n).filter(|&r| positions[r] == window_start.0[r] && goals[r] == window_start.1[r]).count();
-        let window = Window { reached: reached_in_window, stuck, robots: n };
-        let triggers = judge_window(&earlier, window, rules.throughput_drop, rules.stuck_share);
+        let (mut heading, mut delayed) = (0, 0);
+        for r in (0..n).filter(|&r| goals[r] == window_start.1[r]) {
+            heading += 1;
+            let came = distance(window_start.0[r], goals[r]).saturating_sub(distance(positions[r], goals[r]));
+            delayed += (2 * came as usize <= rules.check_every) as usize;
+        }
+        found.heading += heading;
+        found.delayed += delayed;
+        let window = Window { reached: reached_in_window, heading, delayed };
+        let triggers = judge_window(&earlier, window, rules.throughput_drop, rules.delayed_share);
         if !triggers.is_empty() {
             labelled_windows += 1;
             found.windows_triggered += 1;
@@ -165,8 +182,8 @@ fn configuration(instance: &Instance, at: &[Cell], goals: &[Cell]) -> Option<Ins
 mod tests {
     use super::*;
 
-    fn window(reached: usize, stuck: usize) -> Window {
-        Window { reached, stuck, robots: 100 }
+    fn window(reached: usize, delayed: usize) -> Window {
+        Window { reached, heading: 100, delayed }
     }
 
     #[test]
@@ -178,9 +195,13 @@ mod tests {
     }
 
     #[test]
-    fn a_window_with_many_robots_standing_still_is_stuck() {
-        assert_eq!(judge_window(&[], window(5, 25), 0.2, 0.25), vec![Trigger::Stuck]);
+    fn a_window_with_many_robots_held_up_is_delayed() {
+        assert_eq!(judge_window(&[], window(5, 25), 0.2, 0.25), vec![Trigger::Delayed]);
         assert!(judge_window(&[], window(5, 24), 0.2, 0.25).is_empty());
-        assert_eq!(judge_window(&[10, 10], window(0, 30), 0.2, 0.25), vec![Trigger::ThroughputDrop, Trigger::Stuck]);
+        let both = judge_window(&[10, 10], window(0, 30), 0.2, 0.25);
+        assert_eq!(both, vec![Trigger::ThroughputDrop, Trigger::Delayed]);
+        // Every robot reached its goal in the window: nobody to judge.
+        let none = Window { reached: 9, heading: 0, delayed: 0 };
+        assert!(judge_window(&[], none, 0.2, 0.0).is_empty());
     }
 }
