@@ -149,20 +149,28 @@ pub enum PolicyOrder {
     /// Drawn without replacement in proportion to the probabilities (or
     /// sorted with `greedy`), distance only breaking ties.
     Sample,
+    /// PIBT's own order first, as `ties` (distance, the flow guide, the
+    /// cells PIBT avoids), then the policy's say: cells ranked by their
+    /// place in that order minus w · ln p (w > 0), so a cell overtakes one
+    /// place where the policy finds it e^(1/w) times likelier. Unlike a
+    /// blend, a robot keeps its guide unless the policy is sure.
+    Rank(f32),
 }
 
 impl PolicyOrder {
-    /// `--blend`'s text: a weight ≥ 0, `ties` or `sample`.
+    /// `--blend`'s text: a weight ≥ 0, `ties`, `sample` or `rank:W` (W > 0).
     pub fn parse(text: &str) -> Result<PolicyOrder, String> {
         match text {
             "sample" => return Ok(PolicyOrder::Sample),
             "ties" => return Ok(PolicyOrder::Ties),
             _ => {}
         }
-        match text.parse::<f32>() {
-            Ok(w) if w.is_finite() && w >= 0.0 => Ok(PolicyOrder::Blend(w)),
-            _ => Err(format!("expected a weight >= 0, `ties` or `sample`, got `{text}`")),
-        }
+        let weight = |w: &str| w.parse::<f32>().ok().filter(|w| w.is_finite() && *w >= 0.0);
+        let order = match text.strip_prefix("rank:") {
+            Some(w) => weight(w).filter(|&w| w > 0.0).map(PolicyOrder::Rank),
+            None => weight(text).map(PolicyOrder::Blend),
+        };
+        order.ok_or_else(|| format!("expected a weight >= 0, `ties`, `sample` or `rank:W` (W > 0), got `{text}`"))
     }
 }
 
@@ -180,6 +188,7 @@ impl std::fmt::Display for PolicyOrder {
             PolicyOrder::Blend(w) => write!(f, "{w}"),
             PolicyOrder::Ties => f.write_str("ties"),
             PolicyOrder::Sample => f.write_str("sample"),
+            PolicyOrder::Rank(w) => write!(f, "rank:{w}"),
         }
     }
 }
@@ -343,6 +352,9 @@ mod tests {
     fn blend_parses_a_weight_or_sample() {
         assert_eq!(PolicyOrder::parse("0.3"), Ok(PolicyOrder::Blend(0.3)));
         assert_eq!(PolicyOrder::parse("sample"), Ok(PolicyOrder::Sample));
+        assert_eq!(PolicyOrder::parse("rank:1.5"), Ok(PolicyOrder::Rank(1.5)));
+        assert!(PolicyOrder::parse("rank:0").is_err() && PolicyOrder::parse("rank:").is_err());
+        assert_eq!(PolicyOrder::Rank(2.0).to_string(), "rank:2");
         assert!(PolicyOrder::parse("-1").is_err() && PolicyOrder::parse("inf").is_err());
         assert_eq!(PolicyOrder::parse(&PolicyOrder::default().to_string()), Ok(PolicyOrder::default()));
     }

@@ -158,7 +158,8 @@ impl Preference for PolicyPreference<'_> {
                     let cost = |i: usize| dist(candidates[i]) as f32 - w * weights[i].ln();
                     idx.sort_by(|&x, &y| cost(x).total_cmp(&cost(y)));
                 }
-                Some(PolicyOrder::Ties) => {
+                // Rank starts from the ties order; `rerank` has its say after PIBT's rules.
+                Some(PolicyOrder::Ties | PolicyOrder::Rank(_)) => {
                     // Already sorted by distance; a stable sort by (distance,
                     // more probable first) keeps the distance order.
                     let d = |i: usize| dist(candidates[i]);
@@ -182,7 +183,25 @@ impl Preference for PolicyPreference<'_> {
     /// (a parked robot, the guide path, a free cell): the policy then picks
     /// among the cells those rules leave equal (the sort is stable).
     fn ties_by_occupancy(&self, agent: usize) -> bool {
-        self.probs[agent].is_none() || self.order == Some(PolicyOrder::Ties)
+        self.probs[agent].is_none() || matches!(self.order, Some(PolicyOrder::Ties | PolicyOrder::Rank(_)))
+    }
+
+    /// With the `rank` order: each cell's place in PIBT's order minus
+    /// w · ln p; cells the policy gives no chance (banned, into a wall) keep
+    /// their places behind the others.
+    fn rerank(&mut self, targets: &dyn Targets, agent: usize, from: Cell, candidates: &mut Vec<Cell>) {
+        let (Some(PolicyOrder::Rank(w)), Some(p)) = (self.order, self.probs[agent]) else { return };
+        let grid = targets.grid();
+        let prob = |c: Cell| Action::ALL.iter().find(|&&a| grid.step(from, a) == Some(c)).map_or(0.0, |a| p[a.index()]);
+        let cost = |(place, &c): (usize, &Cell)| match prob(c) {
+            q if q > 0.0 => place as f32 - w * q.ln(),
+            _ => f32::INFINITY,
+        };
+        let mut ranked: Vec<(f32, Cell)> = candidates.iter().enumerate().map(|x| (cost(x), *x.1)).collect();
+        // A stable sort: equal costs (and the infinite ones) keep PIBT's order.
+        ranked.sort_by(|x, y| x.0.total_cmp(&y.0));
+        candidates.iter_mut().zip(&ranked).for_each(|(c, r)| *c = r.1);
+        self.first_choice[agent] = candidates.first().copied();
     }
 
     fn guidance(&self) -> Option<&dyn Guides> {
@@ -263,6 +282,9 @@ mod tests {
         };
         let mut candidates: Vec<Cell> = instance.grid().neighbors(from).chain([from]).collect();
         crate::solvers::pibt::Preference::order(&mut pref, &instance, 0, from, &mut candidates);
+        // PIBT's tie rules find nothing to change on this empty map; then the
+        // preference has its last say.
+        crate::solvers::pibt::Preference::rerank(&mut pref, &instance, 0, from, &mut candidates);
         candidates
     }
 
@@ -279,5 +301,18 @@ mod tests {
         assert_eq!(&ties[2..], &[here, left, down]);
         // A heavy blend lets the policy's favourite (left) go first.
         assert_eq!(order_with(PolicyOrder::Blend(10.0))[0], left);
+    }
+
+    #[test]
+    fn rank_order_lets_the_policy_overtake_pibts_order_only_where_it_is_sure() {
+        let g = crate::core::Grid::new(3, 3, vec![true; 9]).unwrap();
+        let cell = |x, y| g.cell(crate::core::Coord::new(x, y)).unwrap();
+        let (up, right, left, down, here) = (cell(1, 0), cell(2, 1), cell(0, 1), cell(1, 2), cell(1, 1));
+        // PIBT's order is right, up, here, left, down (as `ties`). At w = 1
+        // a place is worth a factor e: left (0.6) overtakes up (0.05) and
+        // staying (0.02), not right (0.3, one place ahead, half as likely).
+        assert_eq!(order_with(PolicyOrder::Rank(1.0)), vec![right, left, up, here, down]);
+        // At w = 10 the policy's order all but decides.
+        assert_eq!(order_with(PolicyOrder::Rank(10.0)), vec![left, right, up, down, here]);
     }
 }

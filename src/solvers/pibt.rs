@@ -76,6 +76,11 @@ pub trait Preference {
     fn guidance(&self) -> Option<&dyn Guides> {
         None
     }
+
+    /// The last say over `agent`'s candidates, once PIBT's own tie rules
+    /// have ordered them (a learned policy overruling those rules where it
+    /// is confident). None by default.
+    fn rerank(&mut self, _targets: &dyn Targets, _agent: usize, _from: Cell, _candidates: &mut Vec<Cell>) {}
 }
 
 /// Shortest distance to the goal first, then a seeded shuffle; with guide
@@ -355,6 +360,7 @@ impl<'a> Pibt<'a> {
                 candidates.sort_by_key(|&c| (ahead(c), parked(c), off_guide(c), occupant(c).is_some()));
             }
         }
+        preference.rerank(self.targets, a, here, &mut candidates);
         let partner = if self.use_swap { self.swap_partner(a, candidates[0], current) } else { None };
         if partner.is_some() {
             self.swaps += 1;
