@@ -30,19 +30,19 @@ for n in "${counts[@]}"; do
   for s in "${seeds[@]}"; do
     problem=$(python3 scripts/gen-lifelong.py "$out/problems" --layout warehouse --rows 33 --cols 46 \
       --robots "$n" --seed "$s" --errands uniform --reveal 1 --tasks 20000)
-    variants=("pibt:-")
-    for m in "${models[@]}"; do for b in "${blends[@]}"; do variants+=("shielded:$b:$m"); done; done
+    variants=("pibt")
+    for m in "${models[@]}"; do for b in "${blends[@]}"; do variants+=("shielded|$b|$m"); done; done
     for v in "${variants[@]}"; do
-      mode=${v%%:*}
+      mode=${v%%|*}
       tag=$mode
       args=(--mode "$mode")
       if [ "$mode" = shielded ]; then
-        blend=$(cut -d: -f2 <<<"$v")
-        model=$(cut -d: -f3- <<<"$v")
-        tag="shielded:$blend:$(basename "$model" .safetensors)"
+        blend=$(cut -d'|' -f2 <<<"$v")
+        model=$(cut -d'|' -f3- <<<"$v")
+        tag="shielded $blend $(basename "$model" .safetensors)"
         args+=(--model "$model" --threads "$threads" --blend "$blend")
       fi
-      run="$out/$(basename "$problem" .json).${tag//:/-}"
+      run="$out/$(basename "$problem" .json).$(tr ' :' '.-' <<<"$tag")"
       "$bin" lifelong --problem "$problem" --steps "$steps" "${args[@]}" --bound --quiet \
         --out "$run.json" >"$run.txt" 2>"$run.err"
       said=$("$bin" validate --lifelong "$run.json" --problem "$problem" 2>&1 || true)
