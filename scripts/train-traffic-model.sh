@@ -18,6 +18,14 @@ target/release/himap pipeline --config config/pipeline-traffic.toml
 last=$(ls -d runs/traffic-model/aggregate/round-* | sort | tail -1)
 cp "$last/train/best.safetensors" models/himap-traffic.safetensors
 cp runs/traffic-model/aggregate/manifest.json models/himap-traffic.aggregate.json
+# The model's metadata (the trainer writes it into the safetensors header).
+python3 - models/himap-traffic.safetensors >models/himap-traffic.json <<'PY'
+import json, struct, sys
+with open(sys.argv[1], "rb") as f:
+    (n,) = struct.unpack("<Q", f.read(8))
+    header = json.loads(f.read(n))
+print(json.dumps(json.loads(header["__metadata__"]["himap"]), indent=2))
+PY
 if [ "${COMPARE:-1}" = 1 ]; then
   MODELS="models/himap-default.safetensors models/himap-traffic.safetensors" BLENDS="ties 1" \
     scripts/bench-traffic.sh runs/traffic-compare

@@ -218,13 +218,19 @@ fn pipeline_session_rollouts_label_delayed_windows() {
         [aggregate]\nrounds = 1\nrollout = \"sessions\"\nsession_steps = 24\ncheck_every = 4\n\
         delayed_share = 0.0\nmax_windows_per_rollout = 3\nrecord_steps = 4\nepochs = 1\nexpert_seconds = 2.0\n\
         [[aggregate.maps]]\nsize = 12\nmaps = 2\nagents = [6]\nseed = 5\n";
-    let text = std::fs::read_to_string(&cfg).unwrap().replace("[dataset]\nview = 9\n", aggregate);
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("[dataset]\nview = 9\n", aggregate)
+        .replace("[train]\n", "[train]\nid_prefix = \"himap-traffic\"\n");
     std::fs::write(&cfg, text).unwrap();
     ok(himap().arg("pipeline").arg("--config").arg(&cfg).arg("--quiet").output().unwrap());
     let run = dir.join("run");
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("aggregate/manifest.json")).unwrap()).unwrap();
     let round = &manifest["rounds"][0];
+    // The recipe's ids stand apart from the shipped models'.
+    let meta = himap::policy::ModelFile::load(&run.join("aggregate/round-01/train/best.safetensors")).unwrap().meta;
+    assert!(meta.model_id.starts_with("himap-traffic-h32-v9-cost-to-go-s"), "{}", meta.model_id);
     let rollouts = &round["rollouts"];
     assert_eq!(rollouts["rollouts"], 2, "{round}");
     // 6 robots on a 12x12 map for 24 steps reach goals and are given new ones.

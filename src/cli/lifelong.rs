@@ -40,8 +40,9 @@ pub struct Args {
     #[command(flatten)]
     inference: InferenceArgs,
     /// `shielded`: how the policy orders a robot's cells (as `plan --blend`):
-    /// `ties` lets it pick only among cells PIBT's own rules leave equal; a
-    /// weight W orders by distance − W·ln p, so the policy may overrule PIBT.
+    /// `ties` lets it pick only among cells PIBT's own rules leave equal;
+    /// `rank:W` keeps PIBT's order but lets the policy move a cell ahead by
+    /// W·ln p; a weight W orders by distance − W·ln p, overruling PIBT.
     #[arg(long, default_value_t = PlanSettings::default().order, value_parser = PolicyOrder::parse)]
     blend: PolicyOrder,
     /// How robots move: `grid` (four moves and a wait) or `rotation`

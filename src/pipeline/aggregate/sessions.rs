@@ -24,7 +24,7 @@ use rand::seq::IndexedRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-/// What judging a session's windows needs of the round's config.
+/// What a session rollout needs of the round's config.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct SessionRollout {
     pub steps: usize,

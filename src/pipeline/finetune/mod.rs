@@ -400,6 +400,8 @@ fn pipeline_config(
         init_model: Some(spec.base.clone()),
         time_budget_minutes: None,
         patience: Some(2),
+        // Renamed for the map once trained (step 4).
+        id_prefix: TrainConfig::default().id_prefix,
     }
     .check()?;
     let aggregate = AggregateConfig {

@@ -75,6 +75,10 @@ pub struct TrainConfig {
     /// Stop when this many epochs in a row bring no better validation figure
     /// (`best_by`); None: never (the paper's recipe runs every epoch).
     pub patience: Option<usize>,
+    /// The first part of the model ids it writes (`PREFIX-h128-v9-…`): a
+    /// recipe whose models sit beside the shipped ones names them apart, as
+    /// a service refuses two models with one id.
+    pub id_prefix: String,
 }
 
 impl Default for TrainConfig {
@@ -98,6 +102,7 @@ impl Default for TrainConfig {
             init_model: None,
             time_budget_minutes: None,
             patience: None,
+            id_prefix: "himap".into(),
         }
     }
 }
@@ -125,6 +130,9 @@ impl TrainConfig {
         }
         if self.lr_decay_every == 0 || self.batch_size == 0 || self.epochs == 0 {
             return bad("lr_decay_every, batch_size and epochs must be positive".into());
+        }
+        if self.id_prefix.is_empty() || !self.id_prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') {
+            return bad(format!("id_prefix must be letters, digits and dashes, got `{}`", self.id_prefix));
         }
         if self.time_budget_minutes.is_some_and(|m| !(m > 0.0 && m.is_finite())) {
             return bad(format!("time_budget_minutes must be positive, got {:?}", self.time_budget_minutes));
@@ -156,5 +164,10 @@ mod tests {
         assert_eq!((c.loss, c.precision), (LossKind::CrossEntropy, Precision::Bf16));
         assert!(TrainConfig::from_toml("learnig_rate = 1.0", Path::new("x")).is_err());
         assert!(TrainConfig::from_toml("epochs = 0", Path::new("x")).is_err());
+        assert_eq!(c.id_prefix, "himap");
+        let c = TrainConfig::from_toml("id_prefix = \"himap-traffic\"", Path::new("x")).unwrap();
+        assert_eq!(c.id_prefix, "himap-traffic");
+        assert!(TrainConfig::from_toml("id_prefix = \"a b\"", Path::new("x")).is_err());
+        assert!(TrainConfig::from_toml("id_prefix = \"\"", Path::new("x")).is_err());
     }
 }

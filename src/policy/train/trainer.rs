@@ -425,7 +425,8 @@ pub fn run(
             other => format!("-{other}"),
         };
         let model_id = format!(
-            "himap-h{}-v{}{observation}-s{}{}-e{:03}",
+            "{}-h{}-v{}{observation}-s{}{}-e{:03}",
+            config.id_prefix,
             net.hidden,
             net.view,
             config.seed,
