@@ -599,7 +599,7 @@ fn rollout(
             found.checks += 1;
             let sum_of_distances =
                 positions.iter().enumerate().map(|(a, &c)| instance.distances().get(a, c) as u64).sum();
-            let plan = configuration(&instance, positions).and_then(|i| expert(&i).map(|p| (i, p)));
+            let plan = configuration(&instance, positions, instance.goals()).and_then(|i| expert(&i).map(|p| (i, p)));
             if plan.is_none() {
                 found.expert_failures += 1;
             }
@@ -658,12 +658,11 @@ fn judge(last: Option<&Check>, now: &Check, at_limit: bool, cost_jump: f64) -> V
     out
 }
 
-/// The instance that starts from `positions` (None if one cannot reach its
-/// goal, which a valid rollout never produces).
-fn configuration(instance: &Instance, positions: &[Cell]) -> Option<Instance> {
+/// The instance of robots on `at` heading for `goals` on `instance`'s map
+/// (None if one cannot reach its goal, which a valid rollout never produces).
+fn configuration(instance: &Instance, at: &[Cell], goals: &[Cell]) -> Option<Instance> {
     let g = instance.grid();
-    let pairs: Vec<(Coord, Coord)> =
-        positions.iter().zip(instance.goals()).map(|(&p, &q)| (g.coord(p), g.coord(q))).collect();
+    let pairs: Vec<(Coord, Coord)> = at.iter().zip(goals).map(|(&p, &q)| (g.coord(p), g.coord(q))).collect();
     Instance::new(instance.shared_grid().clone(), &pairs).ok()
 }
 

@@ -13,10 +13,10 @@
 //! the expert's plan from there to the robots' current goals: a window
 //! ahead labelled by search from the current configuration.
 
-use super::{Found, Labelled, Trigger};
+use super::{configuration, Found, Labelled, Trigger};
 use crate::core::distance::UNREACHABLE;
 use crate::core::goal_tables::GoalTables;
-use crate::core::{Cell, Coord, Instance, Solution};
+use crate::core::{Cell, Instance, Solution};
 use crate::planner::lifelong::{Session, SessionOptions};
 use crate::planner::{Mode, PlanSettings};
 use crate::policy::BatchPolicy;
@@ -168,14 +168,6 @@ fn draw_goal(free: &[Cell], heading_for: &[bool], rng: &mut ChaCha8Rng) -> Optio
     }
     let open: Vec<Cell> = free.iter().copied().filter(|c| !heading_for[c.index()]).collect();
     open.choose(rng).copied()
-}
-
-/// The one-shot instance of robots on `at` heading for `goals` (None if one
-/// cannot reach its goal, which goals drawn from the connected map never are).
-fn configuration(instance: &Instance, at: &[Cell], goals: &[Cell]) -> Option<Instance> {
-    let g = instance.grid();
-    let pairs: Vec<(Coord, Coord)> = at.iter().zip(goals).map(|(&p, &q)| (g.coord(p), g.coord(q))).collect();
-    Instance::new(instance.shared_grid().clone(), &pairs).ok()
 }
 
 #[cfg(test)]
