@@ -256,6 +256,39 @@ fn pipeline_session_rollouts_label_delayed_windows() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Rounds whose rollouts find nothing to label keep the model they started
+/// from and add no dataset, and the next round trains on nothing new either
+/// (before, the round failed on an empty configurations folder).
+#[test]
+fn session_rounds_with_nothing_to_label_keep_their_model() {
+    let dir = scratch("aggregate-nothing");
+    let test_set = test_set(&dir);
+    let cfg = config(&dir, &test_set.join("agents-003"));
+    // No window may be labelled at all.
+    let aggregate = "[dataset]\nview = 9\nobservation = \"cost-to-go\"\n\
+        [aggregate]\nrounds = 2\nrollout = \"sessions\"\nsession_steps = 16\ncheck_every = 4\n\
+        max_windows_per_rollout = 0\nepochs = 1\n\
+        [[aggregate.maps]]\nsize = 12\nmaps = 2\nagents = [6]\nseed = 5\n";
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("[dataset]\nview = 9\n", aggregate);
+    std::fs::write(&cfg, text).unwrap();
+    ok(himap().arg("pipeline").arg("--config").arg(&cfg).arg("--quiet").output().unwrap());
+    let run = dir.join("run");
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("aggregate/manifest.json")).unwrap()).unwrap();
+    let rounds = manifest["rounds"].as_array().unwrap();
+    assert_eq!(rounds.len(), 2, "{manifest}");
+    let first_training = run.join("train/best.safetensors");
+    for r in rounds {
+        assert_eq!(r["rollouts"]["configurations"], 0, "{r}");
+        assert_eq!(r["new_samples"], 0, "{r}");
+        assert!(r["rollouts"]["goals_reached"].as_u64().unwrap() > 0, "{r}");
+        assert_eq!(r["model"].as_str().unwrap(), first_training.display().to_string(), "{r}");
+        assert!(r["best_epoch"].is_null(), "{r}");
+    }
+    assert!(!run.join("aggregate/round-01/dataset").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `himap finetune` on one small map: a model bound to that map by its
 /// cells, with the base, the data and the comparison in its metadata; a
 /// rerun resumes from the work folder; a map too small for the robots and a

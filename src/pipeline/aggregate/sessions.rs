@@ -15,7 +15,6 @@
 
 use super::{configuration, Found, Labelled, Trigger};
 use crate::core::distance::UNREACHABLE;
-use crate::core::goal_tables::GoalTables;
 use crate::core::{Cell, Instance, Solution};
 use crate::planner::lifelong::{Session, SessionOptions};
 use crate::planner::{Mode, PlanSettings};
@@ -90,11 +89,6 @@ pub(super) fn rollout(
     // Goals come from the robots' own part of the map (they all share one).
     let reachable = |c: Cell| grid.is_passable(c) && instance.distances().get(0, c) != UNREACHABLE;
     let free: Vec<Cell> = (0..grid.num_cells() as u32).map(Cell).filter(|&c| reachable(c)).collect();
-    let mut tables = GoalTables::new(grid.clone(), 64 << 20);
-    let mut distance = |cell: Cell, goal: Cell| {
-        let table = tables.get(goal);
-        tables.free_cells().distance(&table, cell)
-    };
     let mut heading_for = vec![false; grid.num_cells()];
     goals.iter().for_each(|g| heading_for[g.index()] = true);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6A05_1500);
@@ -125,9 +119,11 @@ pub(super) fn rollout(
         found.checks += 1;
         let positions = session.positions();
         let (mut heading, mut delayed) = (0, 0);
+        // A robot with one goal the whole window is steered by that goal's
+        // table, which the session already holds.
         for r in (0..n).filter(|&r| goals[r] == window_start.1[r]) {
             heading += 1;
-            let came = distance(window_start.0[r], goals[r]).saturating_sub(distance(positions[r], goals[r]));
+            let came = session.cost_to_go(r, window_start.0[r]).saturating_sub(session.cost_to_go(r, positions[r]));
             delayed += (2 * came as usize <= rules.check_every) as usize;
         }
         found.heading += heading;

@@ -38,6 +38,7 @@ pub mod tasks;
 
 pub mod rows;
 
+use crate::core::distance::Targets;
 use crate::core::goal_tables::GoalTables;
 use crate::core::grid::{Cell, Grid};
 use crate::core::lifelong::LifelongRun;
@@ -283,6 +284,13 @@ impl Session {
 
     pub fn tasks_finished(&self) -> usize {
         self.board.finished()
+    }
+
+    /// Steps from `cell` to `robot`'s goal by the table the step steers it
+    /// with (a robot parked without one: 0 on its cell, 1 elsewhere). A goal
+    /// given since the last step has its table from the next one on.
+    pub fn cost_to_go(&self, robot: usize, cell: Cell) -> u32 {
+        self.episode.aim().cost_to_go(robot, cell)
     }
 
     /// Steps taken so far.
