@@ -33,6 +33,7 @@ fn policy(case: &Case, precision: Precision) -> TorchPolicy {
     let name = match case.observation {
         ObservationKind::Paper => "random-h32-v11.safetensors",
         ObservationKind::CostToGo => "random-h32-v11-cost-to-go.safetensors",
+        ObservationKind::Traffic => unreachable!("the golden cases are of the paper's and the cost-to-go observation"),
     };
     let mut file = ModelFile::load(&fixture(name)).unwrap();
     assert_eq!(file.meta.observation, case.observation);

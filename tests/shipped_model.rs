@@ -115,3 +115,41 @@ fn the_shipped_model_keeps_its_recorded_success() {
         assert!(a >= all - MARGIN.1, "{folder} {mode}: all-agents {a:.3} fell below {all} - {}", MARGIN.1);
     }
 }
+
+/// Widened to the traffic observation (as the traffic recipe starts), the
+/// shipped model computes what it did: the added channels weigh zero, so the
+/// logits of a traffic encoding equal those of its cost-to-go prefix.
+#[test]
+fn the_shipped_model_widened_to_the_traffic_observation_keeps_its_logits() {
+    use himap::core::distance::GoalDistances;
+    use himap::policy::observation::{Encoder, ObservationBatch, ObservationKind, ObservationSpec, World};
+    use himap::policy::BatchPolicy;
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let inst = load_instance(&root.join("examples/demo.map"), &root.join("examples/demo.scen"), None).unwrap();
+    let file = shipped();
+    let wide = file.widened(ObservationKind::Traffic).unwrap();
+    assert_eq!(wide.config().observation, ObservationKind::Traffic);
+    assert!(wide.widened(ObservationKind::CostToGo).is_err(), "no narrowing");
+    let targets = GoalDistances::new(inst.grid(), inst.goals());
+    let world = World { targets: &targets, positions: inst.starts(), drawn_as_obstacles: &[] };
+    let agents: Vec<usize> = (0..inst.num_agents()).collect();
+    let logits = |model: &ModelFile| {
+        let spec: ObservationSpec = model.config().observation_spec();
+        let mut batch = ObservationBatch::new(spec);
+        Encoder::new(spec).unwrap().encode(&world, &agents, &mut batch);
+        let mut out = Vec::new();
+        TorchPolicy::new(model, Precision::F32).logits(&batch, &mut out).unwrap();
+        (out, batch)
+    };
+    let ((narrow, _), (widened, batch)) = (logits(&file), logits(&wide));
+    let others_moves = (0..batch.rows()).any(|row| {
+        use himap::policy::observation::CH_OTHERS_MOVES;
+        let plane = batch.view() * batch.view();
+        batch.map(row)[CH_OTHERS_MOVES * plane..].iter().any(|&x| x == 1.0)
+    });
+    assert!(others_moves, "the example shows some robot another's wanted moves");
+    assert_eq!(narrow.len(), widened.len());
+    for (a, b) in narrow.iter().zip(&widened) {
+        assert!((a - b).abs() <= 1e-4 * (1.0 + a.abs()), "{a} against {b}");
+    }
+}

@@ -258,6 +258,12 @@ fn augmented_cost_to_go_samples_equal_the_encoding_of_the_transformed_world() {
     augmented_samples_match(ObservationKind::CostToGo);
 }
 
+/// The others'-moves channels are a second group of move planes.
+#[test]
+fn augmented_traffic_samples_equal_the_encoding_of_the_transformed_world() {
+    augmented_samples_match(ObservationKind::Traffic);
+}
+
 fn augmented_samples_match(kind: ObservationKind) {
     let spec = ObservationSpec::new(kind, 11).unwrap();
     let root = temp(&format!("augment-{kind}"));
@@ -322,6 +328,11 @@ fn stored_observations_equal_the_planner_live_encoding() {
 #[test]
 fn stored_cost_to_go_observations_equal_the_planner_live_encoding() {
     stored_observations_match_live(ObservationKind::CostToGo);
+}
+
+#[test]
+fn stored_traffic_observations_equal_the_planner_live_encoding() {
+    stored_observations_match_live(ObservationKind::Traffic);
 }
 
 fn stored_observations_match_live(kind: ObservationKind) {

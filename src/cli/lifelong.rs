@@ -9,7 +9,7 @@ use crate::core::motion::ActionModel;
 use crate::planner::eval::quantile;
 use crate::planner::lifelong::bound::congestion_free_tasks;
 use crate::planner::lifelong::{self, Session, SessionOptions, SESSION_MODES};
-use crate::planner::{Mode, PlanSettings, PolicyOrder};
+use crate::planner::{Mode, PlanSettings, PolicyOrder, PolicyReach, ShieldOptions};
 use crate::policy::observation::NO_OBSERVATION;
 use crate::policy::BatchPolicy;
 use crate::solvers::flow::FlowWeights;
@@ -45,6 +45,11 @@ pub struct Args {
     /// W·ln p; a weight W orders by distance − W·ln p, overruling PIBT.
     #[arg(long, default_value_t = PlanSettings::default().order, value_parser = PolicyOrder::parse)]
     blend: PolicyOrder,
+    /// `shielded`: which robots the policy orders: `every` robot off its
+    /// goal, or only the `contested` (another robot at most two cells away;
+    /// the rest follow PIBT's own order).
+    #[arg(long, default_value_t = ShieldOptions::default().reach, value_parser = PolicyReach::parse)]
+    reach: PolicyReach,
     /// How robots move: `grid` (four moves and a wait) or `rotation`
     /// (LoRR's `MAPF_T`: forward, quarter turns, wait; `pibt` only).
     #[arg(long, default_value = "grid", value_parser = parse_action_model)]
@@ -118,7 +123,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
     } else {
         (None, NO_OBSERVATION)
     };
-    let settings = PlanSettings { order: args.blend, ..PlanSettings::default() };
+    let defaults = PlanSettings::default();
+    let shield = ShieldOptions { reach: args.reach, ..defaults.shield.clone() };
+    let settings = PlanSettings { order: args.blend, shield, ..defaults };
     let base = SessionOptions::for_mode(args.mode, &settings, spec)
         .with_context(|| format!("{} does not plan sessions", args.mode))?;
     let options = SessionOptions {

@@ -1,6 +1,6 @@
 //! Flags shared by `plan` and `eval`: the planner's settings and how inference runs.
 
-use crate::planner::{PlanSettings, PolicyOrder, ShieldOptions};
+use crate::planner::{PlanSettings, PolicyOrder, PolicyReach, ShieldOptions};
 use crate::policy::observation::ObservationSpec;
 use crate::policy::{ModelFile, Precision, PrecisionChoice, TorchPolicy};
 use anyhow::{Context, Result};
@@ -47,6 +47,10 @@ pub struct PlanArgs {
     /// proportion to the policy's probabilities.
     #[arg(long, default_value_t = PolicyOrder::default(), value_parser = PolicyOrder::parse)]
     pub blend: PolicyOrder,
+    /// Shielded mode: which robots the policy orders: `every` robot off its
+    /// goal, or only the `contested` (another robot at most two cells away).
+    #[arg(long, default_value_t = ShieldOptions::default().reach, value_parser = PolicyReach::parse)]
+    pub reach: PolicyReach,
 }
 
 impl PlanArgs {
@@ -62,6 +66,7 @@ impl PlanArgs {
                 fallback_seconds: self.fallback_seconds,
                 patience: self.patience,
                 guidance_passes: self.guidance_passes,
+                reach: self.reach,
             },
             order: self.blend,
         }

@@ -11,8 +11,8 @@ use crate::core::motion::{ActionModel, Heading};
 use crate::core::{Action, Cell, Coord, Grid, Instance, PlanMetrics, Solution, StepChecker, Violation};
 use crate::planner::aim::{Aim, Fixed, Open};
 use crate::planner::conflicts::ConflictResolver;
-use crate::planner::options::{PlannerOptions, PolicyOrder, ShieldOptions, StepRule};
-use crate::planner::shield::{PolicyPreference, Progress, ShieldStats};
+use crate::planner::options::{PlannerOptions, PolicyOrder, PolicyReach, ShieldOptions, StepRule};
+use crate::planner::shield::{Neighbourhoods, PolicyPreference, Progress, ShieldStats};
 use crate::planner::techniques::{allowed_actions, choose, masked_softmax};
 use crate::planner::turning::Turning;
 use crate::policy::observation::{Encoder, ObservationBatch, ObservationError, ObservationSpec, World};
@@ -98,6 +98,8 @@ pub struct Episode<A: Aim = Fixed> {
     stale: bool,
     /// The rotation model's headings (None: the grid model).
     turning: Option<Turning>,
+    /// Who has company, for the `contested` reach.
+    neighbourhoods: Neighbourhoods,
 }
 
 /// How the episode's fallback searches are run and bounded. The default runs
@@ -351,6 +353,7 @@ impl<A: Aim> Episode<A> {
             row_offset: 0,
             stale: false,
             turning: None,
+            neighbourhoods: Neighbourhoods::default(),
         };
         ep.after_step();
         Ok(ep)
@@ -365,6 +368,11 @@ impl<A: Aim> Episode<A> {
         // Shielded: who is on its goal now (a pushed agent acts again); no
         // rows while a fallback plan is walked or without a policy.
         let shield_rows = self.shield.as_ref().map(|s| s.order.is_some() && s.queued.is_empty());
+        let reach = self.shield.as_ref().map_or(PolicyReach::Every, |s| s.options.reach);
+        let contested = matches!((shield_rows, reach), (Some(true), PolicyReach::Contested));
+        if contested {
+            self.neighbourhoods.update(self.aim.grid(), &self.positions);
+        }
         for (i, &p) in self.positions.iter().enumerate() {
             let home = p == goals[i];
             all_home &= home;
@@ -375,7 +383,7 @@ impl<A: Aim> Episode<A> {
             }
             let acts = match shield_rows {
                 None => !self.finished[i],
-                Some(rows) => rows && !home,
+                Some(rows) => rows && !home && (!contested || self.neighbourhoods.contested(i)),
             };
             if acts {
                 self.acting.push(i);

@@ -55,7 +55,7 @@ pub use engine::{Engine, EngineConfig, EngineError, EnginePolicy, EngineStats, I
 pub use episode::{Episode, EpisodeError, RunError, SearchControl, StepBuffers, StepOutcome};
 pub use method::{Method, WholeSearch};
 pub use options::{
-    default_step_limit, step_limit, Mode, PlanSettings, PlannerOptions, PolicyOrder, ShieldOptions, StepRule,
-    DEFAULT_MODE,
+    default_step_limit, step_limit, Mode, PlanSettings, PlannerOptions, PolicyOrder, PolicyReach, ShieldOptions,
+    StepRule, DEFAULT_MODE,
 };
 pub use shield::ShieldStats;

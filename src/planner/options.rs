@@ -126,11 +126,54 @@ pub struct ShieldOptions {
     /// guide's next cell first for agents on time (`solvers::pibt`) whose
     /// order is PIBT's (no policy row, or the `ties` order).
     pub guidance_passes: usize,
+    /// Which robots the policy orders (the shielded mode; the others take
+    /// PIBT's own order).
+    pub reach: PolicyReach,
 }
 
 impl Default for ShieldOptions {
     fn default() -> Self {
-        ShieldOptions { stall_window: 24, fallback_seconds: 5.0, patience: 8, guidance_passes: 3 }
+        ShieldOptions {
+            stall_window: 24,
+            fallback_seconds: 5.0,
+            patience: 8,
+            guidance_passes: 3,
+            reach: PolicyReach::default(),
+        }
+    }
+}
+
+/// Which robots get a policy row in the shielded step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PolicyReach {
+    /// Every robot off its goal.
+    #[default]
+    Every,
+    /// Robots off their goal with another robot at most two cells away (by
+    /// rows plus columns): the only ones whose next cell another robot can
+    /// also want. A robot alone in its neighbourhood follows PIBT's order,
+    /// which is then the shortest path (or its guide) anyway, so the policy
+    /// is asked only where there is traffic to resolve.
+    Contested,
+}
+
+impl PolicyReach {
+    pub fn parse(text: &str) -> Result<PolicyReach, String> {
+        match text {
+            "every" => Ok(PolicyReach::Every),
+            "contested" => Ok(PolicyReach::Contested),
+            other => Err(format!("unknown reach `{other}` (every, contested)")),
+        }
+    }
+}
+
+impl std::fmt::Display for PolicyReach {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            PolicyReach::Every => "every",
+            PolicyReach::Contested => "contested",
+        })
     }
 }
 

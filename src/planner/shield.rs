@@ -17,7 +17,7 @@
 //! from the current configuration (see [`crate::planner::Episode`]).
 
 use crate::core::distance::Targets;
-use crate::core::{Action, Cell};
+use crate::core::{Action, Cell, Grid};
 use crate::planner::options::PolicyOrder;
 use crate::solvers::pibt::{Guides, Preference};
 use rand::seq::SliceRandom;
@@ -121,6 +121,51 @@ impl Progress {
     pub fn priorities(&self, out: &mut Vec<f64>) {
         out.clear();
         out.extend(self.away.iter().zip(&self.tie).map(|(&s, &t)| s as f64 + t));
+    }
+}
+
+/// Which robots have another robot at most two cells away (rows plus
+/// columns), for the `contested` reach: two robots farther apart cannot want
+/// the same cell, or each other's, in one step.
+#[derive(Default)]
+pub struct Neighbourhoods {
+    /// Cells with a robot on them; all false between updates.
+    occupied: Vec<bool>,
+    /// Per robot, as of the last update.
+    contested: Vec<bool>,
+}
+
+impl Neighbourhoods {
+    pub fn update(&mut self, grid: &Grid, positions: &[Cell]) {
+        self.occupied.resize(grid.num_cells(), false);
+        for &c in positions {
+            self.occupied[c.index()] = true;
+        }
+        let (w, h) = (grid.width() as i64, grid.height() as i64);
+        self.contested.clear();
+        for &at in positions {
+            let (r, c) = grid.row_col(at);
+            let (r, c) = (r as i64, c as i64);
+            let near = (-2i64..=2).any(|dr| {
+                let reach = 2 - dr.abs();
+                (-reach..=reach).any(|dc| {
+                    let (nr, nc) = (r + dr, c + dc);
+                    (dr, dc) != (0, 0)
+                        && (0..h).contains(&nr)
+                        && (0..w).contains(&nc)
+                        && self.occupied[(nr * w + nc) as usize]
+                })
+            });
+            self.contested.push(near);
+        }
+        for &c in positions {
+            self.occupied[c.index()] = false;
+        }
+    }
+
+    /// Whether `robot` had company at the last update.
+    pub fn contested(&self, robot: usize) -> bool {
+        self.contested[robot]
     }
 }
 

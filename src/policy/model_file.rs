@@ -221,6 +221,34 @@ impl ModelFile {
         self.meta.config()
     }
 
+    /// This network for an observation that extends its own
+    /// ([`ObservationKind::extends`]): the first convolution takes the added
+    /// channels with zero weights, so the widened model computes what this
+    /// one did on every observation until training gives them weight.
+    pub fn widened(&self, observation: ObservationKind) -> Result<ModelFile, ModelFileError> {
+        let from = self.config().observation;
+        if !observation.extends(from) {
+            return Err(ModelFileError::Config(format!("the {observation} observation does not extend the {from}")));
+        }
+        let (old, new) = (from.channels(), observation.channels());
+        let mut widened = self.clone();
+        widened.meta.observation = observation;
+        for (name, shape, values) in &mut widened.tensors {
+            if name != "conv1a.weight" {
+                continue;
+            }
+            let kernel: usize = shape[2..].iter().product();
+            let mut out = Vec::with_capacity(shape[0] * new * kernel);
+            for filter in values.chunks(old * kernel) {
+                out.extend_from_slice(filter);
+                out.resize(out.len() + (new - old) * kernel, 0.0);
+            }
+            shape[1] = new;
+            *values = out;
+        }
+        Ok(widened)
+    }
+
     pub fn parameter_count(&self) -> usize {
         self.tensors.iter().map(|(_, _, v)| v.len()).sum()
     }

@@ -19,6 +19,14 @@
 //!    closer to the agent's own goal (BFS distance on the map, so walls and
 //!    dead ends are seen as they are, not as the Euclidean goal vector sees them).
 //!
+//! The traffic observation ([`ObservationKind::Traffic`], issue 27) adds,
+//! after those, what the robots around want to do next, one channel per move
+//! in the same order:
+//! 8–11. 1 at the cell of every *other* agent in the view for which that move
+//!    leads strictly closer to its own goal. An agent on its goal, or drawn as
+//!    an obstacle, marks none. Who is coming head-on down an aisle, and who
+//!    is in the way but content to stay, is what congestion is made of.
+//!
 //! Every channel is 0/1, so the dataset keeps bit-packing them. The paper's
 //! goal vector `(d_row/|d|, d_col/|d|, |d|)` from the agent to its goal
 //! (Euclidean), `(0, 0, 0)` on the goal, comes with both.
@@ -31,6 +39,9 @@ use thiserror::Error;
 pub const CHANNELS: usize = 4;
 /// Channels of the cost-to-go observation: the paper's and one per move.
 pub const COST_TO_GO_CHANNELS: usize = CHANNELS + 4;
+/// Channels of the traffic observation: the cost-to-go ones and the others'
+/// shorter moves.
+pub const TRAFFIC_CHANNELS: usize = COST_TO_GO_CHANNELS + 4;
 /// Length of the goal vector.
 pub const GOAL_VECTOR: usize = 3;
 
@@ -40,6 +51,18 @@ pub const CH_OTHER_GOALS: usize = 2;
 pub const CH_OBSTACLES: usize = 3;
 /// The first of the four "this move shortens my path" channels.
 pub const CH_SHORTER_MOVES: usize = 4;
+/// The first of the four "this move shortens that other agent's path" channels.
+pub const CH_OTHERS_MOVES: usize = 8;
+
+/// The channel groups that belong to moves, one channel per move in
+/// [`Action::MOVES`] order: a symmetry of the view permutes each group.
+pub const MOVE_CHANNEL_GROUPS: [usize; 2] = [CH_SHORTER_MOVES, CH_OTHERS_MOVES];
+
+/// The move a channel belongs to, as (its group's first channel, the move's
+/// index in [`Action::MOVES`]); None for a channel of cells alone.
+pub fn move_channel(ch: usize) -> Option<(usize, usize)> {
+    MOVE_CHANNEL_GROUPS.iter().find(|&&g| (g..g + 4).contains(&ch)).map(|&g| (g, ch - g))
+}
 
 /// Which observation a model was trained on, recorded in its file and in its
 /// dataset's manifest so a model meets only the encoder it was made for.
@@ -51,6 +74,8 @@ pub enum ObservationKind {
     Paper,
     /// The paper's channels plus the four shorter-move channels.
     CostToGo,
+    /// The cost-to-go channels plus the four others'-moves channels.
+    Traffic,
 }
 
 impl ObservationKind {
@@ -59,7 +84,15 @@ impl ObservationKind {
         match self {
             ObservationKind::Paper => CHANNELS,
             ObservationKind::CostToGo => COST_TO_GO_CHANNELS,
+            ObservationKind::Traffic => TRAFFIC_CHANNELS,
         }
+    }
+
+    /// Whether this observation's channels begin with all of `other`'s, in
+    /// its order (each kind extends the one before it), so a network made
+    /// for `other` reads this one the same once its new inputs weigh zero.
+    pub fn extends(self, other: ObservationKind) -> bool {
+        self.channels() >= other.channels()
     }
 
     /// Length of the goal vector.
@@ -71,6 +104,7 @@ impl ObservationKind {
         match self {
             ObservationKind::Paper => "paper",
             ObservationKind::CostToGo => "cost-to-go",
+            ObservationKind::Traffic => "traffic",
         }
     }
 }
@@ -87,7 +121,8 @@ impl std::str::FromStr for ObservationKind {
         match s {
             "paper" => Ok(ObservationKind::Paper),
             "cost-to-go" => Ok(ObservationKind::CostToGo),
-            other => Err(format!("unknown observation `{other}` (paper, cost-to-go)")),
+            "traffic" => Ok(ObservationKind::Traffic),
+            other => Err(format!("unknown observation `{other}` (paper, cost-to-go, traffic)")),
         }
     }
 }
@@ -315,7 +350,8 @@ impl Encoder {
         let (gr, gc) = grid.row_col(goals[agent]);
         let (gr, gc) = (gr as i64, gc as i64);
         let plane = (v * v) as usize;
-        let shorter_moves = self.spec.kind == ObservationKind::CostToGo;
+        let shorter_moves = self.spec.kind.extends(ObservationKind::CostToGo);
+        let others_moves = self.spec.kind.extends(ObservationKind::Traffic);
         let to_goal = |c: Cell| world.targets.cost_to_go(agent, c);
         let (map, vector) = out.push_zeroed();
         let idx = |ch: usize, lr: i64, lc: i64| ch * plane + (lr * v + lc) as usize;
@@ -357,6 +393,16 @@ impl Encoder {
                     let gl_r = (or as i64 - r0 + half).clamp(0, v - 1);
                     let gl_c = (oc as i64 - c0 + half).clamp(0, v - 1);
                     map[idx(CH_OTHER_GOALS, gl_r, gl_c)] = 1.0;
+                    if others_moves {
+                        let theirs = world.targets.cost_to_go(occ, cell);
+                        if theirs != UNREACHABLE {
+                            for (k, &m) in Action::MOVES.iter().enumerate() {
+                                if grid.step(cell, m).is_some_and(|n| world.targets.cost_to_go(occ, n) < theirs) {
+                                    map[idx(CH_OTHERS_MOVES + k, lr, lc)] = 1.0;
+                                }
+                            }
+                        }
+                    }
                 }
             }
         }
@@ -553,9 +599,36 @@ mod tests {
         assert_eq!(b.at(0, CH_SHORTER_MOVES + 2, 4, 6), 0.0);
     }
 
+    /// The others'-moves channels mark, at each other agent's cell, the moves
+    /// that shorten *its* path; an agent on its goal and one drawn as an
+    /// obstacle mark none, and the observer's own moves are not among them.
+    #[test]
+    fn traffic_channels_mark_the_moves_others_want() {
+        let g = grid(&["....."; 5]);
+        // 0 observes from (2,2); 1 at (2,3) heads for (0,4): up or right;
+        // 2 sits on its goal (1,2); 3 at (3,2) is finished, drawn as an obstacle.
+        let pos = [cell(&g, 2, 2), cell(&g, 2, 3), cell(&g, 1, 2), cell(&g, 3, 2)];
+        let goals = [cell(&g, 4, 0), cell(&g, 0, 4), cell(&g, 1, 2), cell(&g, 0, 0)];
+        let obst = [false, false, false, true];
+        let b = encode_as(ObservationKind::Traffic, &g, 9, &pos, &goals, &obst, &[0]);
+        assert_eq!(b.map_len(), TRAFFIC_CHANNELS * 81);
+        let c2g = encode_as(ObservationKind::CostToGo, &g, 9, &pos, &goals, &obst, &[0]);
+        assert_eq!(&b.map(0)[..COST_TO_GO_CHANNELS * 81], c2g.map(0));
+        // View index = map index + 2. Moves: down, right, up, left.
+        let [down, right, up, left] = [0, 1, 2, 3].map(|k| ones(&b, 0, CH_OTHERS_MOVES + k));
+        assert!(down.is_empty() && left.is_empty());
+        assert_eq!(right, vec![(4, 5)]);
+        assert_eq!(up, vec![(4, 5)]);
+        assert_eq!(move_channel(CH_OTHERS_MOVES + 2), Some((CH_OTHERS_MOVES, 2)));
+        assert_eq!(move_channel(CH_SHORTER_MOVES), Some((CH_SHORTER_MOVES, 0)));
+        assert_eq!(move_channel(CH_OBSTACLES), None);
+        assert!(ObservationKind::Traffic.extends(ObservationKind::CostToGo));
+        assert!(!ObservationKind::CostToGo.extends(ObservationKind::Traffic));
+    }
+
     #[test]
     fn the_kind_names_round_trip() {
-        for kind in [ObservationKind::Paper, ObservationKind::CostToGo] {
+        for kind in [ObservationKind::Paper, ObservationKind::CostToGo, ObservationKind::Traffic] {
             assert_eq!(kind.as_str().parse::<ObservationKind>().unwrap(), kind);
             let json = serde_json::to_string(&kind).unwrap();
             assert_eq!(json, format!("\"{kind}\""));

@@ -11,7 +11,7 @@
 //! check that against the encoder.
 
 use crate::core::grid::{Action, Cell, Grid};
-use crate::policy::observation::{ObservationSpec, CH_SHORTER_MOVES, GOAL_VECTOR};
+use crate::policy::observation::{move_channel, ObservationSpec, GOAL_VECTOR};
 
 /// Position of a move in [`Action::MOVES`] (the shorter-move channels' order).
 fn move_index(action: Action) -> usize {
@@ -57,7 +57,7 @@ impl Symmetry {
     }
 
     /// Transforms one encoded observation (`channels × view × view`, and its
-    /// goal vector). A shorter-move channel belongs to a move, so it goes
+    /// goal vector). A move channel (shorter moves, others' moves) belongs to a move, so it goes
     /// where the symmetry takes that move: the "down" plane of a sample
     /// rotated a quarter turn is its image's "right" plane, moved.
     pub fn observation(
@@ -72,8 +72,8 @@ impl Symmetry {
         let half = (view / 2) as i32;
         let plane = view * view;
         for ch in 0..spec.channels() {
-            let to = match ch.checked_sub(CH_SHORTER_MOVES) {
-                Some(k) => CH_SHORTER_MOVES + move_index(self.action(Action::MOVES[k])),
+            let to = match move_channel(ch) {
+                Some((group, k)) => group + move_index(self.action(Action::MOVES[k])),
                 None => ch,
             };
             for r in 0..view {

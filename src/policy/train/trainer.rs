@@ -340,6 +340,12 @@ pub fn run(
             Some(p) => ModelFile::load(p)?,
             None => ModelFile::random(net, config.seed, None)?,
         };
+        // A model of a narrower observation starts the run widened: its new
+        // inputs weigh zero, so training begins from what it knew.
+        let init = match init.config().observation {
+            from if from != net.observation && net.observation.extends(from) => init.widened(net.observation)?,
+            _ => init,
+        };
         if init.config() != net {
             return Err(TrainError::Resume(format!("init_model has {:?}, the run needs {net:?}", init.config())));
         }
