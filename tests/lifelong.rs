@@ -15,7 +15,7 @@ use himap::core::motion::{ActionModel, Heading};
 use himap::core::validator::StepChecker;
 use himap::core::Cell;
 use himap::planner::lifelong::{run, PositionReport, Session, SessionError, SessionOptions, Work};
-use himap::planner::{Mode, PlanSettings};
+use himap::planner::{Mode, PlanSettings, PolicyReach, ShieldOptions};
 use himap::policy::BatchPolicy;
 use himap::solvers::flow::FlowWeights;
 use proptest::prelude::*;
@@ -28,19 +28,25 @@ use std::sync::Arc;
 /// A session's options in `pibt`, or in `shielded` with a stand-in policy
 /// (random logits: the shield, not the policy, keeps the steps valid).
 fn mode_options(shielded: bool, seed: u64) -> (SessionOptions, Option<RandomLogits>) {
+    mode_options_reaching(shielded, PolicyReach::Every, seed)
+}
+
+/// As [`mode_options`], the policy ordering only the robots `reach` names.
+fn mode_options_reaching(shielded: bool, reach: PolicyReach, seed: u64) -> (SessionOptions, Option<RandomLogits>) {
     if !shielded {
         return (SessionOptions::default(), None);
     }
     let policy = RandomLogits(ChaCha8Rng::seed_from_u64(seed), 5);
-    let options =
-        SessionOptions::for_mode(Mode::Shielded, &PlanSettings::default(), policy.spec()).expect("a session mode");
+    let defaults = PlanSettings::default();
+    let settings = PlanSettings { shield: ShieldOptions { reach, ..defaults.shield.clone() }, ..defaults };
+    let options = SessionOptions::for_mode(Mode::Shielded, &settings, policy.spec()).expect("a session mode");
     (options, Some(policy))
 }
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
 
-    /// No map, task stream, budget, mode, guidance or action model yields a conflict or a miscount; with a
+    /// No map, task stream, budget, mode, policy reach, guidance or action model yields a conflict or a miscount; with a
     /// budget of 0 s robots whose tables are missing wait, and still nothing breaks.
     #[test]
     fn no_session_yields_a_conflict_or_a_miscount(
@@ -51,12 +57,14 @@ proptest! {
         shielded in any::<bool>(),
         guided in any::<bool>(),
         rotation in any::<bool>(),
+        contested in any::<bool>(),
     ) {
         let grid = Arc::new(generate_map(size, 0.2, MapStyle::Connected, &mut map_rng(seed, 0)).expect("a map"));
         let robots = ((grid.free_count() as f64 * density) as usize).clamp(1, grid.free_count() - 1);
         let (starts, tasks) = stream(&grid, seed, robots, 200);
         let pool = (robots * 3).div_ceil(2);
-        let (base, mut policy) = mode_options(shielded, seed);
+        let reach = if contested { PolicyReach::Contested } else { PolicyReach::Every };
+        let (base, mut policy) = mode_options_reaching(shielded, reach, seed);
         let flow = guided.then(FlowWeights::default);
         // The rotation model plans in `pibt` only.
         let model = if rotation && !shielded { ActionModel::Rotation } else { ActionModel::Grid };

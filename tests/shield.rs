@@ -9,7 +9,9 @@ mod common;
 use common::grid;
 use common::paper;
 use himap::core::{validate, Action, Coord, Instance, PlanMetrics};
-use himap::planner::{Episode, Method, Mode, PlanSettings, PlannerOptions, PolicyOrder, ShieldOptions, StepRule};
+use himap::planner::{
+    Episode, Method, Mode, PlanSettings, PlannerOptions, PolicyOrder, PolicyReach, ShieldOptions, StepRule,
+};
 use himap::solvers::{Budget, EecbsSolver, LacamSolver, PibtSolver, SolveError, Solver};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -85,6 +87,32 @@ proptest! {
         let shield = ShieldOptions { fallback_seconds: 0.5, stall_window: 8, ..Default::default() };
         let mut ep = Episode::new(inst.clone(), shielded(shield, 60), paper(9), seed).unwrap();
         run(&mut ep, policy, seed);
+        prop_assert_eq!(validate(&inst, &ep.solution()), Ok(()));
+    }
+
+    /// The contested reach: rows exactly for the robots off their goal with
+    /// another robot at most two cells away (checked against a scan of every
+    /// pair at every step), and the plan valid whatever the policy says.
+    #[test]
+    fn contested_reach_asks_only_robots_with_company(seed in 0u64..100_000, size in 5u32..12, fill in 0.02f64..0.3, pick in 0usize..3) {
+        let inst = dense_instance(seed, size, fill);
+        let policy = [FakePolicy::TowardGoal, FakePolicy::Random, FakePolicy::Stay][pick];
+        let shield = ShieldOptions { fallback_seconds: 0.5, stall_window: 8, reach: PolicyReach::Contested, ..Default::default() };
+        let mut ep = Episode::new(inst.clone(), shielded(shield, 60), paper(9), seed).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let grid = inst.grid().clone();
+        while !ep.is_done() {
+            let at: Vec<Coord> = ep.positions().iter().map(|&c| grid.coord(c)).collect();
+            let company = |a: usize| (0..at.len()).any(|b| b != a && (at[a].x - at[b].x).abs() + (at[a].y - at[b].y).abs() <= 2);
+            let walking = ep.shield_stats().is_some_and(|s| s.fallback_steps > 0);
+            if !walking {
+                let expected: Vec<usize> =
+                    (0..at.len()).filter(|&a| ep.positions()[a] != inst.goals()[a] && company(a)).collect();
+                prop_assert_eq!(ep.acting_agents(), expected.as_slice());
+            }
+            let l = logits(&ep, policy, &mut rng);
+            ep.apply(&l).expect("every shielded step passes the episode's own step check");
+        }
         prop_assert_eq!(validate(&inst, &ep.solution()), Ok(()));
     }
 
