@@ -11,6 +11,7 @@
 #       COUNTS="32 64 96 128 160 192"; SEEDS="0 1 2 3 4"; STEPS=256
 #       MODELS="models/himap-default.safetensors" (shielded with each);
 #       BLENDS="ties" (shielded with each policy order, as `--blend`);
+#       REACHES="every" (shielded with each policy reach, as `--reach`);
 #       THREADS=1 (libtorch threads for shielded)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,6 +23,7 @@ read -r -a counts <<<"${COUNTS:-32 64 96 128 160 192}"
 read -r -a seeds <<<"${SEEDS:-0 1 2 3 4}"
 read -r -a models <<<"${MODELS:-models/himap-default.safetensors}"
 read -r -a blends <<<"${BLENDS:-ties}"
+read -r -a reaches <<<"${REACHES:-every}"
 threads=${THREADS:-1}
 mkdir -p "$out"
 rows="$out/runs.tsv"
@@ -31,16 +33,21 @@ for n in "${counts[@]}"; do
     problem=$(python3 scripts/gen-lifelong.py "$out/problems" --layout warehouse --rows 33 --cols 46 \
       --robots "$n" --seed "$s" --errands uniform --reveal 1 --tasks 20000)
     variants=("pibt")
-    for m in "${models[@]}"; do for b in "${blends[@]}"; do variants+=("shielded|$b|$m"); done; done
+    for m in "${models[@]}"; do for b in "${blends[@]}"; do for r in "${reaches[@]}"; do
+      variants+=("shielded|$b|$r|$m")
+    done; done; done
     for v in "${variants[@]}"; do
       mode=${v%%|*}
       tag=$mode
       args=(--mode "$mode")
       if [ "$mode" = shielded ]; then
         blend=$(cut -d'|' -f2 <<<"$v")
-        model=$(cut -d'|' -f3- <<<"$v")
+        reach=$(cut -d'|' -f3 <<<"$v")
+        model=$(cut -d'|' -f4- <<<"$v")
+        # The default reach keeps the tags (and run names) of earlier runs.
         tag="shielded $blend $(basename "$model" .safetensors)"
-        args+=(--model "$model" --threads "$threads" --blend "$blend")
+        [ "$reach" = every ] || tag="shielded $blend $reach $(basename "$model" .safetensors)"
+        args+=(--model "$model" --threads "$threads" --blend "$blend" --reach "$reach")
       fi
       run="$out/$(basename "$problem" .json).$(tr ' :' '.-' <<<"$tag")"
       "$bin" lifelong --problem "$problem" --steps "$steps" "${args[@]}" --bound --quiet \
