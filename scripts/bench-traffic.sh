@@ -59,7 +59,8 @@ import re, sys
 text = open(sys.argv[1]).read()
 grab = lambda p: (re.search(p, text) or [None, "0"])[1]
 print("\t".join(sys.argv[2:5] + [grab(r"(\d+) tasks finished"), grab(r"bound: (\d+) tasks"),
-                                  grab(r"p99 ([0-9.]+) ms"), grab(r"(\d+) overruns"), sys.argv[5]]))
+                                  grab(r"p99 ([0-9.]+) ms"), grab(r"(\d+) overruns"), sys.argv[5],
+                                  grab(r"policy rows: (\d+) a step")]))
 PY
       rm -f "$run.json"
     done
@@ -68,8 +69,8 @@ done
 python3 - "$rows" <<'PY'
 import collections, sys
 runs = [line.split("\t") for line in open(sys.argv[1]).read().splitlines()]
-print("| robots | seed | variant | tasks | bound | step p99 ms | overruns | replay |")
-print("|---|---|---|---|---|---|---|---|")
+print("| robots | seed | variant | tasks | bound | step p99 ms | overruns | replay | policy rows / step |")
+print("|---|---|---|---|---|---|---|---|---|")
 for r in runs:
     print("| " + " | ".join(r) + " |")
 tasks = collections.defaultdict(dict)
@@ -89,4 +90,13 @@ for n in sorted({k[0] for k in tasks}):
         cells += [f"{mean(d):.1f}", f"{sum(d.values()) / sum(pibt[s] for s in d):.3f}",
                   f"{min(d[s] / pibt[s] for s in d):.3f}"]
     print("| " + " | ".join(cells) + " |")
+# The policy's share of the step: its rows, and the slowest seed's step p99.
+print()
+print("| robots | variant | policy rows / step (mean over seeds) | step p99 ms (largest seed) |")
+print("|---|---|---|---|")
+for n in sorted({int(r[0]) for r in runs}):
+    for v in ["pibt"] + variants:
+        mine = [r for r in runs if int(r[0]) == n and r[2] == v]
+        rows = sum(int(r[8]) for r in mine) / len(mine)
+        print(f"| {n} | {v} | {rows:.1f} | {max(float(r[5]) for r in mine):.1f} |")
 PY
