@@ -11,7 +11,8 @@
 //!   defaults), goals set as robots reach theirs;
 //! - `lacam`: each step, LaCAM* (with refinement) plans from the current
 //!   configuration to the current goals within `SECONDS`, and every robot
-//!   takes its plan's first move.
+//!   takes its plan's first move;
+//! - `lacam1`: the same with LaCAM's first solution (no improvement).
 //!
 //! Every step of both arms passes the core's step checker (no vertex or
 //! swap conflict, every move a wait or a step to a free neighbour).
@@ -47,7 +48,8 @@ fn main() {
             let started = Instant::now();
             let reached = match arm {
                 "pibt" => run_pibt(&grid, robots, seed, steps),
-                "lacam" => run_lacam(&grid, robots, seed, steps, seconds),
+                "lacam" => run_lacam(&grid, robots, seed, steps, seconds, LacamConfig::default()),
+                "lacam1" => run_lacam(&grid, robots, seed, steps, seconds, LacamConfig::first_solution()),
                 other => panic!("unknown arm {other}"),
             };
             println!("{robots}\t{seed}\t{arm}\t{reached}\t{:.1}", started.elapsed().as_secs_f64());
@@ -118,10 +120,9 @@ fn run_pibt(grid: &Arc<Grid>, robots: usize, seed: u64, steps: usize) -> usize {
     reached
 }
 
-fn run_lacam(grid: &Arc<Grid>, robots: usize, seed: u64, steps: usize, seconds: f64) -> usize {
+fn run_lacam(grid: &Arc<Grid>, robots: usize, seed: u64, steps: usize, seconds: f64, config: LacamConfig) -> usize {
     let (mut at, mut rule, mut goals) = draw_starts(grid, robots, seed);
     let mut checker = StepChecker::new(grid);
-    let config = LacamConfig::default();
     let mut reached = 0;
     for t in 1..=steps {
         let pairs: Vec<(Coord, Coord)> = at.iter().zip(&goals).map(|(&p, &q)| (grid.coord(p), grid.coord(q))).collect();
