@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Issue 27's recipe: the traffic model, models/himap-traffic.safetensors
-# (config/pipeline-traffic.toml: the shipped model trained on with one-shot
-# labels on warehouse-like floors, then aggregation rounds whose rollouts
-# are fleet sessions). Then the comparison on the generated POGEMA-sized
-# sets (scripts/bench-traffic.sh): pibt, the shipped model and the traffic
-# model, each model in the `ties` order and with blend weight 1.
+# (config/pipeline-traffic.toml: the shipped model widened onto the traffic
+# observation, trained on with one-shot labels on warehouse-like floors,
+# then aggregation rounds whose rollouts are fleet sessions). Then the
+# comparison on the generated POGEMA-sized sets (scripts/bench-traffic.sh):
+# pibt, the shipped model and the traffic model, each model in the `ties`
+# and `rank:1` orders, asked of every robot and of the contested only.
 #
 # Interrupted? Run it again: every stage resumes (the pipeline's own rules).
 #   scripts/train-traffic-model.sh            # COMPARE=0 to skip the comparison
@@ -27,6 +28,7 @@ with open(sys.argv[1], "rb") as f:
 print(json.dumps(json.loads(header["__metadata__"]["himap"]), indent=2))
 PY
 if [ "${COMPARE:-1}" = 1 ]; then
-  MODELS="models/himap-default.safetensors models/himap-traffic.safetensors" BLENDS="ties 1" \
+  MODELS="models/himap-default.safetensors models/himap-traffic.safetensors" BLENDS="ties rank:1" \
+    REACHES="every contested" \
     scripts/bench-traffic.sh runs/traffic-compare
 fi
