@@ -16,9 +16,11 @@ at random (pockets and dead ends, as on the benchmark's random maps), the
 largest connected part kept; each task has two errands anywhere on it.
 Robots start on distinct free cells. `--errands uniform` replaces the
 layout's errands by one errand a task, uniform over the free cells (POGEMA's
-lifelong goals); `--reveal 1` keeps exactly one open task per robot, so a
-robot that finishes takes the task revealed in its place, as POGEMA hands
-each agent its next random goal.
+lifelong goals); `--reveal 1` reveals one task per robot. The kit's greedy
+rule then gives each free robot the nearest open task: all robots choose
+among all the first tasks, and robots that finish in the same step share
+out the tasks revealed in it. Trips are shorter than POGEMA's, which hands
+each agent its own next random goal.
 Writes NAME.map, NAME.agents, NAME.tasks and NAME.json (NAME from the
 layout, size and robots).
 """
