@@ -104,8 +104,10 @@ proptest! {
         while !ep.is_done() {
             let at: Vec<Coord> = ep.positions().iter().map(|&c| grid.coord(c)).collect();
             let company = |a: usize| (0..at.len()).any(|b| b != a && (at[a].x - at[b].x).abs() + (at[a].y - at[b].y).abs() <= 2);
-            let walking = ep.shield_stats().is_some_and(|s| s.fallback_steps > 0);
-            if !walking {
+            // Once a fallback plan is queued its steps have no rows; from the
+            // first fallback on, only validity is checked.
+            let fallen_back = ep.shield_stats().is_some_and(|s| s.fallbacks > 0);
+            if !fallen_back {
                 let expected: Vec<usize> =
                     (0..at.len()).filter(|&a| ep.positions()[a] != inst.goals()[a] && company(a)).collect();
                 prop_assert_eq!(ep.acting_agents(), expected.as_slice());
