@@ -42,6 +42,9 @@ fn main() {
     let seeds: Vec<u64> = args[3].split(',').map(|s| s.parse().expect("SEEDS")).collect();
     let steps: usize = args[4].parse().expect("STEPS");
     let seconds: f64 = args[5].parse().expect("SECONDS");
+    // Goals are distinct cells no robot heads for: a robot that reaches one
+    // needs another free cell to be given.
+    assert!(robots < grid.free_count(), "{robots} robots need more than {} free cells", grid.free_count());
     println!("robots\tseed\tarm\tgoals_reached\tseconds");
     for &seed in &seeds {
         for arm in args[6].split(',') {

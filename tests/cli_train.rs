@@ -203,30 +203,44 @@ fn pipeline_aggregation_rounds_label_the_models_mistakes_and_resume() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Runs the pipeline in a scratch folder `name` with session rollouts on
+/// two 12 × 12 maps of 6 robots, windows of 4 steps, one epoch a round:
+/// `aggregate` adds its own `[aggregate]` keys and `train` its `[train]`
+/// keys. Returns the folder and the aggregation manifest.
+fn run_session_pipeline(name: &str, aggregate: &str, train: &str) -> (PathBuf, serde_json::Value) {
+    let dir = scratch(name);
+    let test_set = test_set(&dir);
+    let cfg = config(&dir, &test_set.join("agents-003"));
+    let sessions = format!(
+        "[dataset]\nview = 9\nobservation = \"cost-to-go\"\n\
+         [aggregate]\nrollout = \"sessions\"\ncheck_every = 4\nepochs = 1\n{aggregate}\
+         [[aggregate.maps]]\nsize = 12\nmaps = 2\nagents = [6]\nseed = 5\n"
+    );
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("[dataset]\nview = 9\n", &sessions)
+        .replace("[train]\n", &format!("[train]\n{train}"));
+    std::fs::write(&cfg, text).unwrap();
+    ok(himap().arg("pipeline").arg("--config").arg(&cfg).arg("--quiet").output().unwrap());
+    let manifest = std::fs::read_to_string(dir.join("run/aggregate/manifest.json")).unwrap();
+    (dir, serde_json::from_str(&manifest).unwrap())
+}
+
 /// Aggregation with session rollouts: the model runs each generated
 /// instance as a fleet session (robots given new goals as they reach
 /// theirs), its delayed windows are labelled from where they began and ended,
 /// and the round trains on those labels.
 #[test]
 fn pipeline_session_rollouts_label_delayed_windows() {
-    let dir = scratch("aggregate-sessions");
-    let test_set = test_set(&dir);
-    let cfg = config(&dir, &test_set.join("agents-003"));
     // delayed_share = 0: every window counts as delayed, so every one is
     // labelled (up to max_windows_per_rollout).
-    let aggregate = "[dataset]\nview = 9\nobservation = \"cost-to-go\"\n\
-        [aggregate]\nrounds = 1\nrollout = \"sessions\"\nsession_steps = 24\ncheck_every = 4\n\
-        delayed_share = 0.0\nmax_windows_per_rollout = 3\nrecord_steps = 4\nepochs = 1\nexpert_seconds = 2.0\n\
-        [[aggregate.maps]]\nsize = 12\nmaps = 2\nagents = [6]\nseed = 5\n";
-    let text = std::fs::read_to_string(&cfg)
-        .unwrap()
-        .replace("[dataset]\nview = 9\n", aggregate)
-        .replace("[train]\n", "[train]\nid_prefix = \"himap-traffic\"\n");
-    std::fs::write(&cfg, text).unwrap();
-    ok(himap().arg("pipeline").arg("--config").arg(&cfg).arg("--quiet").output().unwrap());
+    let (dir, manifest) = run_session_pipeline(
+        "aggregate-sessions",
+        "rounds = 1\nsession_steps = 24\ndelayed_share = 0.0\nmax_windows_per_rollout = 3\n\
+         record_steps = 4\nexpert_seconds = 2.0\n",
+        "id_prefix = \"himap-traffic\"\n",
+    );
     let run = dir.join("run");
-    let manifest: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("aggregate/manifest.json")).unwrap()).unwrap();
     let round = &manifest["rounds"][0];
     // The recipe's ids stand apart from the shipped models'.
     let meta = himap::policy::ModelFile::load(&run.join("aggregate/round-01/train/best.safetensors")).unwrap().meta;
@@ -261,20 +275,10 @@ fn pipeline_session_rollouts_label_delayed_windows() {
 /// (before, the round failed on an empty configurations folder).
 #[test]
 fn session_rounds_with_nothing_to_label_keep_their_model() {
-    let dir = scratch("aggregate-nothing");
-    let test_set = test_set(&dir);
-    let cfg = config(&dir, &test_set.join("agents-003"));
     // No window may be labelled at all.
-    let aggregate = "[dataset]\nview = 9\nobservation = \"cost-to-go\"\n\
-        [aggregate]\nrounds = 2\nrollout = \"sessions\"\nsession_steps = 16\ncheck_every = 4\n\
-        max_windows_per_rollout = 0\nepochs = 1\n\
-        [[aggregate.maps]]\nsize = 12\nmaps = 2\nagents = [6]\nseed = 5\n";
-    let text = std::fs::read_to_string(&cfg).unwrap().replace("[dataset]\nview = 9\n", aggregate);
-    std::fs::write(&cfg, text).unwrap();
-    ok(himap().arg("pipeline").arg("--config").arg(&cfg).arg("--quiet").output().unwrap());
+    let (dir, manifest) =
+        run_session_pipeline("aggregate-nothing", "rounds = 2\nsession_steps = 16\nmax_windows_per_rollout = 0\n", "");
     let run = dir.join("run");
-    let manifest: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("aggregate/manifest.json")).unwrap()).unwrap();
     let rounds = manifest["rounds"].as_array().unwrap();
     assert_eq!(rounds.len(), 2, "{manifest}");
     let first_training = run.join("train/best.safetensors");

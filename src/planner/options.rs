@@ -159,21 +159,27 @@ pub enum PolicyReach {
 }
 
 impl PolicyReach {
-    pub fn parse(text: &str) -> Result<PolicyReach, String> {
-        match text {
-            "every" => Ok(PolicyReach::Every),
-            "contested" => Ok(PolicyReach::Contested),
-            other => Err(format!("unknown reach `{other}` (every, contested)")),
+    pub const ALL: [PolicyReach; 2] = [PolicyReach::Every, PolicyReach::Contested];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PolicyReach::Every => "every",
+            PolicyReach::Contested => "contested",
         }
+    }
+
+    /// `--reach`'s text: a reach's name.
+    pub fn parse(text: &str) -> Result<PolicyReach, String> {
+        PolicyReach::ALL
+            .into_iter()
+            .find(|r| r.as_str() == text)
+            .ok_or_else(|| format!("unknown reach `{text}` (every, contested)"))
     }
 }
 
 impl std::fmt::Display for PolicyReach {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            PolicyReach::Every => "every",
-            PolicyReach::Contested => "contested",
-        })
+        f.write_str(self.as_str())
     }
 }
 
@@ -400,5 +406,9 @@ mod tests {
         assert_eq!(PolicyOrder::Rank(2.0).to_string(), "rank:2");
         assert!(PolicyOrder::parse("-1").is_err() && PolicyOrder::parse("inf").is_err());
         assert_eq!(PolicyOrder::parse(&PolicyOrder::default().to_string()), Ok(PolicyOrder::default()));
+        for reach in PolicyReach::ALL {
+            assert_eq!(PolicyReach::parse(&reach.to_string()), Ok(reach));
+        }
+        assert!(PolicyReach::parse("some").is_err());
     }
 }

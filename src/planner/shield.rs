@@ -124,6 +124,11 @@ impl Progress {
     }
 }
 
+/// The (row, column) offsets of the cells at most two steps away, rows plus
+/// columns, the cell itself left out.
+const WITHIN_TWO: [(i64, i64); 12] =
+    [(-2, 0), (-1, -1), (-1, 0), (-1, 1), (0, -2), (0, -1), (0, 1), (0, 2), (1, -1), (1, 0), (1, 1), (2, 0)];
+
 /// Which robots have another robot at most two cells away (rows plus
 /// columns), for the `contested` reach: two robots farther apart cannot want
 /// the same cell, or each other's, in one step.
@@ -145,16 +150,9 @@ impl Neighbourhoods {
         self.contested.clear();
         for &at in positions {
             let (r, c) = grid.row_col(at);
-            let (r, c) = (r as i64, c as i64);
-            let near = (-2i64..=2).any(|dr| {
-                let reach = 2 - dr.abs();
-                (-reach..=reach).any(|dc| {
-                    let (nr, nc) = (r + dr, c + dc);
-                    (dr, dc) != (0, 0)
-                        && (0..h).contains(&nr)
-                        && (0..w).contains(&nc)
-                        && self.occupied[(nr * w + nc) as usize]
-                })
+            let near = WITHIN_TWO.iter().any(|&(dr, dc)| {
+                let (nr, nc) = (r as i64 + dr, c as i64 + dc);
+                (0..h).contains(&nr) && (0..w).contains(&nc) && self.occupied[(nr * w + nc) as usize]
             });
             self.contested.push(near);
         }

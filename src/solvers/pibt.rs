@@ -79,7 +79,7 @@ pub trait Preference {
 
     /// The last say over `agent`'s candidates, once PIBT's own tie rules
     /// have ordered them (a learned policy overruling those rules where it
-    /// is confident). None by default.
+    /// is confident). Does nothing by default.
     fn rerank(&mut self, _targets: &dyn Targets, _agent: usize, _from: Cell, _candidates: &mut Vec<Cell>) {}
 }
 
