@@ -61,6 +61,8 @@ WORKDIR /srv/himap
 COPY --from=build --chown=himap:himap /out/models ./models
 COPY --chown=himap:himap config ./config
 USER 10001:10001
+# Other machines can reach these addresses, so the server starts only with
+# HIMAP_SERVER__AUTH_TOKEN set, or HIMAP_SERVER__AUTH=none said on purpose.
 ENV HIMAP_SERVER__LISTEN=0.0.0.0:8080 \
     HIMAP_SERVER__OPS_LISTEN=0.0.0.0:9090 \
     HIMAP_SERVER__GRPC_LISTEN=0.0.0.0:50051 \

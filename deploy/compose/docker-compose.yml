@@ -18,6 +18,11 @@ services:
       HIMAP_SERVER__GRPC_LISTEN: 0.0.0.0:50051
       HIMAP_LOG__FORMAT: json
       HIMAP_MODELS__DIR: /models
+      # A trial on one machine: the ports below are published on the host's
+      # loopback only, so no token, said on purpose (himap refuses to serve
+      # on 0.0.0.0 without a token otherwise). Set HIMAP_SERVER__AUTH: token
+      # and HIMAP_SERVER__AUTH_TOKEN before publishing them further.
+      HIMAP_SERVER__AUTH: none
     volumes:
       - ./models:/models:ro
     ports:

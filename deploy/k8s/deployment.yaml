@@ -64,12 +64,15 @@ spec:
             # *.safetensors on the himap-models volume (models-pvc.yaml).
             - name: HIMAP_MODELS__DIR
               value: /models
+            # Required: without the Secret the pod does not start (and were
+            # the variable empty, himap refuses to serve on 0.0.0.0 without
+            # a token; server.auth = "none" is the explicit way out).
             - name: HIMAP_SERVER__AUTH_TOKEN
               valueFrom:
                 secretKeyRef:
                   name: himap-auth
                   key: token
-                  optional: true
+                  optional: false
           volumeMounts:
             - name: config
               mountPath: /etc/himap

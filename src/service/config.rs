@@ -49,12 +49,14 @@ pub struct ServerSettings {
     /// Empty: no gRPC listener.
     pub grpc_listen: String,
     pub body_limit_bytes: usize,
+    pub auth: AuthMode,
     pub auth_token: Secret,
     pub keepalive_seconds: f64,
     /// The longest a short request (a document, a session command) may take
     /// before it is answered 504; never applied to plans, streams or a
     /// session's creation, which have their own budgets.
     pub request_timeout_seconds: f64,
+    pub grpc_max_reply_bytes: usize,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -106,6 +108,7 @@ pub struct Limits {
 pub struct PlanStoreSettings {
     pub retention_seconds: f64,
     pub max_retained: usize,
+    pub max_retained_mb: usize,
 }
 
 /// Fleet sessions' own limits (`[sessions]`): a session is long-lived and
@@ -124,6 +127,15 @@ pub struct SessionSettings {
     pub max_open_tasks: usize,
     pub table_cache_mb: usize,
     pub retention_seconds: f64,
+    pub max_retained: usize,
+    pub event_window_kb: usize,
+    pub command_queue: usize,
+    pub idempotency_keys: usize,
+    pub idempotency_kb: usize,
+    pub max_task_errands: usize,
+    pub max_errands: usize,
+    pub max_session_memory_mb: usize,
+    pub run_window_steps: usize,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -157,6 +169,17 @@ pub struct LogSettings {
 }
 
 /// A string that never prints (Debug shows whether it is set, not its value).
+/// Whether the API asks for a token (`server.auth`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AuthMode {
+    /// `server.auth_token` is required on the API routes; a server on an
+    /// address other machines can reach refuses to start without one.
+    Token,
+    /// No token, on purpose: for a server behind a proxy that authenticates.
+    None,
+}
+
 #[derive(Clone, Default, Deserialize)]
 #[serde(transparent)]
 pub struct Secret(String);
@@ -224,8 +247,7 @@ impl Settings {
 
     fn check(&self) -> Result<(), ConfigError> {
         let invalid = |key, message: &str| Err(ConfigError::Invalid { key, message: message.into() });
-        self.listen_addr()?;
-        self.ops_addr()?;
+        self.check_auth()?;
         if self.workers.inference_threads == 0 {
             return invalid("workers.inference_threads", "must be at least 1");
         }
@@ -265,6 +287,14 @@ impl Settings {
             ("sessions.max_map_side", ss.max_map_side as usize),
             ("sessions.event_window_steps", ss.event_window_steps),
             ("sessions.table_cache_mb", ss.table_cache_mb),
+            ("sessions.event_window_kb", ss.event_window_kb),
+            ("sessions.command_queue", ss.command_queue),
+            ("sessions.idempotency_keys", ss.idempotency_keys),
+            ("sessions.max_task_errands", ss.max_task_errands),
+            ("sessions.max_errands", ss.max_errands),
+            ("sessions.max_session_memory_mb", ss.max_session_memory_mb),
+            ("sessions.run_window_steps", ss.run_window_steps),
+            ("plans.max_retained_mb", self.plans.max_retained_mb),
         ] {
             if v == 0 {
                 return invalid(key, "must be at least 1");
@@ -290,6 +320,36 @@ impl Settings {
             }
         }
         Ok(())
+    }
+
+    /// A server that other machines can reach serves the API only behind a
+    /// token, unless `server.auth = "none"` says it should not: a Secret
+    /// that failed to mount must not silently open the fleet to anyone.
+    fn check_auth(&self) -> Result<(), ConfigError> {
+        let api = self.listen_addr()?;
+        self.ops_addr()?;
+        let grpc = self.grpc_addr()?;
+        let token = !self.server.auth_token.is_empty();
+        match self.server.auth {
+            AuthMode::None if token => Err(ConfigError::Invalid {
+                key: "server.auth",
+                message: "is `none` while server.auth_token is set: say `token` to use it, or unset the token".into(),
+            }),
+            AuthMode::Token if !token => {
+                match [Some(api), grpc].into_iter().flatten().find(|a| !a.ip().is_loopback()) {
+                    Some(open) => Err(ConfigError::Invalid {
+                        key: "server.auth_token",
+                        message: format!(
+                            "is empty while the server listens on {open}, which other machines can reach: \
+                         set a token (HIMAP_SERVER__AUTH_TOKEN), listen on a loopback address, or set \
+                         server.auth = \"none\" to serve without one on purpose"
+                        ),
+                    }),
+                    None => Ok(()),
+                }
+            }
+            _ => Ok(()),
+        }
     }
 
     pub fn listen_addr(&self) -> Result<SocketAddr, ConfigError> {

@@ -71,6 +71,10 @@ pub struct Metrics {
     pub session_goals_reached: IntCounter,
     /// Ended sessions by reason: ended, horizon, idle, shutting_down, failed.
     pub sessions_ended: IntCounterVec,
+    /// Panics contained, by where they happened: `session` (a session's
+    /// thread: the session ends `failed`) or `plan` (a plan's task: the plan
+    /// ends with an `internal` error event).
+    pub panics: IntCounterVec,
 }
 
 fn exp_buckets(start: f64, factor: f64, n: usize) -> Vec<f64> {
@@ -165,6 +169,14 @@ impl Metrics {
         let sessions_ended =
             IntCounterVec::new(Opts::new("himap_sessions_ended_total", "Fleet sessions ended, by reason"), &["reason"])
                 .expect("metric");
+        let panics = IntCounterVec::new(
+            Opts::new("himap_panics_total", "Panics contained in a session thread or a plan task, by where"),
+            &["where"],
+        )
+        .expect("metric");
+        for label in ["session", "plan"] {
+            panics.with_label_values(&[label]);
+        }
         for model_id in &model_ids {
             build_info.with_label_values(&[env!("CARGO_PKG_VERSION"), model_id]).set(1);
         }
@@ -189,6 +201,7 @@ impl Metrics {
             Box::new(session_tasks_done.clone()),
             Box::new(session_goals_reached.clone()),
             Box::new(sessions_ended.clone()),
+            Box::new(panics.clone()),
         ] {
             registry.register(c).expect("metric names are unique");
         }
@@ -212,6 +225,7 @@ impl Metrics {
             session_tasks_done,
             session_goals_reached,
             sessions_ended,
+            panics,
         }
     }
 

@@ -40,5 +40,14 @@ pub mod telemetry;
 pub mod viewer;
 
 pub use config::Settings;
+
+/// Locks `m`, taking the data of a poisoned lock as it is: every lock in the
+/// service guards data that a panicking holder leaves consistent (whole
+/// values replaced, counters), and a panic is contained where it happened
+/// (`run::spawn`, the session thread), so one failure must not turn every
+/// later request into a second one.
+pub(crate) fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
 pub use startup::{Application, StartupError};
 pub use state::AppState;

@@ -15,6 +15,8 @@ use crate::service::source::{PlanRun, SearchReport, SourceError};
 use crate::service::state::AppState;
 use crate::service::store::{PlanEntry, Watcher};
 use axum::http::StatusCode;
+use futures_util::FutureExt;
+use std::panic::AssertUnwindSafe;
 use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::OwnedSemaphorePermit;
@@ -99,10 +101,45 @@ pub fn admit(
     Ok(watcher)
 }
 
-/// Spawns the plan onto the runtime, in a span carrying its plan id.
+/// Spawns the plan onto the runtime, in a span carrying its plan id. A
+/// panic in the run is contained here: the plan ends with an `internal`
+/// error event (its followers are not left waiting), and is counted.
 pub fn spawn(state: Arc<AppState>, job: PlanJob, request_id: String) {
     let span = tracing::info_span!("plan", plan_id = %job.entry.id, request_id = %request_id);
-    tokio::spawn(run(state, job).instrument(span));
+    let entry = job.entry.clone();
+    let mode = job.request.options.mode.as_str();
+    let labels = [job.model_id.clone(), mode.to_owned(), job.transport.label().to_owned()];
+    let guarded = async move {
+        let Err(panic) = AssertUnwindSafe(run(state.clone(), job)).catch_unwind().await else { return };
+        let message = crate::service::layers::panic_message(panic.as_ref());
+        tracing::error!(panic = %message, "a plan's task panicked; the plan ended with an internal error");
+        state.metrics.panics.with_label_values(&["plan"]).inc();
+        let [model_id, mode, transport] = &labels;
+        state.metrics.plans.with_label_values(&[model_id, mode, Outcome::Failed.label(), transport]).inc();
+        if !entry.is_finished() {
+            let message = "the planner failed on this plan (an internal error, logged)".to_owned();
+            entry.push(PlanEvent::Error(ErrorBody { code: "internal".into(), message, field: None }));
+        }
+        state.store.finished(entry.id);
+    };
+    tokio::spawn(guarded.instrument(span));
+}
+
+/// Holds a gauge up by one while it lives, so that a run that unwinds
+/// still brings it down.
+pub struct GaugeHeld(prometheus::IntGauge);
+
+impl GaugeHeld {
+    pub fn new(gauge: &prometheus::IntGauge) -> GaugeHeld {
+        gauge.inc();
+        GaugeHeld(gauge.clone())
+    }
+}
+
+impl Drop for GaugeHeld {
+    fn drop(&mut self) {
+        self.0.dec();
+    }
 }
 
 async fn run(state: Arc<AppState>, job: PlanJob) {
@@ -113,7 +150,7 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
     let by_model = [model_id.as_str()];
     let step_duration = metrics.step_duration.with_label_values(&by_model);
     let agent_steps = metrics.agent_steps.with_label_values(&by_model);
-    metrics.live_plans.inc();
+    let live = GaugeHeld::new(&metrics.live_plans);
     let instance = &request.instance;
     let grid = instance.grid();
     let opts = &request.options;
@@ -257,7 +294,7 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
     };
     metrics.plans.with_label_values(&[model_id.as_str(), opts.mode.as_str(), label.label(), transport.label()]).inc();
     metrics.plan_duration.with_label_values(&by_model).observe(wall);
-    metrics.live_plans.dec();
+    drop(live);
     state.store.finished(entry.id);
     drop(permit);
 }

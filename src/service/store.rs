@@ -7,6 +7,7 @@
 //! disconnect stops a plan within one step.
 
 use crate::service::events::{PlanDocument, PlanEvent};
+use crate::service::lock;
 use crate::service::plan_view::{PlanInstance, PlanListing};
 use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -220,10 +221,4 @@ impl PlanStore {
             }
         }
     }
-}
-
-/// Locks, recovering the data from a poisoned mutex (a panicking holder cannot
-/// leave these simple collections half-updated).
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }

@@ -316,6 +316,11 @@ impl Session {
         self.board.known()
     }
 
+    /// Errands of the tasks still to be done (not yet revealed, open, held).
+    pub fn errands_held(&self) -> usize {
+        self.board.errands()
+    }
+
     pub fn table_use(&self) -> TableUse {
         let c = &self.cache;
         TableUse { cached: c.len(), bytes: c.len() * c.table_bytes(), computed: c.computed() }

@@ -110,6 +110,8 @@ pub struct TaskBoard {
     /// Tasks known so far (the next task's id).
     known: usize,
     finished: usize,
+    /// Errands of the tasks the board holds (hidden, open and held).
+    errands: usize,
     reach: Reach,
 }
 
@@ -127,6 +129,7 @@ impl TaskBoard {
             holding: vec![None; robots],
             known: 0,
             finished: 0,
+            errands: 0,
         };
         let pool_size = pool_size.min(tasks.len());
         let mut all = tasks.into_iter();
@@ -164,6 +167,7 @@ impl TaskBoard {
     fn unmeasured(&mut self, errands: Errands) -> Task {
         let id = self.known;
         self.known += 1;
+        self.errands += errands.len();
         Task { id, region: self.regions.of_cell(errands[0]), inner: 0, errands }
     }
 
@@ -189,6 +193,11 @@ impl TaskBoard {
 
     pub fn finished(&self) -> usize {
         self.finished
+    }
+
+    /// Errands of the tasks still to be done (not yet revealed, open, held).
+    pub fn errands(&self) -> usize {
+        self.errands
     }
 
     pub fn open_count(&self) -> usize {
@@ -243,6 +252,7 @@ impl TaskBoard {
             *done += 1;
             return Some(Progress::Errand { task: id });
         }
+        self.errands -= task.errands.len();
         self.holding[robot] = None;
         self.finished += 1;
         // A finished task's place in the pool goes to the next in the file.

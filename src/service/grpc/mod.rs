@@ -62,9 +62,12 @@ pub async fn serve(listener: TcpListener, state: Arc<AppState>) -> Result<(), to
 
     // The larger of the two body limits: each call checks its own.
     let limit = state.settings.server.body_limit_bytes.max(state.settings.sessions.body_limit_bytes);
+    // What a stock client accepts (4 MiB unless it raises its own limit): a
+    // larger answer is refused here as RESOURCE_EXHAUSTED, naming the size,
+    // rather than sent for the client to fail on.
     let planner = PlannerServer::new(planner::PlannerService { state: state.clone() })
         .max_decoding_message_size(limit)
-        .max_encoding_message_size(usize::MAX);
+        .max_encoding_message_size(state.settings.server.grpc_max_reply_bytes);
     // The Planner only: health and reflection take no token, as /readyz takes none.
     let planner = bearer(&state).named_layer(planner);
     let (shutdown, closing) = (state.shutdown.clone(), state.shutdown.clone());

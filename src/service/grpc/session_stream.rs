@@ -46,7 +46,18 @@ pub async fn open(
         )
         .with_field("command")
     };
-    let first = commands.message().await?.ok_or_else(|| status::to_status(&misplaced()))?;
+    // A stream that never says what it is for holds a connection and a
+    // task: it gets as long as any short request does.
+    let timeout = state.settings.request_timeout();
+    let first = match tokio::time::timeout(timeout, commands.message()).await {
+        Ok(first) => first?.ok_or_else(|| status::to_status(&misplaced()))?,
+        Err(_) => {
+            return Err(Status::deadline_exceeded(format!(
+                "no first command (`create` or `attach`) within {} s",
+                state.settings.server.request_timeout_seconds
+            )))
+        }
+    };
     let limit = state.settings.sessions.body_limit_bytes;
     if first.encoded_len() > limit {
         return Err(call.refuse(&state, ("too_large", ApiError::body_too_large(limit))));
@@ -130,7 +141,17 @@ async fn answer_commands(
         let reply = if command.encoded_len() > limit {
             error_reply(&ApiError::body_too_large(limit))
         } else {
-            answer(&state, &handle, command.command).await
+            // The same budget as an HTTP command (whose timeout layer answers
+            // 504); an idempotency key lets the client retry it safely.
+            let timeout = state.settings.request_timeout();
+            match tokio::time::timeout(timeout, answer(&state, &handle, command)).await {
+                Ok(reply) => reply,
+                Err(_) => error_reply(&ApiError::new(
+                    axum::http::StatusCode::GATEWAY_TIMEOUT,
+                    "deadline_exceeded",
+                    format!("no answer within {} s", state.settings.server.request_timeout_seconds),
+                )),
+            }
         };
         let reply = SessionReply { reply: Some(reply), command: Some(number), event_id: None };
         if replies.send(Ok(reply)).await.is_err() {
@@ -140,21 +161,28 @@ async fn answer_commands(
 }
 
 /// One command's answer: what the HTTP route would answer, as a reply.
-async fn answer(state: &AppState, handle: &SessionHandle, command: Option<Command>) -> Reply {
-    let body = |json: Value| convert::body_bytes(&json);
-    let answered = match command {
-        Some(Command::Goals(goals)) => api::goals(handle, &body(convert::goals_request(&goals)))
+async fn answer(state: &Arc<AppState>, handle: &Arc<SessionHandle>, command: pb::SessionCommand) -> Reply {
+    let body = |json: Value| axum::body::Bytes::from(convert::body_bytes(&json));
+    let key = match command.idempotency_key.as_deref().map(|k| api::idempotency_key(k, "idempotency_key")) {
+        None => None,
+        Some(Ok(key)) => Some(key),
+        Some(Err(e)) => return error_reply(&e),
+    };
+    let answered = match command.command {
+        Some(Command::Goals(goals)) => api::goals(state, handle, key, body(convert::goals_request(&goals)))
             .await
             .map(|v| from_json("himap.v1.GoalsReply", v).map(Reply::Goals)),
-        Some(Command::Tasks(tasks)) => api::tasks(state, handle, &body(convert::tasks_request(&tasks)))
+        Some(Command::Tasks(tasks)) => api::tasks(state, handle, key, body(convert::tasks_request(&tasks)))
             .await
             .map(|v| from_json("himap.v1.TasksReply", v).map(Reply::Tasks)),
-        Some(Command::Positions(positions)) => api::positions(handle, &body(convert::positions_request(&positions)))
-            .await
-            .map(|v| from_json("himap.v1.PositionsReply", v).map(Reply::Positions)),
-        Some(Command::Pause(())) => control(handle, Control::Pause).await,
-        Some(Command::Resume(())) => control(handle, Control::Resume).await,
-        Some(Command::End(())) => control(handle, Control::End).await,
+        Some(Command::Positions(positions)) => {
+            api::positions(state, handle, key, body(convert::positions_request(&positions)))
+                .await
+                .map(|v| from_json("himap.v1.PositionsReply", v).map(Reply::Positions))
+        }
+        Some(Command::Pause(())) => control(state, handle, Control::Pause).await,
+        Some(Command::Resume(())) => control(state, handle, Control::Resume).await,
+        Some(Command::End(())) => control(state, handle, Control::End).await,
         Some(Command::Create(_) | Command::Attach(_)) | None => Err(ApiError::bad_request(
             "misplaced_command",
             "`create` and `attach` come first only, and every later command names one of goals, tasks, positions, pause, resume or end",
@@ -170,8 +198,12 @@ async fn answer(state: &AppState, handle: &SessionHandle, command: Option<Comman
     }
 }
 
-async fn control(handle: &SessionHandle, control: Control) -> Result<Result<Reply, Status>, ApiError> {
-    let state = api::control(handle, control).await?;
+async fn control(
+    state: &AppState,
+    handle: &SessionHandle,
+    control: Control,
+) -> Result<Result<Reply, Status>, ApiError> {
+    let state = api::control(state, handle, control).await?;
     Ok(from_json("himap.v1.SessionState", state).map(Reply::State))
 }
 

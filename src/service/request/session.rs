@@ -312,6 +312,7 @@ fn parse_task_list(value: &Json, at: &At, grid: &Grid, limits: &SessionSettings)
         ));
     }
     let mut tasks = Vec::with_capacity(list.len());
+    let mut total = 0usize;
     for (i, item) in list.iter().enumerate() {
         let at = at.index(i);
         let t = json::object(item, &at, TASK, &["errands"])?;
@@ -319,6 +320,22 @@ fn parse_task_list(value: &Json, at: &At, grid: &Grid, limits: &SessionSettings)
         let errands = json::array(errands, &errands_at, ERRANDS)?;
         if errands.is_empty() {
             return Err(errands_at.unprocessable("no_errands", "a task needs at least one errand"));
+        }
+        if errands.len() > limits.max_task_errands {
+            return Err(errands_at.unprocessable(
+                "too_many_errands",
+                format!("{} errands; a task has at most {}", errands.len(), limits.max_task_errands),
+            ));
+        }
+        total += errands.len();
+        if total > limits.max_errands {
+            return Err(errands_at.unprocessable(
+                "too_many_errands",
+                format!(
+                    "the tasks up to this one have {total} errands; a session holds at most {}",
+                    limits.max_errands
+                ),
+            ));
         }
         let cells = errands
             .iter()
@@ -444,6 +461,24 @@ mod tests {
         for (result, code, field) in cases {
             assert_eq!(code_and_field(result), (code.to_owned(), Some(field.to_owned())));
         }
+    }
+
+    #[test]
+    fn errands_are_bounded_per_task_and_per_session() {
+        let mut limits = Settings::defaults().sessions;
+        limits.max_task_errands = 2;
+        limits.max_errands = 3;
+        let s = create(&format!(r#"{{"map": {MAP}, "robots": [{{"id": "a", "at": {{"x": 0, "y": 0}}}}]}}"#)).unwrap();
+        let task = |n: usize| format!(r#"{{"errands": [{}]}}"#, vec![r#"{"x": 0, "y": 2}"#; n].join(","));
+        let post = |tasks: &[String]| {
+            parse_tasks(format!(r#"{{"tasks": [{}]}}"#, tasks.join(",")).as_bytes(), &s.grid, &limits)
+        };
+        assert_eq!(post(&[task(2), task(1)]).unwrap().len(), 2, "at both bounds");
+        assert_eq!(code_and_field(post(&[task(3)])), ("too_many_errands".into(), Some("tasks[0].errands".into())));
+        assert_eq!(
+            code_and_field(post(&[task(2), task(2)])),
+            ("too_many_errands".into(), Some("tasks[1].errands".into()))
+        );
     }
 
     #[test]

@@ -109,7 +109,7 @@ const ECHO_LIMIT: usize = 100;
 /// Exactly one `Content-Type`, and it is JSON. A missing one is refused too:
 /// every client the project ships sends it, and guessing would let a form post
 /// (`curl -d`'s default) be read as JSON by accident.
-fn check_content_type(headers: &HeaderMap) -> Result<(), ApiError> {
+pub(super) fn check_content_type(headers: &HeaderMap) -> Result<(), ApiError> {
     let mut values = headers.get_all(header::CONTENT_TYPE).iter();
     let (first, second) = (values.next(), values.next());
     let Some(value) = first else {

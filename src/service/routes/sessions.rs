@@ -14,7 +14,11 @@
 //! | `POST /sessions/{id}/pause`, `/resume` | the state |
 //! | `DELETE /sessions/{id}` | the final state |
 //!
-//! A command to an ended session is 409 `session_ended`.
+//! A command to an ended session is 409 `session_ended`; one to a session
+//! whose queue is full, 503 `overloaded`. Goals, tasks and positions take an
+//! `Idempotency-Key` header: a retry with the same key and body gets the
+//! first answer and is not applied again (`session::once`). Pause and resume
+//! must be declared `Content-Type: application/json` (any body).
 
 use super::plan::read_body;
 use crate::service::error::{ApiError, Refusal};
@@ -85,18 +89,31 @@ pub async fn events(
     })())
 }
 
-/// The session a command names and the command's body, read against the
-/// session limits; 409 once the session has ended.
+/// The session a command names, the command's body, read against the
+/// session limits, and its idempotency key; 409 once the session has ended.
 async fn command_request(
     state: &AppState,
     id: Result<Path<String>, PathRejection>,
     headers: &HeaderMap,
     body: Body,
-) -> Result<(Arc<SessionHandle>, axum::body::Bytes), ApiError> {
+) -> Result<(Arc<SessionHandle>, Option<String>, axum::body::Bytes), ApiError> {
     let handle = find(state, id)?;
     api::refuse_if_ended(&handle)?;
+    let key = idempotency_key(headers)?;
     let bytes = read_body(headers, body, state.settings.sessions.body_limit_bytes).await.map_err(|(_, e)| e)?;
-    Ok((handle, bytes))
+    Ok((handle, key, bytes))
+}
+
+/// The one `Idempotency-Key` header, if any (400 for two, or a bad one).
+fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, ApiError> {
+    const FIELD: &str = "Idempotency-Key";
+    let mut values = headers.get_all(FIELD).iter();
+    let (Some(value), second) = (values.next(), values.next()) else { return Ok(None) };
+    let text = match (value.to_str(), second) {
+        (Ok(text), None) => text,
+        _ => return api::idempotency_key("", FIELD).map(Some),
+    };
+    api::idempotency_key(text, FIELD).map(Some)
 }
 
 pub async fn goals(
@@ -107,8 +124,8 @@ pub async fn goals(
 ) -> Response {
     answer(
         async {
-            let (handle, bytes) = command_request(&state, id, &headers, body).await?;
-            Ok(Json(api::goals(&handle, &bytes).await?).into_response())
+            let (handle, key, bytes) = command_request(&state, id, &headers, body).await?;
+            Ok(Json(api::goals(&state, &handle, key, bytes).await?).into_response())
         }
         .await,
     )
@@ -122,8 +139,8 @@ pub async fn tasks(
 ) -> Response {
     answer(
         async {
-            let (handle, bytes) = command_request(&state, id, &headers, body).await?;
-            Ok(Json(api::tasks(&state, &handle, &bytes).await?).into_response())
+            let (handle, key, bytes) = command_request(&state, id, &headers, body).await?;
+            Ok(Json(api::tasks(&state, &handle, key, bytes).await?).into_response())
         }
         .await,
     )
@@ -137,8 +154,8 @@ pub async fn positions(
 ) -> Response {
     answer(
         async {
-            let (handle, bytes) = command_request(&state, id, &headers, body).await?;
-            Ok(Json(api::positions(&handle, &bytes).await?).into_response())
+            let (handle, key, bytes) = command_request(&state, id, &headers, body).await?;
+            Ok(Json(api::positions(&state, &handle, key, bytes).await?).into_response())
         }
         .await,
     )
@@ -148,18 +165,42 @@ async fn control(state: Arc<AppState>, id: Result<Path<String>, PathRejection>, 
     answer(
         async {
             let handle = find(&state, id)?;
-            Ok(Json(api::control(&handle, control).await?).into_response())
+            Ok(Json(api::control(&state, &handle, control).await?).into_response())
         }
         .await,
     )
 }
 
-pub async fn pause(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
-    control(state, id, Control::Pause).await
+/// Pause and resume are POSTs that change a fleet: declared JSON (any body),
+/// so that a cross-site HTML form, which cannot send that type without the
+/// browser asking first, cannot pause a fleet with a visitor's token-less
+/// credentials.
+async fn json_control(
+    state: Arc<AppState>,
+    id: Result<Path<String>, PathRejection>,
+    headers: &HeaderMap,
+    control: Control,
+) -> Response {
+    if let Err(e) = super::plan::check_content_type(headers) {
+        return e.into_response();
+    }
+    self::control(state, id, control).await
 }
 
-pub async fn resume(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
-    control(state, id, Control::Resume).await
+pub async fn pause(
+    State(state): State<Arc<AppState>>,
+    id: Result<Path<String>, PathRejection>,
+    headers: HeaderMap,
+) -> Response {
+    json_control(state, id, &headers, Control::Pause).await
+}
+
+pub async fn resume(
+    State(state): State<Arc<AppState>>,
+    id: Result<Path<String>, PathRejection>,
+    headers: HeaderMap,
+) -> Response {
+    json_control(state, id, &headers, Control::Resume).await
 }
 
 /// Ends the session; ending an ended one answers its final state again.

@@ -47,6 +47,8 @@ pub enum CommandError {
     Session(#[from] SessionError),
     #[error("{posted} tasks would make {total} open; a session holds at most {max}")]
     TooManyOpenTasks { posted: usize, total: usize, max: usize },
+    #[error("{posted} errands would make {total} to do; a session holds at most {max}")]
+    TooManyErrands { posted: usize, total: usize, max: usize },
 }
 
 pub struct Actor {
@@ -138,10 +140,15 @@ impl Actor {
                 let _ = reply.send(result);
             }
             Command::Tasks(tasks, reply) => {
-                let max = self.state.settings.sessions.max_open_tasks;
+                let limits = &self.state.settings.sessions;
+                let (max, max_errands) = (limits.max_open_tasks, limits.max_errands);
                 let total = self.session.open_tasks() + tasks.len();
+                let posted_errands: usize = tasks.iter().map(Vec::len).sum();
+                let total_errands = self.session.errands_held() + posted_errands;
                 let result = if total > max {
                     Err(CommandError::TooManyOpenTasks { posted: tasks.len(), total, max })
+                } else if total_errands > max_errands {
+                    Err(CommandError::TooManyErrands { posted: posted_errands, total: total_errands, max: max_errands })
                 } else {
                     self.session.post_tasks(tasks).map_err(CommandError::from)
                 };
@@ -275,4 +282,20 @@ pub fn snapshot_of(session: &Session, status: Status, goals_reached: u64, overru
         overruns,
         tables: session.table_use(),
     }
+}
+
+/// Ends a session whose thread panicked: its last snapshot, marked ended
+/// `failed`, and the `ended` event its followers wait for.
+pub fn fail_after_panic(state: &AppState, handle: &SessionHandle) {
+    let mut last = (*handle.log.snapshot()).clone();
+    if matches!(last.status, Status::Ended(_)) {
+        return;
+    }
+    last.status = Status::Ended(EndReason::Failed);
+    // The panic's text is logged, not sent: it may name internals.
+    let message = Some(format!("the session's planner failed at step {} (an internal error, logged)", last.t + 1));
+    let ended = SessionEvent::Ended { t: last.t, reason: EndReason::Failed, tasks_done: last.tasks_done, message };
+    let data = Arc::<str>::from(ended.to_json(&handle.grid, &handle.robots).to_string());
+    state.metrics.sessions_ended.with_label_values(&[EndReason::Failed.as_str()]).inc();
+    handle.log.publish(vec![(last.t, ended.name(), data)], last);
 }

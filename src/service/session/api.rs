@@ -10,8 +10,10 @@ use crate::service::error::{ApiError, Refusal};
 use crate::service::request::session::{self as parse, describe};
 use crate::service::session::actor::{Command, CommandError};
 use crate::service::session::events::Snapshot;
-use crate::service::session::{SessionHandle, StartError};
+use crate::service::session::once::{self, Answer, Claim};
+use crate::service::session::{AskError, SessionHandle, StartError};
 use crate::service::state::AppState;
+use axum::body::Bytes;
 use axum::http::StatusCode;
 use serde_json::{json, Value};
 use std::sync::Arc;
@@ -106,35 +108,116 @@ pub fn refuse_if_ended(handle: &SessionHandle) -> Result<(), ApiError> {
     }
 }
 
+/// What a session's thread not answering means for the client.
+fn not_asked(state: &AppState, e: AskError) -> ApiError {
+    match e {
+        AskError::Ended => ended(),
+        AskError::QueueFull => {
+            let mut e = ApiError::overloaded(state.settings.limits.retry_after_seconds);
+            e.body.message = format!(
+                "the session has {} commands waiting, as many as it queues; retry later",
+                state.settings.sessions.command_queue
+            );
+            e
+        }
+    }
+}
+
+/// A client's idempotency key for a command (`Idempotency-Key`, or gRPC's
+/// `idempotency_key`): visible ASCII, at most [`once::MAX_KEY_LEN`] bytes.
+pub fn idempotency_key(text: &str, field: &str) -> Result<String, ApiError> {
+    let visible = |b: u8| (0x21..=0x7e).contains(&b);
+    if text.is_empty() || text.len() > once::MAX_KEY_LEN || !text.bytes().all(visible) {
+        return Err(ApiError::bad_request(
+            "invalid_idempotency_key",
+            format!("an idempotency key is 1 to {} visible ASCII characters", once::MAX_KEY_LEN),
+        )
+        .with_field(field));
+    }
+    Ok(text.to_owned())
+}
+
+/// Which command a body is for, so that one key cannot answer two kinds.
+#[derive(Clone, Copy)]
+enum Kind {
+    Goals,
+    Tasks,
+    Positions,
+}
+
+/// Runs `apply` at most once per `key` (none: every time). The first try's
+/// answer is recorded by a task of its own, so that it is kept even when
+/// this request is dropped before the session answers.
+async fn once_per_key<F>(handle: &Arc<SessionHandle>, key: Option<String>, kind: Kind, body: &Bytes, apply: F) -> Answer
+where
+    F: std::future::Future<Output = Answer> + Send + 'static,
+{
+    let Some(key) = key else { return apply.await };
+    let mut claimed = vec![kind as u8];
+    claimed.extend_from_slice(body);
+    match handle.answers.claim(&key, &claimed) {
+        Claim::Reused => Err(ApiError::unprocessable(
+            "idempotency_key_reused",
+            "Idempotency-Key",
+            "this key was sent with another command; a retry sends the same command with the same key",
+        )),
+        Claim::Replay(answer) => once::answer_of(answer).await,
+        Claim::First(sender) => {
+            let answer = sender.subscribe();
+            let handle = handle.clone();
+            tokio::spawn(async move {
+                let answered = apply.await;
+                handle.answers.settle(&key, &sender, answered);
+            });
+            once::answer_of(answer).await
+        }
+    }
+}
+
 /// `POST /sessions/{id}/goals`: `{released_tasks}`.
-pub async fn goals(handle: &SessionHandle, body: &[u8]) -> Result<Value, ApiError> {
+pub async fn goals(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
     refuse_if_ended(handle)?;
-    let goals = parse::parse_goals(body, &handle.grid, &handle.robots)?;
-    let robots: Vec<usize> = goals.iter().map(|&(r, _)| r).collect();
-    let released = handle.ask(|r| Command::Goals(goals, r)).await.map_err(|_| ended())?;
-    let released = released.map_err(|e| command_error(handle, e, "goals", &robots))?;
-    Ok(json!({"released_tasks": released}))
+    let (state_, handle_, bytes) = (state.clone(), handle.clone(), body.clone());
+    once_per_key(handle, key, Kind::Goals, &body, async move {
+        let (state, handle) = (state_, handle_);
+        let goals = parse::parse_goals(&bytes, &handle.grid, &handle.robots)?;
+        let robots: Vec<usize> = goals.iter().map(|&(r, _)| r).collect();
+        let released = handle.ask(|r| Command::Goals(goals, r)).await.map_err(|e| not_asked(&state, e))?;
+        let released = released.map_err(|e| command_error(&handle, e, "goals", &robots))?;
+        Ok(json!({"released_tasks": released}))
+    })
+    .await
 }
 
 /// `POST /sessions/{id}/tasks`: `{task_ids}`.
-pub async fn tasks(state: &AppState, handle: &SessionHandle, body: &[u8]) -> Result<Value, ApiError> {
+pub async fn tasks(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
     refuse_if_ended(handle)?;
-    let tasks = parse::parse_tasks(body, &handle.grid, &state.settings.sessions)?;
-    let ids = handle.ask(|r| Command::Tasks(tasks, r)).await.map_err(|_| ended())?;
-    let ids = ids.map_err(|e| command_error(handle, e, "tasks", &[]))?;
-    Ok(json!({"task_ids": ids.collect::<Vec<_>>()}))
+    let (state_, handle_, bytes) = (state.clone(), handle.clone(), body.clone());
+    once_per_key(handle, key, Kind::Tasks, &body, async move {
+        let (state, handle) = (state_, handle_);
+        let tasks = parse::parse_tasks(&bytes, &handle.grid, &state.settings.sessions)?;
+        let ids = handle.ask(|r| Command::Tasks(tasks, r)).await.map_err(|e| not_asked(&state, e))?;
+        let ids = ids.map_err(|e| command_error(&handle, e, "tasks", &[]))?;
+        Ok(json!({"task_ids": ids.collect::<Vec<_>>()}))
+    })
+    .await
 }
 
 /// `POST /sessions/{id}/positions`: `{accepted, dropped_work}`.
-pub async fn positions(handle: &SessionHandle, body: &[u8]) -> Result<Value, ApiError> {
+pub async fn positions(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
     refuse_if_ended(handle)?;
-    let reports = parse::parse_positions(body, &handle.grid, &handle.robots)?;
-    let robots: Vec<usize> = reports.iter().map(|r| r.robot).collect();
-    let accepted = reports.len();
-    let result = handle.ask(|r| Command::Positions(reports, r)).await.map_err(|_| ended())?;
-    let dropped = result.map_err(|e| command_error(handle, e, "positions", &robots))?;
-    let dropped: Vec<&str> = dropped.into_iter().map(|r| handle.robots.id(r)).collect();
-    Ok(json!({"accepted": accepted, "dropped_work": dropped}))
+    let (state_, handle_, bytes) = (state.clone(), handle.clone(), body.clone());
+    once_per_key(handle, key, Kind::Positions, &body, async move {
+        let (state, handle) = (state_, handle_);
+        let reports = parse::parse_positions(&bytes, &handle.grid, &handle.robots)?;
+        let robots: Vec<usize> = reports.iter().map(|r| r.robot).collect();
+        let accepted = reports.len();
+        let result = handle.ask(|r| Command::Positions(reports, r)).await.map_err(|e| not_asked(&state, e))?;
+        let dropped = result.map_err(|e| command_error(&handle, e, "positions", &robots))?;
+        let dropped: Vec<&str> = dropped.into_iter().map(|r| handle.robots.id(r)).collect();
+        Ok(json!({"accepted": accepted, "dropped_work": dropped}))
+    })
+    .await
 }
 
 /// The commands without a body.
@@ -146,15 +229,18 @@ pub enum Control {
     End,
 }
 
-/// Pause, resume or end: the state after it.
-pub async fn control(handle: &SessionHandle, control: Control) -> Result<Value, ApiError> {
+/// Pause, resume or end: the state after it. Each is idempotent by itself
+/// (pausing a paused session changes nothing), so none needs a key.
+pub async fn control(state: &AppState, handle: &SessionHandle, control: Control) -> Answer {
     let command: fn(tokio::sync::oneshot::Sender<()>) -> Command = match control {
         Control::Pause => Command::Pause,
         Control::Resume => Command::Resume,
         Control::End => Command::End,
     };
-    if handle.ask(command).await.is_err() && control != Control::End {
-        return Err(ended());
+    match handle.ask(command).await {
+        Ok(()) => {}
+        Err(AskError::Ended) if control == Control::End => {}
+        Err(e) => return Err(not_asked(state, e)),
     }
     Ok(latest_state(handle))
 }
@@ -174,6 +260,7 @@ fn command_error(handle: &SessionHandle, e: CommandError, list: &str, robots: &[
     let message = e.to_string();
     match e {
         CommandError::TooManyOpenTasks { .. } => ApiError::unprocessable("too_many_tasks", list, message),
+        CommandError::TooManyErrands { .. } => ApiError::unprocessable("too_many_errands", list, message),
         CommandError::Session(SessionError::Jump { robot, from, to }) => {
             let field = entry(robot).map_or(list.to_owned(), |i| format!("{list}[{i}].at"));
             ApiError::unprocessable(

@@ -7,10 +7,11 @@
 //! the snapshot are replaced under one lock, so a snapshot's `seq` is always
 //! exactly the last event it includes.
 
+use crate::service::lock;
 use crate::service::session::events::{Logged, Snapshot, Status};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use tokio::sync::watch;
 
@@ -36,6 +37,10 @@ pub enum Since {
     Events(Vec<Arc<Logged>>),
     /// It is older than the window: start from the snapshot.
     TooOld,
+    /// It names an event the session has not published (a client that
+    /// followed another session, or another process's): start from the
+    /// snapshot too, rather than wait for an event that may never come.
+    Ahead,
 }
 
 impl EventLog {
@@ -82,10 +87,13 @@ impl EventLog {
         lock(&self.inner).snapshot.clone()
     }
 
-    /// The events after `after`, or [`Since::TooOld`] when some of them have
-    /// left the window.
+    /// The events after `after`; [`Since::TooOld`] when some of them have
+    /// left the window, [`Since::Ahead`] when `after` is past the last event.
     pub fn since(&self, after: u64) -> Since {
         let inner = lock(&self.inner);
+        if after >= inner.next_seq {
+            return Since::Ahead;
+        }
         let first_kept = inner.window.front().map_or(inner.next_seq, |e| e.seq);
         if after + 1 < first_kept {
             return Since::TooOld;
@@ -131,10 +139,6 @@ impl Drop for WatchGuard {
     }
 }
 
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -167,5 +171,6 @@ mod tests {
         assert_eq!(recent.iter().map(|e| e.seq).collect::<Vec<_>>(), [7, 8, 9, 10]);
         assert!(matches!(log.since(2), Since::TooOld), "step 1's events have left the window");
         assert!(matches!(log.since(10), Since::Events(e) if e.is_empty()));
+        assert!(matches!(log.since(11), Since::Ahead), "no event 11 has been published");
     }
 }

@@ -13,6 +13,7 @@ pub mod actor;
 pub mod api;
 pub mod events;
 pub mod log;
+pub mod once;
 pub mod sse;
 
 use crate::core::grid::Grid;
@@ -21,7 +22,9 @@ use crate::core::validator::StepChecker;
 use crate::planner::lifelong::{Session, SessionError, SessionOptions};
 use crate::planner::PlanSettings;
 use crate::policy::observation::NO_OBSERVATION;
+use crate::service::lock;
 use crate::service::request::session::{CreateSession, Guides, RobotIndex, SessionSpec};
+use crate::service::run::GaugeHeld;
 use crate::service::source::SessionPolicy;
 use crate::service::state::AppState;
 use crate::solvers::flow::FlowWeights;
@@ -29,7 +32,8 @@ use actor::{Actor, Command};
 use events::{SessionEvent, Snapshot, Status};
 use log::EventLog;
 use std::collections::HashMap;
-use std::sync::mpsc::{self, Sender};
+use std::panic::AssertUnwindSafe;
+use std::sync::mpsc::{self, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::{oneshot, OwnedSemaphorePermit, Semaphore};
@@ -43,21 +47,33 @@ pub struct SessionHandle {
     pub robots: RobotIndex,
     pub spec: SessionSpec,
     pub log: Arc<EventLog>,
-    commands: Sender<Command>,
+    /// The answers of commands sent with an idempotency key.
+    pub answers: once::Answers,
+    /// The session thread's queue, bounded (`sessions.command_queue`).
+    commands: SyncSender<Command>,
 }
 
-/// The session has ended: it takes no more commands.
+/// Why a command got no answer from the session.
 #[derive(Debug, thiserror::Error)]
-#[error("the session has ended")]
-pub struct Ended;
+pub enum AskError {
+    #[error("the session has ended")]
+    Ended,
+    /// As many commands wait as the queue holds: the session is busy.
+    #[error("the session's command queue is full")]
+    QueueFull,
+}
 
 impl SessionHandle {
-    /// Sends a command built around its reply channel and waits for the
-    /// reply (the thread takes commands between steps).
-    pub async fn ask<T>(&self, command: impl FnOnce(oneshot::Sender<T>) -> Command) -> Result<T, Ended> {
+    /// Queues a command built around its reply channel and waits for the
+    /// reply (the thread takes commands between steps). Never waits for
+    /// room in the queue: a full queue answers at once.
+    pub async fn ask<T>(&self, command: impl FnOnce(oneshot::Sender<T>) -> Command) -> Result<T, AskError> {
         let (tx, rx) = oneshot::channel();
-        self.commands.send(command(tx)).map_err(|_| Ended)?;
-        rx.await.map_err(|_| Ended)
+        self.commands.try_send(command(tx)).map_err(|e| match e {
+            TrySendError::Full(_) => AskError::QueueFull,
+            TrySendError::Disconnected(_) => AskError::Ended,
+        })?;
+        rx.await.map_err(|_| AskError::Ended)
     }
 }
 
@@ -100,7 +116,7 @@ impl SessionHub {
     pub async fn start(&self, state: Arc<AppState>, request: CreateSession, policy: Option<SessionPolicy>) -> Started {
         self.purge();
         let permit = self.live.clone().try_acquire_owned().map_err(|_| StartError::Overloaded)?;
-        let (commands, receiver) = mpsc::channel();
+        let (commands, receiver) = mpsc::sync_channel(state.settings.sessions.command_queue);
         let (built_tx, built_rx) = oneshot::channel();
         let id = Uuid::new_v4();
         std::thread::Builder::new()
@@ -120,22 +136,55 @@ impl SessionHub {
 }
 
 /// The session thread: builds, reports back, runs, and holds the live
-/// permit (and the live gauge) until the session ends.
+/// permit (and the live gauge) until the session ends. A panic while it
+/// builds answers the creation 500; a panic while it runs ends the session
+/// `failed` with an `ended` event, so followers and shutdown are not left
+/// waiting on a thread that is gone.
 fn run_thread(
     state: Arc<AppState>,
     id: Uuid,
     request: CreateSession,
     policy: Option<SessionPolicy>,
-    (commands, receiver): (Sender<Command>, mpsc::Receiver<Command>),
-    _permit: OwnedSemaphorePermit,
+    channel: (SyncSender<Command>, mpsc::Receiver<Command>),
+    permit: OwnedSemaphorePermit,
     built: oneshot::Sender<Started>,
 ) {
+    let (built_tx, built_rx) = std::sync::mpsc::channel::<Arc<SessionHandle>>();
+    let run_state = state.clone();
+    let ran = std::panic::catch_unwind(AssertUnwindSafe(move || {
+        let Some(actor) = build(&run_state, id, request, policy, channel, built) else { return };
+        let _ = built_tx.send(actor.handle.clone());
+        let _live = GaugeHeld::new(&run_state.metrics.live_sessions);
+        actor.run();
+    }));
+    drop(permit);
+    let Err(panic) = ran else { return };
+    let message = crate::service::layers::panic_message(panic.as_ref());
+    tracing::error!(session = %id, panic = %message, "a session's thread panicked; the session ended failed");
+    state.metrics.panics.with_label_values(&["session"]).inc();
+    // Before it was built, the creation's reply channel was dropped in the
+    // unwinding: the client gets a 500 from `start`.
+    if let Ok(handle) = built_rx.try_recv() {
+        actor::fail_after_panic(&state, &handle);
+    }
+}
+
+/// Builds the planner's session and its actor, and answers `built`; None
+/// when it could not be built (the answer says why) or the client went away.
+fn build(
+    state: &Arc<AppState>,
+    id: Uuid,
+    request: CreateSession,
+    policy: Option<SessionPolicy>,
+    (commands, receiver): (SyncSender<Command>, mpsc::Receiver<Command>),
+    built: oneshot::Sender<Started>,
+) -> Option<Actor> {
     let CreateSession { grid, robots, starts, tasks, spec } = request;
     let observation = policy.as_ref().map_or(NO_OBSERVATION, |p| p.spec());
     let Some(base) = SessionOptions::for_mode(spec.mode, &PlanSettings::default(), observation) else {
         // The request parser offers session modes only.
         let _ = built.send(Err(StartError::Thread(format!("{} does not plan sessions", spec.mode))));
-        return;
+        return None;
     };
     let options = SessionOptions {
         step_seconds: spec.step_seconds,
@@ -153,7 +202,7 @@ fn run_thread(
         Ok(s) => s,
         Err(e) => {
             let _ = built.send(Err(e.into()));
-            return;
+            return None;
         }
     };
     session.prepare();
@@ -161,12 +210,14 @@ fn run_thread(
     if let Err(v) = checker.check_initial(&grid, &starts) {
         // The request parser refuses shared and blocked starts: this is a bug.
         let _ = built.send(Err(StartError::Thread(format!("the starts failed the validator: {v}"))));
-        return;
+        return None;
     }
     let status = if spec.start_paused { Status::Paused } else { Status::Running };
     let first = actor::snapshot_of(&session, status, 0, 0);
     let log = Arc::new(EventLog::new(first, state.settings.sessions.event_window_steps));
-    let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, commands });
+    let limits = &state.settings.sessions;
+    let answers = once::Answers::new(limits.idempotency_keys, limits.idempotency_kb << 10);
+    let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, commands });
     let actor = Actor {
         state: state.clone(),
         handle: handle.clone(),
@@ -187,14 +238,7 @@ fn run_thread(
         .map(|(robot, task)| SessionEvent::TaskAssigned { t: 0, robot, task })
         .collect();
     actor.publish(assigned);
-    if built.send(Ok((handle.clone(), handle.log.snapshot()))).is_err() {
-        return; // the client went away before the session was built
-    }
-    state.metrics.live_sessions.inc();
-    actor.run();
-    state.metrics.live_sessions.dec();
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
+    // Err: the client went away before the session was built.
+    built.send(Ok((handle.clone(), handle.log.snapshot()))).ok()?;
+    Some(actor)
 }

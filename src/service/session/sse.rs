@@ -1,5 +1,6 @@
 //! A session's event stream for one client. A new client, or one whose
-//! `Last-Event-ID` has left the event window, first gets a `snapshot` event
+//! `Last-Event-ID` has left the event window or names an event not yet
+//! published, first gets a `snapshot` event
 //! (the whole fleet; its id is the last event it includes); a client within
 //! the window gets exactly the events it missed. The stream ends after the
 //! `ended` event, and counts as a client for the idle timeout while it lives.
@@ -63,7 +64,7 @@ pub fn events(handle: Arc<SessionHandle>, resume_after: Option<u64>) -> impl Str
                 return None;
             }
             match f.handle.log.since(f.after) {
-                Since::TooOld => f.send_snapshot(),
+                Since::TooOld | Since::Ahead => f.send_snapshot(),
                 Since::Events(events) if events.is_empty() => {
                     // Wait for the next publish; a closed channel cannot happen
                     // while the handle (which owns the log) is held.
