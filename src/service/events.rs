@@ -69,6 +69,18 @@ pub enum PlanEvent {
 }
 
 impl PlanEvent {
+    /// What the event holds on the heap, roughly (its vectors and strings),
+    /// for the store's byte bound.
+    pub fn heap_bytes(&self) -> usize {
+        let text = |s: &String| s.len();
+        match self {
+            PlanEvent::Accepted(a) => a.agent_ids.iter().map(|id| id.len() + 24).sum::<usize>() + text(&a.model_id),
+            PlanEvent::Step(s) => s.positions.len() * std::mem::size_of::<Coord>() + s.at_goal.len(),
+            PlanEvent::Done(d) => d.agents.iter().map(|a| a.id.len() + std::mem::size_of::<AgentSummary>()).sum(),
+            PlanEvent::Error(e) => text(&e.code) + text(&e.message),
+        }
+    }
+
     /// The SSE event name.
     pub fn name(&self) -> &'static str {
         match self {

@@ -58,6 +58,12 @@ impl PlanInstance {
         self.agents.len()
     }
 
+    /// What the instance holds on the heap, roughly: the map (once the plan
+    /// has ended, the store holds its only copy) and the agents' ends.
+    pub fn heap_bytes(&self) -> usize {
+        self.grid.num_cells() + self.agents.iter().map(|a| a.id.len() + std::mem::size_of::<AgentEnds>()).sum::<usize>()
+    }
+
     pub fn document(&self, plan_id: Uuid) -> InstanceDocument<'_> {
         InstanceDocument { plan_id, map: MapRows::of(&self.grid), agents: &self.agents }
     }

@@ -68,29 +68,41 @@ pub fn refuse_if_draining(state: &AppState) -> Result<(), Refusal> {
     Ok(())
 }
 
-/// Starts a parsed plan, the same for every transport: refused while
-/// draining, its model picked (422 for an unknown `options.model`), a
-/// live-plan permit taken (503 with Retry-After at once when none is free,
-/// never a queue), the run started and recorded. The watcher it returns
-/// keeps the plan alive: the caller's stream holds it.
-pub fn admit(
+/// Starts a plan from its JSON body, the same for every transport: refused
+/// while draining, a live-plan permit taken first (503 with Retry-After at
+/// once when none is free, never a queue), then the body parsed and its
+/// distance tables built on the blocking pool (the costly part, so that it
+/// is paid only for an admitted plan and never on the async runtime), its
+/// model picked (422 for an unknown `options.model`), the run started and
+/// recorded. The watcher it returns keeps the plan alive: the caller's
+/// stream holds it.
+pub async fn admit(
     state: &Arc<AppState>,
-    request: PlanRequest,
+    body: axum::body::Bytes,
     transport: Transport,
     request_id: String,
 ) -> Result<Watcher, Refusal> {
     refuse_if_draining(state)?;
+    let permit = state
+        .live
+        .clone()
+        .try_acquire_owned()
+        .map_err(|_| ("overloaded", ApiError::overloaded(state.settings.limits.retry_after_seconds)))?;
+    let parsing = state.clone();
+    let seed = rand::random::<u32>() as u64;
+    let request = tokio::task::spawn_blocking(move || {
+        let settings = &parsing.settings;
+        PlanRequest::parse(&body, &settings.limits, &settings.defaults, seed)
+    })
+    .await
+    .map_err(|e| ("unavailable", ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string())))?
+    .map_err(|e| ("invalid", e))?;
     // Before any metric is labelled with the model: an unknown id never is.
     let model = state
         .source
         .models()
         .select(request.options.model.as_deref(), request.instance.grid())
         .map_err(|e| ("invalid", e.into()))?;
-    let permit = state
-        .live
-        .clone()
-        .try_acquire_owned()
-        .map_err(|_| ("overloaded", ApiError::overloaded(state.settings.limits.retry_after_seconds)))?;
     let plan_run = state.source.start(&request, model).map_err(|e| {
         ("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "planner_unavailable", e.to_string()))
     })?;

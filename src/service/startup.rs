@@ -85,11 +85,16 @@ impl Application {
         let (ops_addr, grpc_addr) = (local(&ops)?, local(&grpc)?);
         let metrics = Metrics::new(source.clone());
         let state = Arc::new(AppState {
-            store: PlanStore::new(settings.retention(), settings.plans.max_retained),
+            store: PlanStore::new(
+                settings.retention(),
+                settings.plans.max_retained,
+                settings.plans.max_retained_mb << 20,
+            ),
             live: Arc::new(Semaphore::new(settings.limits.max_live_plans)),
             sessions: crate::service::session::SessionHub::new(
                 settings.sessions.max_live,
                 std::time::Duration::from_secs_f64(settings.sessions.retention_seconds),
+                settings.sessions.max_retained,
             ),
             metrics,
             source,

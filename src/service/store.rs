@@ -1,6 +1,7 @@
 //! Plans by id: each plan's events so far, live followers, cancellation, and
 //! retention of finished plans for `plans.retention_seconds` (at most
-//! `plans.max_retained` of them, oldest dropped first).
+//! `plans.max_retained` of them and `plans.max_retained_mb` of their
+//! records, oldest dropped first).
 //!
 //! A plan is cancelled when its last watcher goes away while it runs (the
 //! client that posted it, or any client following it): that is how a
@@ -23,6 +24,8 @@ pub struct PlanEntry {
     pub instance: PlanInstance,
     created: Instant,
     events: Mutex<Vec<Arc<PlanEvent>>>,
+    /// What the instance and the events hold on the heap, roughly.
+    bytes: AtomicUsize,
     /// The number of events so far; followers wait on it.
     count: watch::Sender<usize>,
     watchers: AtomicUsize,
@@ -35,9 +38,10 @@ impl PlanEntry {
     fn new(id: Uuid, instance: PlanInstance) -> PlanEntry {
         PlanEntry {
             id,
-            instance,
             created: Instant::now(),
             events: Mutex::new(Vec::new()),
+            bytes: AtomicUsize::new(instance.heap_bytes()),
+            instance,
             count: watch::channel(0).0,
             watchers: AtomicUsize::new(0),
             cancelled: AtomicBool::new(false),
@@ -49,6 +53,8 @@ impl PlanEntry {
     /// Appends an event (the runner only). A final event finishes the plan.
     pub fn push(&self, event: PlanEvent) {
         let is_final = event.is_final();
+        let size = std::mem::size_of::<PlanEvent>() + event.heap_bytes();
+        self.bytes.fetch_add(size, Ordering::Relaxed);
         let n = {
             let mut events = lock(&self.events);
             events.push(Arc::new(event));
@@ -58,6 +64,11 @@ impl PlanEntry {
             *lock(&self.finished_at) = Some(Instant::now());
         }
         self.count.send_replace(n);
+    }
+
+    /// What the plan's record holds, roughly, in bytes.
+    pub fn bytes(&self) -> usize {
+        self.bytes.load(Ordering::Relaxed)
     }
 
     pub fn is_finished(&self) -> bool {
@@ -172,11 +183,27 @@ pub struct PlanStore {
     finished: Mutex<VecDeque<Uuid>>,
     retention: Duration,
     max_retained: usize,
+    max_retained_bytes: usize,
 }
 
 impl PlanStore {
-    pub fn new(retention: Duration, max_retained: usize) -> PlanStore {
-        PlanStore { plans: Mutex::new(HashMap::new()), finished: Mutex::new(VecDeque::new()), retention, max_retained }
+    /// Keeps finished plans for `retention`, at most `max_retained` of them
+    /// and `max_retained_bytes` of their records (the oldest go first).
+    pub fn new(retention: Duration, max_retained: usize, max_retained_bytes: usize) -> PlanStore {
+        PlanStore {
+            plans: Mutex::new(HashMap::new()),
+            finished: Mutex::new(VecDeque::new()),
+            retention,
+            max_retained,
+            max_retained_bytes,
+        }
+    }
+
+    /// Bytes the finished plans' records hold.
+    pub fn retained_bytes(&self) -> usize {
+        let finished = lock(&self.finished);
+        let plans = lock(&self.plans);
+        finished.iter().filter_map(|id| plans.get(id)).map(|e| e.bytes()).sum()
     }
 
     /// A new plan record.
@@ -206,19 +233,64 @@ impl PlanStore {
         all
     }
 
-    /// Drops finished plans past their retention, and the oldest beyond the cap.
+    /// Drops finished plans past their retention, and the oldest beyond
+    /// the count and byte caps.
     fn sweep(&self) {
         let mut finished = lock(&self.finished);
         let mut plans = lock(&self.plans);
+        let mut bytes: usize = finished.iter().filter_map(|id| plans.get(id)).map(|e| e.bytes()).sum();
         while let Some(id) = finished.front().copied() {
-            let expired =
-                plans.get(&id).and_then(|e| *lock(&e.finished_at)).is_none_or(|at| at.elapsed() >= self.retention);
-            if expired || finished.len() > self.max_retained {
+            let entry = plans.get(&id);
+            let expired = entry.and_then(|e| *lock(&e.finished_at)).is_none_or(|at| at.elapsed() >= self.retention);
+            if expired || finished.len() > self.max_retained || bytes > self.max_retained_bytes {
+                bytes -= entry.map_or(0, |e| e.bytes());
                 finished.pop_front();
                 plans.remove(&id);
             } else {
                 break;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::service::events::Step;
+    use crate::service::request::PlanRequest;
+    use crate::service::Settings;
+
+    fn instance() -> PlanInstance {
+        let settings = Settings::defaults();
+        let body = br#"{"map": {"rows": ["....", "....", "....", "...."]}, "agents": [{"start": {"x": 0, "y": 0}, "goal": {"x": 3, "y": 3}}]}"#;
+        let request = PlanRequest::parse(body, &settings.limits, &settings.defaults, 1).expect("a valid plan");
+        PlanInstance::of(&request)
+    }
+
+    fn finish(store: &PlanStore, steps: usize) -> Uuid {
+        let entry = store.create(instance());
+        for t in 0..steps {
+            let positions = vec![crate::core::grid::Coord::new(0, 0); 100];
+            entry.push(PlanEvent::Step(Step { step: t as u32, positions, at_goal: vec![false; 100] }));
+        }
+        let error = ErrorBody { code: "cancelled".into(), message: String::new(), field: None };
+        entry.push(PlanEvent::Error(error));
+        store.finished(entry.id);
+        entry.id
+    }
+
+    #[test]
+    fn finished_plans_are_bounded_in_bytes_oldest_first() {
+        let one = {
+            let probe = PlanStore::new(Duration::from_secs(600), 1000, usize::MAX);
+            finish(&probe, 50);
+            probe.retained_bytes()
+        };
+        assert!(one > 50 * 100 * 8, "a plan of 50 steps of 100 agents holds {one} bytes");
+        let store = PlanStore::new(Duration::from_secs(600), 1000, 3 * one);
+        let ids: Vec<Uuid> = (0..10).map(|_| finish(&store, 50)).collect();
+        assert!(store.retained_bytes() <= 3 * one, "{} bytes kept, bound {}", store.retained_bytes(), 3 * one);
+        assert!(store.get(&ids[9]).is_some(), "the newest plan is kept");
+        assert!(store.get(&ids[0]).is_none(), "the oldest went first");
     }
 }

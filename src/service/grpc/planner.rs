@@ -9,7 +9,6 @@ use super::{deadline, pb, session_stream, status};
 use crate::service::error::{ApiError, Refusal};
 use crate::service::layers;
 use crate::service::metrics::Transport;
-use crate::service::request::PlanRequest;
 use crate::service::session::api;
 use crate::service::sse::{self, Resume};
 use crate::service::state::AppState;
@@ -68,10 +67,8 @@ impl Planner for PlannerService {
             return Err(call.refuse(state, ("too_large", ApiError::body_too_large(limit))));
         }
         let body = convert::body_bytes(&convert::plan_request(request.get_ref()));
-        let seed = rand::random::<u32>() as u64;
-        let parsed = PlanRequest::parse(&body, &state.settings.limits, &state.settings.defaults, seed)
-            .map_err(|e| call.refuse(state, ("invalid", e)))?;
-        let watcher = crate::service::run::admit(state, parsed, Transport::Grpc, call.request_id.clone())
+        let watcher = crate::service::run::admit(state, body.into(), Transport::Grpc, call.request_id.clone())
+            .await
             .map_err(|r| call.refuse(state, r))?;
         let plan_id = watcher.entry.id.to_string();
         let events = sse::events(watcher, Resume::FromStart).map(|e| convert::plan_event(&e));

@@ -65,7 +65,7 @@ pub async fn open(
     let (handle, document, after) = match first.command {
         Some(Command::Create(request)) => {
             let body = convert::body_bytes(&convert::session_request(&request));
-            let (handle, document) = api::create(&state, &body).await.map_err(|r| call.refuse(&state, r))?;
+            let (handle, document) = api::create(&state, body.into()).await.map_err(|r| call.refuse(&state, r))?;
             let after = document.get("last_event_id").and_then(Value::as_u64);
             (handle, document, after)
         }

@@ -1,11 +1,10 @@
-//! `POST /plan`: read the body (bounded), validate it, admit it
-//! ([`run::admit`]: its model, a live-plan permit, the start), and answer
+//! `POST /plan`: read the body (bounded), admit it ([`run::admit`]: a
+//! live-plan permit, then the body validated, its model, the start), and answer
 //! with its event stream or, for JSON clients, the whole plan when it ends.
 
 use crate::service::error::{ApiError, Refusal};
 use crate::service::layers;
 use crate::service::metrics::Transport;
-use crate::service::request::PlanRequest;
 use crate::service::run;
 use crate::service::sse::{self, Resume};
 use crate::service::state::AppState;
@@ -41,10 +40,7 @@ async fn admit(
 ) -> Result<Response, Refusal> {
     run::refuse_if_draining(state)?;
     let bytes = read_body(headers, body, state.settings.server.body_limit_bytes).await?;
-    let seed = rand::random::<u32>() as u64;
-    let request = PlanRequest::parse(&bytes, &state.settings.limits, &state.settings.defaults, seed)
-        .map_err(|e| ("invalid", e))?;
-    let watcher = run::admit(state, request, Transport::Http, request_id)?;
+    let watcher = run::admit(state, bytes, Transport::Http, request_id).await?;
     let id = watcher.entry.id;
 
     let location = HeaderValue::from_str(&format!("/plans/{id}")).ok();

@@ -54,7 +54,7 @@ pub async fn create(State(state): State<Arc<AppState>>, headers: HeaderMap, body
 async fn admit(state: &Arc<AppState>, headers: &HeaderMap, body: Body) -> Result<Response, Refusal> {
     crate::service::run::refuse_if_draining(state)?;
     let bytes = read_body(headers, body, state.settings.sessions.body_limit_bytes).await?;
-    let (handle, document) = api::create(state, &bytes).await?;
+    let (handle, document) = api::create(state, bytes).await?;
     let mut response = (StatusCode::CREATED, Json(document)).into_response();
     if let Ok(location) = HeaderValue::from_str(&format!("/sessions/{}", handle.id)) {
         response.headers_mut().insert(header::LOCATION, location);

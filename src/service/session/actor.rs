@@ -79,6 +79,9 @@ impl Actor {
 
     /// Runs until the session ends; every path out publishes `ended`.
     pub fn run(mut self) {
+        if self.spec().clock == Clock::Fast {
+            yield_to_the_rest();
+        }
         let period = Duration::from_secs_f64(self.spec().step_seconds);
         let idle_limit = self.state.settings.sessions.idle_timeout_seconds;
         let mut due = Instant::now() + period;
@@ -298,4 +301,24 @@ pub fn fail_after_panic(state: &AppState, handle: &SessionHandle) {
     let data = Arc::<str>::from(ended.to_json(&handle.grid, &handle.robots).to_string());
     state.metrics.sessions_ended.with_label_values(&[EndReason::Failed.as_str()]).inc();
     handle.log.publish(vec![(last.t, ended.name(), data)], last);
+}
+
+/// How much a `fast` session's thread yields: a simulation steps as fast as
+/// it can, one core's worth, so on a small machine a few of them would leave
+/// the async runtime (every client's requests) and the `realtime` sessions
+/// (robots that move on a clock) only what the scheduler shares out evenly.
+/// Its thread runs at this nice value instead, so that those come first and
+/// a simulation takes what is left.
+pub const FAST_NICE: i32 = 10;
+
+/// Lowers this thread's priority to [`FAST_NICE`] (Linux: per thread).
+fn yield_to_the_rest() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: plain syscalls on this thread's own id.
+        let tid = unsafe { libc::gettid() };
+        if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, FAST_NICE) } != 0 {
+            tracing::warn!(error = %std::io::Error::last_os_error(), "could not lower a fast session's priority");
+        }
+    }
 }

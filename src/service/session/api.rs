@@ -20,14 +20,26 @@ use std::sync::Arc;
 use uuid::Uuid;
 
 /// Starts a session from a `POST /sessions` body: its handle and its state
-/// before the first step.
-pub async fn create(state: &Arc<AppState>, body: &[u8]) -> Result<(Arc<SessionHandle>, Value), Refusal> {
+/// before the first step. The live-session permit comes first, then the
+/// body is parsed on the blocking pool (a fleet's worth of JSON), its
+/// memory estimated against the server's bound, and only then is anything
+/// built.
+pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHandle>, Value), Refusal> {
     crate::service::run::refuse_if_draining(state)?;
-    let limits = &state.settings.sessions;
-    let seed = rand::random::<u32>() as u64;
-    let mut request = parse::parse_create(body, limits, seed).map_err(|e| ("invalid", e))?;
+    let overloaded = || {
+        let mut e = ApiError::overloaded(state.settings.limits.retry_after_seconds);
+        e.body.message = "the server runs as many sessions as it is configured for; retry later".into();
+        ("overloaded", e)
+    };
+    let permit = state.sessions.reserve().map_err(|_| overloaded())?;
     let internal =
         |e: &dyn std::fmt::Display| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string());
+    let parsing = state.clone();
+    let seed = rand::random::<u32>() as u64;
+    let mut request = tokio::task::spawn_blocking(move || parse::parse_create(&body, &parsing.settings.sessions, seed))
+        .await
+        .map_err(|e| ("unavailable", internal(&e)))?
+        .map_err(|e| ("invalid", e))?;
     let policy = if request.spec.mode.uses_model() {
         let model = state
             .source
@@ -43,12 +55,8 @@ pub async fn create(state: &Arc<AppState>, body: &[u8]) -> Result<(Arc<SessionHa
         request.spec.model = None;
         None
     };
-    let (handle, first) = state.sessions.start(state.clone(), request, policy).await.map_err(|e| match e {
-        StartError::Overloaded => {
-            let mut e = ApiError::overloaded(state.settings.limits.retry_after_seconds);
-            e.body.message = "the server runs as many sessions as it is configured for; retry later".into();
-            ("overloaded", e)
-        }
+    let (handle, first) = state.sessions.start(state.clone(), request, policy, permit).await.map_err(|e| match e {
+        StartError::Overloaded => overloaded(),
         // Tasks the parser cannot judge (which parts of the map join); the
         // rest it refuses before the session would, so those are bugs.
         StartError::Session(e) => ("invalid", task_error(&e, "tasks").unwrap_or_else(|| internal(&e))),

@@ -1,7 +1,7 @@
 //! One session's event log: the events of the last `event_window_steps`
 //! steps (what `Last-Event-ID` can resume from), the latest snapshot (what a
-//! client further behind, or new, starts from), the number of stream clients
-//! and when a client last asked for anything (for the idle timeout).
+//! client further behind, or new, starts from), and when a client last
+//! asked for anything (for the idle timeout).
 //!
 //! The stepping thread writes; HTTP handlers and streams read. Events and
 //! the snapshot are replaced under one lock, so a snapshot's `seq` is always
@@ -10,7 +10,6 @@
 use crate::service::lock;
 use crate::service::session::events::{Logged, Snapshot, Status};
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use tokio::sync::watch;
@@ -19,13 +18,15 @@ pub struct EventLog {
     inner: Mutex<Inner>,
     /// The last event's seq; streams wait on its changes.
     latest: watch::Sender<u64>,
-    watchers: AtomicUsize,
     touched: Mutex<Instant>,
     window_steps: usize,
+    window_bytes: usize,
 }
 
 struct Inner {
     window: VecDeque<Arc<Logged>>,
+    /// Bytes of the events' data in the window.
+    bytes: usize,
     snapshot: Arc<Snapshot>,
     next_seq: u64,
     ended_at: Option<Instant>,
@@ -44,18 +45,22 @@ pub enum Since {
 }
 
 impl EventLog {
-    pub fn new(snapshot: Snapshot, window_steps: usize) -> EventLog {
+    /// A log keeping the events of the last `window_steps` steps, and of
+    /// those at most `window_bytes` of data (the newest event stays whatever
+    /// its size).
+    pub fn new(snapshot: Snapshot, window_steps: usize, window_bytes: usize) -> EventLog {
         EventLog {
             inner: Mutex::new(Inner {
                 window: VecDeque::new(),
+                bytes: 0,
                 snapshot: Arc::new(snapshot),
                 next_seq: 1,
                 ended_at: None,
             }),
             latest: watch::channel(0).0,
-            watchers: AtomicUsize::new(0),
             touched: Mutex::new(Instant::now()),
             window_steps: window_steps.max(1),
+            window_bytes,
         }
     }
 
@@ -67,10 +72,16 @@ impl EventLog {
             for (t, name, data) in events {
                 let seq = inner.next_seq;
                 inner.next_seq += 1;
+                inner.bytes += data.len();
                 inner.window.push_back(Arc::new(Logged { seq, t, name, data }));
             }
             let oldest_kept = snapshot.t.saturating_sub(self.window_steps);
-            while inner.window.front().is_some_and(|e| e.t < oldest_kept) {
+            while let Some(oldest) = inner.window.front() {
+                let over = inner.bytes > self.window_bytes && inner.window.len() > 1;
+                if oldest.t >= oldest_kept && !over {
+                    break;
+                }
+                inner.bytes -= oldest.data.len();
                 inner.window.pop_front();
             }
             snapshot.seq = inner.next_seq - 1;
@@ -81,6 +92,11 @@ impl EventLog {
             inner.next_seq - 1
         };
         self.latest.send_replace(last);
+    }
+
+    /// Bytes of event data the window holds.
+    pub fn window_bytes(&self) -> usize {
+        lock(&self.inner).bytes
     }
 
     pub fn snapshot(&self) -> Arc<Snapshot> {
@@ -115,17 +131,19 @@ impl EventLog {
         *lock(&self.touched) = Instant::now();
     }
 
-    /// Seconds since a client last asked for anything, 0 while a stream follows.
+    /// Seconds since a client last asked for anything (a command, a read,
+    /// a stream's connect). A stream that only follows does not count: a
+    /// dashboard left open must not keep a session's thread, memory and
+    /// cores for ever; a client that wants the session kept asks for
+    /// something within the idle timeout.
     pub fn idle_seconds(&self) -> f64 {
-        if self.watchers.load(Ordering::SeqCst) > 0 {
-            return 0.0;
-        }
         lock(&self.touched).elapsed().as_secs_f64()
     }
 
-    /// Counts a stream client for as long as the guard lives.
+    /// A stream client's connect and disconnect each count as a request
+    /// (the guard touches the log when it goes).
     pub fn watch(self: &Arc<Self>) -> WatchGuard {
-        self.watchers.fetch_add(1, Ordering::SeqCst);
+        self.touch();
         WatchGuard(self.clone())
     }
 }
@@ -135,7 +153,6 @@ pub struct WatchGuard(Arc<EventLog>);
 impl Drop for WatchGuard {
     fn drop(&mut self) {
         self.0.touch();
-        self.0.watchers.fetch_sub(1, Ordering::SeqCst);
     }
 }
 
@@ -162,7 +179,7 @@ mod tests {
 
     #[test]
     fn the_window_keeps_recent_steps_and_sends_older_clients_to_the_snapshot() {
-        let log = EventLog::new(snapshot(0), 2);
+        let log = EventLog::new(snapshot(0), 2, 1 << 20);
         for t in 1..=5 {
             log.publish(vec![(t, "step", Arc::from("{}")), (t, "task_done", Arc::from("{}"))], snapshot(t));
         }
@@ -172,5 +189,22 @@ mod tests {
         assert!(matches!(log.since(2), Since::TooOld), "step 1's events have left the window");
         assert!(matches!(log.since(10), Since::Events(e) if e.is_empty()));
         assert!(matches!(log.since(11), Since::Ahead), "no event 11 has been published");
+    }
+
+    #[test]
+    fn events_at_one_step_are_bounded_in_bytes() {
+        // Pause and resume at one step, over and over: the step window alone
+        // would keep every event.
+        let log = EventLog::new(snapshot(0), 120, 100);
+        for _ in 0..1000 {
+            log.publish(
+                vec![(0, "paused", Arc::from("{\"t\":0}")), (0, "resumed", Arc::from("{\"t\":0}"))],
+                snapshot(0),
+            );
+        }
+        assert!(log.window_bytes() <= 100, "{} bytes kept", log.window_bytes());
+        assert_eq!(log.snapshot().seq, 2000);
+        assert!(matches!(log.since(1999), Since::Events(e) if e.len() == 1), "the newest events stay");
+        assert!(matches!(log.since(10), Since::TooOld), "a client that far behind starts from the snapshot");
     }
 }

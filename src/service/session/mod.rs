@@ -94,11 +94,19 @@ pub struct SessionHub {
     sessions: Mutex<HashMap<Uuid, Arc<SessionHandle>>>,
     live: Arc<Semaphore>,
     retention: Duration,
+    max_retained: usize,
 }
 
 impl SessionHub {
-    pub fn new(max_live: usize, retention: Duration) -> SessionHub {
-        SessionHub { sessions: Mutex::new(HashMap::new()), live: Arc::new(Semaphore::new(max_live)), retention }
+    /// Runs at most `max_live` sessions, and keeps ended ones readable for
+    /// `retention`, at most `max_retained` of them.
+    pub fn new(max_live: usize, retention: Duration, max_retained: usize) -> SessionHub {
+        SessionHub {
+            sessions: Mutex::new(HashMap::new()),
+            live: Arc::new(Semaphore::new(max_live)),
+            retention,
+            max_retained,
+        }
     }
 
     pub fn get(&self, id: &Uuid) -> Option<Arc<SessionHandle>> {
@@ -113,9 +121,20 @@ impl SessionHub {
     /// Starts a session: its planner session is built (first tables
     /// included) on its own thread, which then runs it. Returns once it is
     /// built, with its state before the first step, or why it could not be.
-    pub async fn start(&self, state: Arc<AppState>, request: CreateSession, policy: Option<SessionPolicy>) -> Started {
+    /// A live-session permit, taken before a creation's body is parsed, so
+    /// that a server at `max_live` refuses at once instead of parsing first.
+    pub fn reserve(&self) -> Result<OwnedSemaphorePermit, StartError> {
         self.purge();
-        let permit = self.live.clone().try_acquire_owned().map_err(|_| StartError::Overloaded)?;
+        self.live.clone().try_acquire_owned().map_err(|_| StartError::Overloaded)
+    }
+
+    pub async fn start(
+        &self,
+        state: Arc<AppState>,
+        request: CreateSession,
+        policy: Option<SessionPolicy>,
+        permit: OwnedSemaphorePermit,
+    ) -> Started {
         let (commands, receiver) = mpsc::sync_channel(state.settings.sessions.command_queue);
         let (built_tx, built_rx) = oneshot::channel();
         let id = Uuid::new_v4();
@@ -129,9 +148,20 @@ impl SessionHub {
     }
 
     /// Drops ended sessions older than the retention.
+    /// Drops ended sessions older than the retention, and past the
+    /// `max_retained` most recently ended.
     fn purge(&self) {
         let retention = self.retention;
-        lock(&self.sessions).retain(|_, h| h.log.ended_at().is_none_or(|at| at.elapsed() < retention));
+        let mut sessions = lock(&self.sessions);
+        sessions.retain(|_, h| h.log.ended_at().is_none_or(|at| at.elapsed() < retention));
+        let mut ended: Vec<(std::time::Instant, Uuid)> =
+            sessions.iter().filter_map(|(&id, h)| Some((h.log.ended_at()?, id))).collect();
+        if ended.len() > self.max_retained {
+            ended.sort_unstable();
+            for (_, id) in &ended[..ended.len() - self.max_retained] {
+                sessions.remove(id);
+            }
+        }
     }
 }
 
@@ -214,8 +244,8 @@ fn build(
     }
     let status = if spec.start_paused { Status::Paused } else { Status::Running };
     let first = actor::snapshot_of(&session, status, 0, 0);
-    let log = Arc::new(EventLog::new(first, state.settings.sessions.event_window_steps));
     let limits = &state.settings.sessions;
+    let log = Arc::new(EventLog::new(first, limits.event_window_steps, limits.event_window_kb << 10));
     let answers = once::Answers::new(limits.idempotency_keys, limits.idempotency_kb << 10);
     let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, commands });
     let actor = Actor {

@@ -3,7 +3,8 @@
 //! published, first gets a `snapshot` event
 //! (the whole fleet; its id is the last event it includes); a client within
 //! the window gets exactly the events it missed. The stream ends after the
-//! `ended` event, and counts as a client for the idle timeout while it lives.
+//! `ended` event; its connect and disconnect count as requests for the idle
+//! timeout, its following does not (`log::EventLog::idle_seconds`).
 //! [`events`] is that stream whatever the transport (gRPC's `OpenSession`
 //! relays it too); [`response`] writes it as SSE.
 
