@@ -505,6 +505,30 @@ mod tests {
         assert!(s.server.auth_token.is_empty());
     }
 
+    #[test]
+    fn a_reachable_address_without_a_token_is_refused_unless_said_on_purpose() {
+        let open = |extra: &[(&str, &str)]| {
+            let mut pairs = vec![("HIMAP_SERVER__LISTEN", "0.0.0.0:8080"), ("HIMAP_SERVER__GRPC_LISTEN", "")];
+            pairs.extend_from_slice(extra);
+            Settings::layered(None, env(&pairs))
+        };
+        match open(&[]) {
+            Err(ConfigError::Invalid { key, message }) => {
+                assert_eq!(key, "server.auth_token");
+                assert!(message.contains("0.0.0.0:8080"), "{message}");
+            }
+            other => panic!("{:?}", other.map(|_| ())),
+        }
+        assert!(open(&[("HIMAP_SERVER__AUTH_TOKEN", "s3cret")]).is_ok());
+        assert!(open(&[("HIMAP_SERVER__AUTH", "none")]).is_ok());
+        let both = open(&[("HIMAP_SERVER__AUTH", "none"), ("HIMAP_SERVER__AUTH_TOKEN", "s3cret")]);
+        assert!(matches!(both, Err(ConfigError::Invalid { key: "server.auth", .. })));
+        // gRPC alone on a reachable address counts too; loopback needs no token.
+        let grpc = Settings::layered(None, env(&[("HIMAP_SERVER__GRPC_LISTEN", "[::]:50051")]));
+        assert!(matches!(grpc, Err(ConfigError::Invalid { key: "server.auth_token", .. })));
+        assert!(Settings::layered(None, env(&[("HIMAP_SERVER__LISTEN", "[::1]:8080")])).is_ok());
+    }
+
     /// `[defaults]` in config/default.toml documents the planner's defaults;
     /// the two must not drift apart.
     #[test]

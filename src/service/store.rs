@@ -256,6 +256,7 @@ impl PlanStore {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::service::error::ErrorBody;
     use crate::service::events::Step;
     use crate::service::request::PlanRequest;
     use crate::service::Settings;

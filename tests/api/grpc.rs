@@ -285,11 +285,11 @@ fn session_body() -> Value {
 }
 
 fn create_command(body: &Value) -> pb::SessionCommand {
-    pb::SessionCommand { command: Some(session_command::Command::Create(proto("himap.v1.SessionRequest", body))) }
+    command(session_command::Command::Create(proto("himap.v1.SessionRequest", body)))
 }
 
-fn command(c: session_command::Command) -> pb::SessionCommand {
-    pb::SessionCommand { command: Some(c) }
+pub fn command(c: session_command::Command) -> pb::SessionCommand {
+    pb::SessionCommand { command: Some(c), idempotency_key: None }
 }
 
 /// Created paused; tasks posted, a bad goal refused in its reply (the
@@ -390,9 +390,7 @@ async fn attaching_follows_a_running_session_and_leaving_does_not_end_it() {
         .await
         .unwrap();
     let id = created["id"].as_str().unwrap().to_owned();
-    let attach = pb::SessionCommand {
-        command: Some(session_command::Command::Attach(pb::AttachSession { session_id: id.clone(), after: None })),
-    };
+    let attach = command(session_command::Command::Attach(pb::AttachSession { session_id: id.clone(), after: None }));
     let mut replies = client(&app)
         .await
         .open_session(request(&app, futures_util::stream::iter([attach])))

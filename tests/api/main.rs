@@ -5,6 +5,7 @@
 #[allow(dead_code)]
 mod common;
 
+mod abuse;
 mod bad_input;
 mod defaults;
 mod engine;

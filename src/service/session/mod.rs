@@ -139,7 +139,9 @@ impl SessionHub {
         let (built_tx, built_rx) = oneshot::channel();
         let id = Uuid::new_v4();
         std::thread::Builder::new()
-            .name(format!("himap-session-{}", &id.simple().to_string()[..8]))
+            // Linux keeps 15 bytes of a thread's name: `session-` and the
+            // id's first seven digits, so `top -H` tells sessions apart.
+            .name(format!("session-{}", &id.simple().to_string()[..7]))
             .spawn(move || run_thread(state, id, request, policy, (commands, receiver), permit, built_tx))
             .map_err(|e| StartError::Thread(e.to_string()))?;
         let (handle, first) = built_rx.await.map_err(|_| StartError::Thread("it stopped while building".into()))??;
