@@ -43,6 +43,21 @@ fn paused_session() -> Value {
         "options": {"start_paused": true}})
 }
 
+/// Why the followed session ended: its `ended` event's reason, or that of
+/// its snapshot when it ended before the stream connected. 60 s at most.
+async fn ended_reason(events: &mut Events) -> String {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let e = tokio::time::timeout_at(deadline, events.next()).await.expect("the session ends").expect("open");
+        let reason = match e.event.as_str() {
+            "ended" => &data(&e)["reason"],
+            "snapshot" if data(&e)["status"] == "ended" => &data(&e)["ended_reason"],
+            _ => continue,
+        };
+        return reason.as_str().expect("a reason").to_owned();
+    }
+}
+
 fn tasks_body(n: usize, errands: usize) -> Value {
     let task = json!({"errands": vec![xy(3, 9); errands]});
     json!({"tasks": vec![task; n]})
@@ -206,14 +221,7 @@ async fn a_follower_alone_does_not_keep_a_session_from_going_idle() {
     let app = spawn_greedy(|s| s.sessions.idle_timeout_seconds = 1.0, Duration::ZERO).await;
     let id = create(&app, &paused_session()).await;
     let mut events = app.get_sse(&format!("/sessions/{id}/events"), None).await;
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
-    let ended = loop {
-        let e = tokio::time::timeout_at(deadline, events.next()).await.expect("the session ends").expect("open");
-        if e.event == "ended" {
-            break data(&e);
-        }
-    };
-    assert_eq!(ended["reason"], "idle");
+    assert_eq!(ended_reason(&mut events).await, "idle");
 }
 
 #[tokio::test]
@@ -364,14 +372,7 @@ async fn a_panicking_session_ends_failed_and_shutdown_does_not_wait_for_it() {
     body["options"] = json!({"mode": "shielded", "clock": "fast"});
     let id = create(&app, &body).await;
     let mut events = app.get_sse(&format!("/sessions/{id}/events"), None).await;
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
-    let ended = loop {
-        let e = tokio::time::timeout_at(deadline, events.next()).await.expect("an ended event").expect("open");
-        if e.event == "ended" {
-            break data(&e);
-        }
-    };
-    assert_eq!(ended["reason"], "failed");
+    assert_eq!(ended_reason(&mut events).await, "failed");
     assert_eq!(state(&app, &id).await["status"], "ended");
     app.wait_for_metric("himap_panics_total{where=\"session\"}", Duration::from_secs(30), |v| v == 1.0).await;
     app.wait_for_metric("himap_live_sessions", Duration::from_secs(30), |v| v == 0.0).await;

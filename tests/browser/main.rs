@@ -184,7 +184,8 @@ fn follow_a_session_to_its_end(action_model: &str) {
     );
     assert_eq!(joined.expect("the page got the snapshot"), "paused");
     rt.block_on(async {
-        let r = app.client.post(app.url(&format!("/sessions/{id}/resume"))).send().await.expect("resume");
+        let resume = app.client.post(app.url(&format!("/sessions/{id}/resume")));
+        let r = resume.header("content-type", "application/json").send().await.expect("resume");
         assert_eq!(r.status(), 200);
     });
     page.wait_for("window.__session.state === 'ended' && window.__session.drawnT === 60", Duration::from_secs(30))
