@@ -258,6 +258,7 @@ async fn main() {
         let (client, base, session, faults, ended) =
             (client.clone(), base.clone(), session.clone(), faults.clone(), ended.clone());
         let far = xy(&grid, problem.tasks[0][0]);
+        let lone = reqwest::Client::builder().no_proxy().pool_max_idle_per_host(0).build().expect("client");
         tokio::spawn(async move {
             let mut rounds = 0u64;
             while !ended.load(Ordering::Relaxed) {
@@ -304,15 +305,16 @@ async fn main() {
                             .json(&json!({"goals": [{"robot": "nobody", "goal": null}]})),
                         &[422],
                     ),
+                    ("bad id", client.get(format!("{base}/sessions/not-a-uuid")), &[404]),
+                    // On a connection of its own: the server closes one after a
+                    // 413 with the body unread, and a pooled one would fail the next request.
                     (
                         "big plan",
-                        client
-                            .post(format!("{base}/plan"))
+                        lone.post(format!("{base}/plan"))
                             .header("content-type", "application/json")
                             .body(vec![b' '; 2 << 20]),
                         &[413],
                     ),
-                    ("bad id", client.get(format!("{base}/sessions/not-a-uuid")), &[404]),
                 ];
                 for (what, request, expected) in cases {
                     let answer = async {
@@ -397,7 +399,10 @@ async fn main() {
         state["tasks"]["done"],
         state["overruns"]
     );
-    println!("follower: {steps_seen} steps seen, {} failed the validator", faults.invalid_steps);
+    println!(
+        "follower: {steps_seen} steps seen and checked by the validator (the rest behind a snapshot), {} failed",
+        faults.invalid_steps
+    );
     println!(
         "controllers: {} task posts ({} sent twice); tasks known {known}, tasks posted {posted} (the hostile client's at most one a round besides)",
         posts.load(Ordering::Relaxed),
