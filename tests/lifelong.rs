@@ -7,7 +7,7 @@ mod common;
 
 use common::lifelong::{lifelong_problem as problem, task_stream as stream};
 use common::RandomLogits;
-use himap::core::formats::lorr_result::{self, RunTimes};
+use himap::core::formats::lorr_result;
 use himap::core::generator::{generate_map, map_rng, MapStyle};
 
 use himap::core::lifelong::replay;
@@ -76,11 +76,13 @@ proptest! {
         prop_assert!(replayed.is_ok(), "{:?}", replayed.err());
         prop_assert_eq!(replayed.unwrap().finished, record.finished.clone());
         // The kit's layout carries the same run.
-        let json = lorr_result::to_json(&grid, &tasks, &record.run, &record.finished, &RunTimes::default());
-        let back = lorr_result::from_json(&json.to_string(), &grid).expect("reads back");
+        let json = serde_json::to_string(&record.to_file(&grid, &tasks)).expect("a file");
+        let back = lorr_result::from_json(&json, &grid).expect("reads back");
         prop_assert_eq!(back.positions, record.run.positions);
         prop_assert_eq!(back.headings.is_some(), model == ActionModel::Rotation);
         prop_assert_eq!(back.headings, record.run.headings);
+        // With the errands it claims, which the replay checks.
+        prop_assert!(replay(&grid, &starts, &tasks, pool, &back).is_ok());
     }
 }
 

@@ -1,10 +1,9 @@
 //! `himap lifelong --problem P.json --out RUN.json`: a LoRR problem run as a
 //! session, as fast as planning allows (`--step-seconds` is each step's
-//! budget, not a wait), written in the kit's output layout.
+//! budget, not a wait), written in the kit's output layout (PlanViz opens it).
 
 use crate::cli::planner_args::{load_policy, InferenceArgs};
 use crate::core::formats::lorr::LorrProblem;
-use crate::core::formats::lorr_result::{self, RunTimes};
 use crate::core::motion::ActionModel;
 use crate::planner::eval::quantile;
 use crate::planner::lifelong::bound::congestion_free_tasks;
@@ -158,9 +157,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
         },
     )?;
     bar.finish_and_clear();
-    let times = RunTimes { planner_times: record.step_seconds.clone(), timeouts: record.overruns };
-    let json = lorr_result::to_json(&problem.grid, &problem.tasks, &record.run, &record.finished, &times);
-    std::fs::write(&args.out, serde_json::to_string(&json)?)
+    let file = record.to_file(&problem.grid, &problem.tasks);
+    std::fs::write(&args.out, serde_json::to_string(&file)?)
         .with_context(|| format!("writing {}", args.out.display()))?;
     let mut sorted = record.step_seconds.clone();
     sorted.sort_by(f64::total_cmp);

@@ -16,7 +16,7 @@ pub struct Args {
     /// Solution file (format in the README).
     #[arg(long, required_unless_present = "lifelong")]
     solution: Option<PathBuf>,
-    /// A lifelong run in the LoRR kit's output layout (`himap lifelong --out`), replayed against --problem.
+    /// A lifelong run in the LoRR kit's output layout (`himap lifelong --out`, or the kit's own), replayed against --problem.
     #[arg(long, requires = "problem", conflicts_with_all = ["map", "scen", "solution"])]
     lifelong: Option<PathBuf>,
     /// The LoRR problem JSON the lifelong run is of.
@@ -81,6 +81,9 @@ fn lifelong(run_path: &std::path::Path, problem_path: &std::path::Path) -> Resul
             println!("robots: {}", problem.starts.len());
             println!("steps: {steps}");
             println!("tasks finished: {} (as the file claims)", r.finished.len());
+            if run.claimed_errands.is_some() {
+                println!("errands reached: {} (as the file's events claim)", r.errands.len());
+            }
             println!("throughput: {:.3} tasks per step", r.finished.len() as f64 / steps.max(1) as f64);
             Ok(ExitCode::SUCCESS)
         }

@@ -37,12 +37,29 @@ pub struct LifelongRun {
     pub assignments: Vec<Vec<(usize, Option<usize>)>>,
     /// The tasks finished that the run claims.
     pub claimed_finished: usize,
+    /// The errands reached that the run claims, in order (a LoRR 2024 file's
+    /// `events`); None where the run says nothing of them.
+    pub claimed_errands: Option<Vec<ErrandEvent>>,
 }
 
-/// What the replay found: the tasks finished, in order, as `(step, task, robot)`.
+/// A robot on its task's next errand after the move into step `t`: LoRR
+/// 2024's event `[t, robot, task, next]`, where `next` counts the task's
+/// errands reached so far (this one included), so it equals the number of
+/// errands when the task is finished.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct ErrandEvent {
+    pub t: usize,
+    pub robot: usize,
+    pub task: usize,
+    pub next: usize,
+}
+
+/// What the replay found: the tasks finished, in order, as `(step, task,
+/// robot)`, and every errand reached, in order (step, then robot).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Replay {
     pub finished: Vec<(usize, usize, usize)>,
+    pub errands: Vec<ErrandEvent>,
 }
 
 #[derive(Clone, Debug, Error, PartialEq, Eq)]
@@ -69,6 +86,15 @@ pub enum LifelongViolation {
     Assignment { step: usize, robot: usize, task: Option<usize>, why: &'static str },
     #[error("the run claims {claimed} tasks finished; the replay counts {counted}")]
     Count { claimed: usize, counted: usize },
+    #[error("the run's errand event {index} is {}; the replay has {}", show_event(.claimed), show_event(.replayed))]
+    Errand { index: usize, claimed: Option<ErrandEvent>, replayed: Option<ErrandEvent> },
+}
+
+fn show_event(event: &Option<ErrandEvent>) -> String {
+    match event {
+        Some(e) => format!("[{}, {}, {}, {}] (step, robot, task, errands reached)", e.t, e.robot, e.task, e.next),
+        None => "none".to_string(),
+    }
 }
 
 /// Replays `run` on `grid` with `tasks` (errands per task, in file order),
@@ -94,6 +120,7 @@ pub fn replay(
     let mut next_assignment = vec![0usize; n];
     let mut occupant = vec![u32::MAX; grid.num_cells()];
     let mut finished = Vec::new();
+    let mut errands = Vec::new();
     for (t, now) in run.positions.iter().enumerate() {
         check_shape(t, n, now.len())?;
         check_cells(grid, t, now, &mut occupant)?;
@@ -105,8 +132,10 @@ pub fn replay(
             }
             // Errands after the move into step t.
             for (robot, &at) in now.iter().enumerate() {
-                if let Some(task) = ledger.arrive(robot, at, tasks) {
-                    finished.push((t, task, robot));
+                let Some(reached) = ledger.arrive(robot, at, tasks) else { continue };
+                errands.push(ErrandEvent { t, robot, task: reached.task, next: reached.next });
+                if reached.finished {
+                    finished.push((t, reached.task, robot));
                 }
             }
             ledger.reveal_for_finished();
@@ -144,7 +173,14 @@ pub fn replay(
     if finished.len() != run.claimed_finished {
         return Err(LifelongViolation::Count { claimed: run.claimed_finished, counted: finished.len() });
     }
-    Ok(Replay { finished })
+    if let Some(claimed) = &run.claimed_errands {
+        let differ = (0..claimed.len().max(errands.len())).find(|&i| claimed.get(i) != errands.get(i));
+        if let Some(index) = differ {
+            let (claimed, replayed) = (claimed.get(index).copied(), errands.get(index).copied());
+            return Err(LifelongViolation::Errand { index, claimed, replayed });
+        }
+    }
+    Ok(Replay { finished, errands })
 }
 
 fn check_shape(step: usize, expected: usize, found: usize) -> Result<(), LifelongViolation> {
@@ -234,6 +270,14 @@ fn check_moves(
     Ok(())
 }
 
+/// An errand reached: of which task, its errands reached so far, and
+/// whether that was the last.
+struct Reached {
+    task: usize,
+    next: usize,
+    finished: bool,
+}
+
 /// The replay's own bookkeeping of tasks: open, held, errands done.
 struct Ledger {
     /// Tasks `0..revealed` have been revealed (open unless finished).
@@ -291,22 +335,22 @@ impl Ledger {
     }
 
     /// The robot stands on `at` after a move: its next errand, if there.
-    /// Returns the task it finished, if any.
-    fn arrive(&mut self, robot: usize, at: Cell, tasks: &[Vec<Cell>]) -> Option<usize> {
+    fn arrive(&mut self, robot: usize, at: Cell, tasks: &[Vec<Cell>]) -> Option<Reached> {
         let (task, done) = self.holding[robot]?;
         let errands = &tasks[task];
         if errands.get(done) != Some(&at) {
             return None;
         }
-        if done + 1 < errands.len() {
-            self.holding[robot] = Some((task, done + 1));
-            return None;
+        let next = done + 1;
+        if next < errands.len() {
+            self.holding[robot] = Some((task, next));
+            return Some(Reached { task, next, finished: false });
         }
         self.holding[robot] = None;
         self.holder[task] = None;
         self.done[task] = true;
         self.finished_this_step += 1;
-        Some(task)
+        Some(Reached { task, next, finished: true })
     }
 
     fn reveal_for_finished(&mut self) {
@@ -339,9 +383,24 @@ mod tests {
             headings: None,
             assignments: vec![vec![(0, Some(0)), (5, Some(1))]],
             claimed_finished: 2,
+            claimed_errands: None,
         };
         let r = replay(&g, &cells(&[0]), &tasks, 1, &run).unwrap();
         assert_eq!(r.finished, [(5, 0, 0), (6, 1, 0)]);
+        let event = |t, task, next| ErrandEvent { t, robot: 0, task, next };
+        assert_eq!(r.errands, [event(3, 0, 1), event(5, 0, 2), event(6, 1, 1)]);
+        // The events a file claims must be the replay's, in order.
+        let claims = |claimed: Vec<ErrandEvent>| {
+            replay(&g, &cells(&[0]), &tasks, 1, &LifelongRun { claimed_errands: Some(claimed), ..run.clone() })
+        };
+        assert!(claims(r.errands.clone()).is_ok());
+        let e = claims(vec![event(3, 0, 1), event(5, 0, 1), event(6, 1, 1)]).unwrap_err();
+        assert_eq!(
+            e,
+            LifelongViolation::Errand { index: 1, claimed: Some(event(5, 0, 1)), replayed: Some(event(5, 0, 2)) }
+        );
+        let e = claims(vec![event(3, 0, 1), event(5, 0, 2)]).unwrap_err();
+        assert_eq!(e, LifelongViolation::Errand { index: 2, claimed: None, replayed: Some(event(6, 1, 1)) });
     }
 
     #[test]
@@ -350,7 +409,13 @@ mod tests {
         let tasks = vec![cells(&[3, 1])];
         // Passes 1 first (not the first errand), then 3, and never 1 again.
         let positions = [0, 1, 2, 3].iter().map(|&c| cells(&[c])).collect();
-        let run = LifelongRun { positions, headings: None, assignments: vec![vec![(0, Some(0))]], claimed_finished: 1 };
+        let run = LifelongRun {
+            positions,
+            headings: None,
+            assignments: vec![vec![(0, Some(0))]],
+            claimed_finished: 1,
+            claimed_errands: None,
+        };
         let e = replay(&g, &cells(&[0]), &tasks, 1, &run).unwrap_err();
         assert_eq!(e, LifelongViolation::Count { claimed: 1, counted: 0 });
     }
@@ -364,6 +429,7 @@ mod tests {
             headings: None,
             assignments: vec![vec![], vec![]],
             claimed_finished: 0,
+            claimed_errands: None,
         };
         let starts = cells(&[0, 2]);
         assert_eq!(
@@ -393,7 +459,13 @@ mod tests {
                 &cells(&[0, 2]),
                 &tasks,
                 2,
-                &LifelongRun { positions: stay(3), headings: None, assignments, claimed_finished: 0 },
+                &LifelongRun {
+                    positions: stay(3),
+                    headings: None,
+                    assignments,
+                    claimed_finished: 0,
+                    claimed_errands: None,
+                },
             )
         };
         assert!(case(vec![vec![(0, Some(0))], vec![(1, Some(1))]]).is_ok());
@@ -422,6 +494,7 @@ mod tests {
                 headings: None,
                 assignments: vec![vec![], vec![(0, Some(0)), (2, Some(1))]],
                 claimed_finished: 0,
+                claimed_errands: None,
             },
         );
         assert_eq!(why(e), "comes while the robot's task is opened (an errand of it reached)");
@@ -435,6 +508,7 @@ mod tests {
             headings: Some(steps.iter().map(|(_, h)| h.to_vec()).collect()),
             assignments: vec![vec![], vec![]],
             claimed_finished: 0,
+            claimed_errands: None,
         }
     }
 

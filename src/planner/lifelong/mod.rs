@@ -34,6 +34,7 @@
 
 pub mod bound;
 mod reach;
+pub mod record;
 pub mod tasks;
 
 pub mod rows;
@@ -41,7 +42,7 @@ pub mod rows;
 use crate::core::distance::Targets;
 use crate::core::goal_tables::GoalTables;
 use crate::core::grid::{Cell, Grid};
-use crate::core::lifelong::LifelongRun;
+use crate::core::lifelong::{ErrandEvent, LifelongRun};
 use crate::core::motion::{ActionModel, Heading};
 use crate::planner::aim::Open;
 use crate::planner::{Episode, EpisodeError, Mode, PlanSettings, PlannerOptions, RunError, StepBuffers};
@@ -183,6 +184,13 @@ pub struct StepReport {
     pub finished: Vec<(usize, usize)>,
     /// `(robot, task)` given at this step, after the move.
     pub assigned: Vec<(usize, usize)>,
+    /// `(robot, task, reached)` for each errand reached at this step, in
+    /// robot order (the finishing ones too); `reached` counts the task's
+    /// errands reached so far, this one included (LoRR's next errand index).
+    pub errands: Vec<(usize, usize, usize)>,
+    /// Tasks of the session's first ones revealed at this step, in the
+    /// places of those finished (tasks posted are open from their post).
+    pub revealed: Vec<usize>,
     /// Robots on their controller's goal after the move (now idle).
     pub reached: Vec<usize>,
     /// Robots whose cells the policy ordered this step (0 in `pibt`).
@@ -249,6 +257,16 @@ impl Session {
             cache,
             options,
         })
+    }
+
+    /// Robot `r`'s task: its id, its errands, and how many of them it has reached.
+    pub fn held_task(&self, robot: usize) -> Option<(usize, &[Cell], usize)> {
+        self.board.held(robot)
+    }
+
+    /// How many of the session's first tasks (ids `0..`, file order) are revealed.
+    pub fn revealed_first_tasks(&self) -> usize {
+        self.board.revealed_first()
     }
 
     /// The tasks given at step 0 (before the first move).
@@ -428,15 +446,24 @@ impl Session {
         self.rows.record(policy_rows, stepped.elapsed());
         let t = self.episode.step();
         let mut report = StepReport { t, policy_rows, ..StepReport::default() };
+        let hidden_from = self.board.revealed_first();
         for r in 0..self.num_robots() {
             let at = self.positions()[r];
             if self.goal_of[r] == Some(at) {
                 self.goal_of[r] = None;
                 report.reached.push(r);
-            } else if let Some(Progress::Finished { task }) = self.board.arrive(r, at) {
-                report.finished.push((r, task));
+                continue;
+            }
+            match self.board.arrive(r, at) {
+                Some(Progress::Errand { task, reached }) => report.errands.push((r, task, reached)),
+                Some(Progress::Finished { task, reached }) => {
+                    report.errands.push((r, task, reached));
+                    report.finished.push((r, task));
+                }
+                None => {}
             }
         }
+        report.revealed = (hidden_from..self.board.revealed_first()).collect();
         let goal_of = &self.goal_of;
         report.assigned = self.board.assign_free(self.episode.positions(), |r| goal_of[r].is_some());
         report.seconds = started.elapsed().as_secs_f64();
@@ -507,8 +534,12 @@ fn check_starts(grid: &Grid, starts: &[Cell]) -> Result<(), SessionError> {
 /// A whole run: what `himap lifelong` writes and `validate --lifelong` replays.
 #[derive(Clone, Debug)]
 pub struct RunRecord {
-    /// Positions from the starts on, and the assignments made.
+    /// Positions from the starts on, the assignments made, and every errand
+    /// reached (`run.claimed_errands`).
     pub run: LifelongRun,
+    /// The step each of the session's first tasks was revealed at, by id,
+    /// for those revealed.
+    pub revealed: Vec<usize>,
     /// `(step, task, robot)` for every finished task, in order.
     pub finished: Vec<(usize, usize, usize)>,
     /// Wall-clock seconds of each step (table refresh, PIBT, bookkeeping).
@@ -541,7 +572,9 @@ pub fn run(
             headings: session.headings().map(|h| vec![h.to_vec()]),
             assignments: vec![Vec::new(); n],
             claimed_finished: 0,
+            claimed_errands: Some(Vec::new()),
         },
+        revealed: vec![0; session.revealed_first_tasks()],
         finished: Vec::new(),
         step_seconds: Vec::with_capacity(steps),
         prepare_seconds: started.elapsed().as_secs_f64(),
@@ -562,6 +595,11 @@ pub fn run(
             record.run.assignments[r].push((report.t, Some(task)));
         }
         record.finished.extend(report.finished.iter().map(|&(r, task)| (report.t, task, r)));
+        let t = report.t;
+        let errands = report.errands.iter().map(|&(robot, task, next)| ErrandEvent { t, robot, task, next });
+        record.run.claimed_errands.get_or_insert_with(Vec::new).extend(errands);
+        // Revealed in file order: the ids after those revealed before.
+        record.revealed.extend(report.revealed.iter().map(|_| t));
         record.step_seconds.push(report.seconds);
         record.overruns += report.overran as usize;
         record.policy_rows += report.policy_rows as u64;

@@ -12,13 +12,14 @@ use std::sync::Arc;
 /// One task's errands, to be reached in order.
 pub type Errands = Vec<Cell>;
 
-/// What happened to a robot's task at one step.
+/// What happened to a robot's task at one step; `reached` counts the
+/// task's errands reached so far, this one included.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Progress {
     /// Reached its next errand; more remain.
-    Errand { task: usize },
+    Errand { task: usize, reached: usize },
     /// Reached its last errand: the task is done.
-    Finished { task: usize },
+    Finished { task: usize, reached: usize },
 }
 
 /// Which connected part of the map each free cell is in: a robot can reach
@@ -109,6 +110,8 @@ pub struct TaskBoard {
     holding: Vec<Option<(Task, usize)>>,
     /// Tasks known so far (the next task's id).
     known: usize,
+    /// How many tasks the board started with (ids `0..first_tasks`).
+    first_tasks: usize,
     finished: usize,
     reach: Reach,
 }
@@ -126,6 +129,7 @@ impl TaskBoard {
             hidden: VecDeque::new(),
             holding: vec![None; robots],
             known: 0,
+            first_tasks: tasks.len(),
             finished: 0,
         };
         let pool_size = pool_size.min(tasks.len());
@@ -200,6 +204,17 @@ impl TaskBoard {
         self.holding[robot].as_ref().map(|(task, _)| task.id)
     }
 
+    /// The errands of the task robot `r` holds, and how many of them it has reached.
+    pub fn held(&self, robot: usize) -> Option<(usize, &[Cell], usize)> {
+        self.holding[robot].as_ref().map(|(task, done)| (task.id, &task.errands[..], *done))
+    }
+
+    /// How many of the session's first tasks (ids from 0, in order) are
+    /// revealed so far.
+    pub fn revealed_first(&self) -> usize {
+        self.first_tasks - self.hidden.len()
+    }
+
     /// Where robot `r` is headed: its task's next errand, or None when it holds none.
     pub fn next_errand(&self, robot: usize) -> Option<Cell> {
         self.holding[robot].as_ref().map(|(task, done)| task.errands[*done])
@@ -239,9 +254,10 @@ impl TaskBoard {
             return None;
         }
         let id = task.id;
-        if *done + 1 < task.errands.len() {
-            *done += 1;
-            return Some(Progress::Errand { task: id });
+        let reached = *done + 1;
+        if reached < task.errands.len() {
+            *done = reached;
+            return Some(Progress::Errand { task: id, reached });
         }
         self.holding[robot] = None;
         self.finished += 1;
@@ -250,7 +266,7 @@ impl TaskBoard {
             self.measure(&mut next);
             self.open.insert(next);
         }
-        Some(Progress::Finished { task: id })
+        Some(Progress::Finished { task: id, reached })
     }
 }
 
@@ -268,9 +284,9 @@ mod tests {
         assert_eq!(made, [(0, 1), (1, 0)]);
         assert_eq!(board.open_count(), 0, "task 2 is not revealed yet");
         assert_eq!(board.arrive(0, Cell(0)), None, "not the next errand");
-        assert_eq!(board.arrive(0, Cell(1)), Some(Progress::Errand { task: 1 }));
+        assert_eq!(board.arrive(0, Cell(1)), Some(Progress::Errand { task: 1, reached: 1 }));
         assert_eq!(board.next_errand(0), Some(Cell(0)));
-        assert_eq!(board.arrive(0, Cell(0)), Some(Progress::Finished { task: 1 }));
+        assert_eq!(board.arrive(0, Cell(0)), Some(Progress::Finished { task: 1, reached: 2 }));
         assert_eq!((board.finished(), board.open_count(), board.task_of(0)), (1, 1, None));
         assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |_| false), [(0, 2)]);
     }
@@ -282,7 +298,7 @@ mod tests {
         assert_eq!(board.open_count(), 0, "the file's task waits for a finished one");
         assert_eq!(board.post(vec![vec![Cell(1), Cell(2)]]), 1..2);
         assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |r| r == 0), [(1, 1)], "robot 0 is busy");
-        assert_eq!(board.arrive(1, Cell(1)), Some(Progress::Errand { task: 1 }));
+        assert_eq!(board.arrive(1, Cell(1)), Some(Progress::Errand { task: 1, reached: 1 }));
         assert_eq!(board.release(1), Some(1));
         assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |_| false), [(0, 1)]);
         assert_eq!(board.next_errand(0), Some(Cell(1)), "from its first errand again");
