@@ -78,11 +78,11 @@ proptest! {
         // The kit's layout carries the same run.
         let json = serde_json::to_string(&record.to_file(&grid, &tasks)).expect("a file");
         let back = lorr_result::from_json(&json, &grid).expect("reads back");
+        // With the errands it claims, which the replay checks.
+        prop_assert!(replay(&grid, &starts, &tasks, pool, &back).is_ok());
         prop_assert_eq!(back.positions, record.run.positions);
         prop_assert_eq!(back.headings.is_some(), model == ActionModel::Rotation);
         prop_assert_eq!(back.headings, record.run.headings);
-        // With the errands it claims, which the replay checks.
-        prop_assert!(replay(&grid, &starts, &tasks, pool, &back).is_ok());
     }
 }
 
