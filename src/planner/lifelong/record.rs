@@ -303,9 +303,9 @@ impl RunRecorder {
         for step in &self.steps {
             let before = positions.last().expect("the start");
             let (mut cells, mut facing) = (Vec::with_capacity(n), Vec::with_capacity(n));
-            for r in 0..n {
+            for (r, (&code, &at)) in step.moves.iter().zip(before).enumerate() {
                 let heading = headings.as_ref().map(|h| h.last().expect("the start")[r]);
-                let (cell, heading) = self.apply(step.moves[r], before[r], heading);
+                let (cell, heading) = self.apply(code, at, heading);
                 cells.push(cell);
                 facing.extend(heading);
             }

@@ -152,9 +152,12 @@ fn moves(v: &Value, grid: &Grid, at: Vec<Cell>, facing: Option<Vec<Heading>>) ->
     Ok((positions, headings))
 }
 
+/// One robot's `(step, task)` changes.
+type Schedule = Vec<(usize, Option<usize>)>;
+
 /// `actualSchedule`: per robot its `(step, task)` changes, in the replay's
 /// steps (the kit's stamp less one).
-fn schedules(v: &Value, robots: usize) -> Result<Vec<Vec<(usize, Option<usize>)>>, ResultError> {
+fn schedules(v: &Value, robots: usize) -> Result<Vec<Schedule>, ResultError> {
     let schedule =
         v["actualSchedule"].as_array().ok_or_else(|| bad("actualSchedule", "expected an array of strings".into()))?;
     if schedule.len() != robots {
