@@ -53,11 +53,16 @@ fn a_window_reads_back_and_replays() {
             let free: Vec<Cell> = grid.passable_cells().collect();
             s.post_tasks(vec![vec![free[step % free.len()], free[(7 * step) % free.len()]]]).expect("free cells");
         }
-        // Taken back before its first errand (the kit's rule), by giving the robot a goal.
+        // Taken back before its first errand (the kit's rule), by giving the
+        // robot a goal far off: the task goes to another robot meanwhile.
         let fresh = (0..s.num_robots()).find(|&r| s.held_task(r).is_some_and(|(_, _, reached)| reached == 0));
         if let (true, Some(r)) = (step % 15 == 0, fresh) {
-            let here = s.positions()[r];
-            assert_eq!(s.set_goals(&[(r, Some(here))]).expect("its own cell").len(), 1);
+            let here = grid.coord(s.positions()[r]);
+            let far = grid.passable_cells().max_by_key(|&c| {
+                let there = grid.coord(c);
+                (there.x - here.x).abs() + (there.y - here.y).abs()
+            });
+            assert_eq!(s.set_goals(&[(r, far)]).expect("a free cell").len(), 1);
             taken_back += 1;
         }
         let report = s.step(None).expect("a step");
