@@ -383,3 +383,45 @@ async fn a_panicking_session_ends_failed_and_shutdown_does_not_wait_for_it() {
     let server = app.server.take().expect("running");
     tokio::time::timeout(Duration::from_secs(30), server).await.expect("shutdown finishes").unwrap().unwrap();
 }
+
+#[tokio::test]
+async fn a_sessions_run_reads_as_the_lorr_layout_live_and_after_it_ends() {
+    let app = spawn_greedy(|s| s.sessions.run_window_steps = 30, Duration::ZERO).await;
+    let mut body = paused_session();
+    body["tasks"] = json!([{"errands": [xy(5, 9), xy(2, 1)]}, {"errands": [xy(8, 8)]}, {"errands": [xy(1, 7)]}]);
+    body["options"] = json!({"clock": "fast", "horizon": 50, "seed": 1});
+    let id = create(&app, &body).await;
+    let grid = {
+        let rows = rows_10();
+        let passable = rows.iter().flat_map(|r| r.chars().map(|c| c == '.')).collect();
+        himap::core::Grid::new(10, 10, passable).expect("grid")
+    };
+    let live = app.get(&format!("/sessions/{id}/run")).await;
+    assert_eq!(live.status(), 200, "a live session's run");
+    let _ = live.bytes().await;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+    let end = loop {
+        let s = state(&app, &id).await;
+        if s["status"] == "ended" {
+            break s;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "the session reaches its horizon");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    let text = app.get(&format!("/sessions/{id}/run")).await.text().await.unwrap();
+    let file: Value = serde_json::from_str(&text).expect("JSON");
+    assert_eq!(file["version"], "2024 LoRR");
+    for key in ["plannerPaths", "plannerSchedule", "errors", "scheduleErrors", "events", "tasks", "actualPaths"] {
+        assert!(file.get(key).is_some(), "the kit's `{key}`");
+    }
+    let read = himap::core::formats::lorr_result::read(&text, &grid).expect("our reader reads it");
+    assert_eq!(read.first_step, 20, "the window holds the last 30 of 50 steps");
+    let positions = &read.run.positions;
+    assert_eq!(positions.len(), 31);
+    let mut checker = himap::core::validator::StepChecker::new(&grid);
+    for t in 1..positions.len() {
+        checker.check(&grid, t, &positions[t - 1], &positions[t]).expect("every recorded step is valid");
+    }
+    let last: Vec<himap::core::Coord> = end["robots"].as_array().unwrap().iter().map(coord).collect();
+    assert_eq!(positions[30].iter().map(|&c| grid.coord(c)).collect::<Vec<_>>(), last, "it ends where the session did");
+}

@@ -50,6 +50,7 @@ impl RunRecord {
 }
 
 /// One step of a window.
+#[derive(Clone)]
 struct Step {
     /// Assignment changes made at this step, before its move, in order.
     changes: Vec<(usize, Option<usize>)>,
@@ -63,6 +64,7 @@ struct Step {
 }
 
 /// A task the window names: held at its start, or given in it.
+#[derive(Clone)]
 struct Named {
     errands: Errands,
     /// The session step it was revealed at (0 where the recorder did not see it).
@@ -71,7 +73,9 @@ struct Named {
     mentions: usize,
 }
 
-/// The last `window` steps of a session, fed after each step.
+/// The last `window` steps of a session, fed after each step. A clone is
+/// what a reader takes away to write the file off the session's thread.
+#[derive(Clone)]
 pub struct RunRecorder {
     grid: Arc<Grid>,
     window: usize,

@@ -71,6 +71,7 @@ pub fn api_router(state: Arc<AppState>, with_ops: bool) -> Router {
     let session_commands = Router::new()
         .route("/sessions/{id}", get(sessions::read).delete(sessions::end))
         .route("/sessions/{id}/map", get(sessions::map))
+        .route("/sessions/{id}/run", get(sessions::run))
         .route("/sessions/{id}/goals", post(sessions::goals))
         .route("/sessions/{id}/tasks", post(sessions::tasks))
         .route("/sessions/{id}/positions", post(sessions::positions))

@@ -7,6 +7,7 @@
 //! | `POST /sessions` | 201, the session's state (`Location: /sessions/{id}`) |
 //! | `GET /sessions/{id}` | the state: status, step, counts, every robot |
 //! | `GET /sessions/{id}/map` | its map: `{width, height, rows}` (for the viewer) |
+//! | `GET /sessions/{id}/run` | its last `run_window_steps` steps in the LoRR 2024 result layout (PlanViz) |
 //! | `GET /sessions/{id}/events` | SSE: `snapshot`, then `step`, `task_assigned`, `task_done`, `goal_reached`, `overrun`, `paused`, `resumed`, `ended` |
 //! | `POST /sessions/{id}/goals` | `{released_tasks}` |
 //! | `POST /sessions/{id}/tasks` | `{task_ids}` |
@@ -68,6 +69,18 @@ fn find(state: &AppState, id: Result<Path<String>, PathRejection>) -> Result<Arc
 
 pub async fn read(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
     answer(find(&state, id).map(|h| Json(api::latest_state(&h)).into_response()))
+}
+
+/// The run so far in the LoRR layout (`session::api::run_file`).
+pub async fn run(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
+    answer(
+        async {
+            let handle = find(&state, id)?;
+            let bytes = api::run_file(&state, &handle).await?;
+            Ok(([(header::CONTENT_TYPE, "application/json")], bytes).into_response())
+        }
+        .await,
+    )
 }
 
 pub async fn map(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {

@@ -7,6 +7,7 @@
 use crate::core::grid::Cell;
 use crate::core::motion::Heading;
 use crate::core::validator::StepChecker;
+use crate::planner::lifelong::record::RunRecorder;
 use crate::planner::lifelong::tasks::Errands;
 use crate::planner::lifelong::{PositionReport, Session, SessionError, StepReport};
 use crate::policy::BatchPolicy;
@@ -39,6 +40,8 @@ pub enum Command {
     Pause(Reply<()>),
     Resume(Reply<()>),
     End(Reply<()>),
+    /// The run's last steps as recorded (a copy, to write off this thread).
+    Run(Reply<Box<RunRecorder>>),
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -66,6 +69,8 @@ pub struct Actor {
     pub status: Status,
     pub goals_reached: u64,
     pub overruns: u64,
+    /// The last `sessions.run_window_steps` steps, for `GET /sessions/{id}/run`.
+    pub recorder: RunRecorder,
 }
 
 impl Actor {
@@ -182,6 +187,9 @@ impl Actor {
                 let _ = reply.send(());
                 return Some(EndReason::Ended);
             }
+            Command::Run(reply) => {
+                let _ = reply.send(Box::new(self.recorder.clone()));
+            }
         }
         None
     }
@@ -204,6 +212,7 @@ impl Actor {
             self.end(EndReason::Failed, Some(format!("step {t} failed the validator: {v}")));
             return Some(EndReason::Failed);
         }
+        self.recorder.record(&self.session, &report);
         let events = self.events_of(&report);
         let metrics = &self.state.metrics;
         metrics.session_step_duration.observe(report.seconds);
@@ -249,6 +258,8 @@ impl Actor {
             return;
         }
         self.status = Status::Ended(reason);
+        // The run stays readable while the ended session is retained.
+        *crate::service::lock(&self.handle.final_run) = Some(Arc::new(self.recorder.clone()));
         let t = self.session.t();
         let tasks_done = self.session.tasks_finished();
         self.state.metrics.sessions_ended.with_label_values(&[reason.as_str()]).inc();

@@ -5,6 +5,7 @@
 //! (gRPC turns it into the proto message of the same schema). No planning
 //! happens here.
 
+use crate::planner::lifelong::record::RunRecorder;
 use crate::planner::lifelong::SessionError;
 use crate::service::error::{ApiError, Refusal};
 use crate::service::request::session::{self as parse, describe};
@@ -251,6 +252,28 @@ pub async fn control(state: &AppState, handle: &SessionHandle, control: Control)
         Err(e) => return Err(not_asked(state, e)),
     }
     Ok(latest_state(handle))
+}
+
+/// `GET /sessions/{id}/run`: the session's last `sessions.run_window_steps`
+/// steps in the LoRR 2024 layout (PlanViz opens it), written on the
+/// blocking pool from a copy of the record, so the session steps on.
+pub async fn run_file(state: &AppState, handle: &SessionHandle) -> Result<Vec<u8>, ApiError> {
+    let kept = crate::service::lock(&handle.final_run).clone();
+    let recorder: Arc<RunRecorder> = match kept {
+        Some(recorder) => recorder,
+        None => match handle.ask(Command::Run).await {
+            Ok(copy) => Arc::from(copy),
+            // It ended between the two looks: its record is kept now.
+            Err(AskError::Ended) => crate::service::lock(&handle.final_run).clone().ok_or_else(ended)?,
+            Err(e) => return Err(not_asked(state, e)),
+        },
+    };
+    let internal =
+        |e: &dyn std::fmt::Display| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string());
+    tokio::task::spawn_blocking(move || serde_json::to_vec(&recorder.to_file()))
+        .await
+        .map_err(|e| internal(&e))?
+        .map_err(|e| internal(&e))
 }
 
 /// A command the session refused, in the contract: `list` names the body's

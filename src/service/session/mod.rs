@@ -19,6 +19,7 @@ pub mod sse;
 use crate::core::grid::Grid;
 use crate::core::motion::Heading;
 use crate::core::validator::StepChecker;
+use crate::planner::lifelong::record::RunRecorder;
 use crate::planner::lifelong::{Session, SessionError, SessionOptions};
 use crate::planner::PlanSettings;
 use crate::policy::observation::NO_OBSERVATION;
@@ -49,6 +50,9 @@ pub struct SessionHandle {
     pub log: Arc<EventLog>,
     /// The answers of commands sent with an idempotency key.
     pub answers: once::Answers,
+    /// The run's record once the session has ended (while it runs, its
+    /// thread hands out a copy: [`actor::Command::Run`]).
+    pub final_run: Mutex<Option<Arc<RunRecorder>>>,
     /// The session thread's queue, bounded (`sessions.command_queue`).
     commands: SyncSender<Command>,
 }
@@ -249,7 +253,9 @@ fn build(
     let limits = &state.settings.sessions;
     let log = Arc::new(EventLog::new(first, limits.event_window_steps, limits.event_window_kb << 10));
     let answers = once::Answers::new(limits.idempotency_keys, limits.idempotency_kb << 10);
-    let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, commands });
+    let final_run = Mutex::new(None);
+    let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, final_run, commands });
+    let recorder = RunRecorder::new(&session, limits.run_window_steps);
     let actor = Actor {
         state: state.clone(),
         handle: handle.clone(),
@@ -262,6 +268,7 @@ fn build(
         status,
         goals_reached: 0,
         overruns: 0,
+        recorder,
     };
     let assigned: Vec<SessionEvent> = actor
         .session
