@@ -53,12 +53,16 @@ pub struct Open {
     free: FreeCells,
     goals: Vec<Cell>,
     tables: Vec<Option<GoalTable>>,
+    /// Per agent: its table was let go ([`Open::release`]) and the next
+    /// [`Open::set`] is a change whatever it sets.
+    released: Vec<bool>,
 }
 
 impl Open {
     /// Every agent parked where it starts.
     pub fn parked(grid: Arc<Grid>, free: FreeCells, starts: &[Cell]) -> Open {
-        Open { grid, free, goals: starts.to_vec(), tables: vec![None; starts.len()] }
+        let n = starts.len();
+        Open { grid, free, goals: starts.to_vec(), tables: vec![None; n], released: vec![false; n] }
     }
 
     /// Whether `agent` already heads for `goal` by its table.
@@ -69,6 +73,11 @@ impl Open {
     /// Points `agent` at `goal` (with its table, or parked there without
     /// one). Returns whether anything changed.
     pub(crate) fn set(&mut self, agent: usize, goal: Cell, table: Option<GoalTable>) -> bool {
+        if std::mem::take(&mut self.released[agent]) {
+            self.goals[agent] = goal;
+            self.tables[agent] = table;
+            return true;
+        }
         let same_table = match (&self.tables[agent], &table) {
             (Some(a), Some(b)) => Arc::ptr_eq(a, b),
             (None, None) => true,
@@ -80,6 +89,16 @@ impl Open {
         self.goals[agent] = goal;
         self.tables[agent] = table;
         true
+    }
+
+    /// Lets go of `agent`'s table (its memory may go back to the cache) ahead
+    /// of the [`Open::set`] that must follow before the next step: until then
+    /// the agent reads as parked on its old goal. The set counts as a change
+    /// even if it sets what the agent had, since the table did change.
+    pub(crate) fn release(&mut self, agent: usize) {
+        if self.tables[agent].take().is_some() {
+            self.released[agent] = true;
+        }
     }
 }
 

@@ -250,6 +250,12 @@ impl Episode<Open> {
         }
     }
 
+    /// Lets go of `agent`'s table before its driver steers it again (within
+    /// the same refresh: [`Open::release`]), so that its room is free first.
+    pub fn release_table(&mut self, agent: usize) {
+        self.aim.release(agent);
+    }
+
     /// Steers agents along flow guides ([`FlowGuides`]) from now on, every
     /// agent queued for its first guide ([`Episode::plan_guides`]).
     pub fn guide_by_flow(&mut self, weights: FlowWeights) {

@@ -20,16 +20,22 @@ pub fn congestion_free_tasks(
 ) -> usize {
     let mut board = TaskBoard::new(grid.clone(), Regions::of(&grid), tasks, pool_size, starts.len());
     let mut at = starts.to_vec();
-    board.assign_free(&at, |_| false);
+    board.assign_free(&at, |_| false, None);
     let mut tables = GoalTables::new(grid.clone(), table_cache_bytes);
     // Each robot keeps its errand's table, as a session does: the cache is
-    // asked only when an errand changes.
+    // asked only when an errand changes, and a robot whose table finds no
+    // room under the bound waits where it is.
     let mut held: Vec<Option<(Cell, GoalTable)>> = vec![None; starts.len()];
     for _ in 0..steps {
+        for (r, slot) in held.iter_mut().enumerate() {
+            if slot.as_ref().is_some_and(|(goal, _)| Some(*goal) != board.next_errand(r)) {
+                *slot = None;
+            }
+        }
         for (r, here) in at.iter_mut().enumerate() {
             let Some(errand) = board.next_errand(r) else { continue };
-            if held[r].as_ref().is_none_or(|(goal, _)| *goal != errand) {
-                held[r] = Some((errand, tables.cached(errand).unwrap_or_else(|| tables.get(errand))));
+            if held[r].is_none() {
+                held[r] = tables.get(errand).map(|table| (errand, table));
             }
             let Some((_, table)) = &held[r] else { continue };
             let free = tables.free_cells();
@@ -42,7 +48,7 @@ pub fn congestion_free_tasks(
             // Only the errand progress matters here; the board counts finishes.
             board.arrive(r, here);
         }
-        board.assign_free(&at, |_| false);
+        board.assign_free(&at, |_| false, None);
     }
     board.finished()
 }

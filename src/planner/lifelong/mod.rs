@@ -10,11 +10,12 @@
 //! robots really are ([`Session::report_positions`]).
 //!
 //! Each step, in order:
-//! 1. robots whose goal changed get that goal's cost-to-go table from the
-//!    shared cache ([`GoalTables`]: one table per goal cell, under a memory
-//!    bound), computing missing ones only while the step's table share of
-//!    the budget lasts; a robot still without a table waits this step (it
-//!    may be pushed) and gets its table on a later one;
+//! 1. robots whose goal changed let go of their old table and get that
+//!    goal's cost-to-go table from the shared cache ([`GoalTables`]: one
+//!    table per goal cell, under a memory bound), computing missing ones
+//!    only while the step's table share of the budget lasts and the bound
+//!    has room; a robot still without a table waits this step (it may be
+//!    pushed) and is served first on a later one;
 //! 2. robots whose goal changed, or who left their flow guide, get a new
 //!    guide (a path planned against the others' traffic,
 //!    [`crate::solvers::flow`]) while the step's guide share lasts; the
@@ -27,12 +28,20 @@
 //!    rest by distance;
 //! 4. robots on their next errand complete it, robots on their controller's
 //!    goal have reached it; either is then free, and free robots take open
-//!    tasks ([`TaskBoard::assign_free`]).
+//!    tasks ([`TaskBoard::assign_free`]) until the step's budget ends (tasks
+//!    revealed or posted since measured first); robots it had no time for
+//!    are served first on the next step.
+//!
+//! Every table alive counts against the session's bound
+//! ([`SessionOptions::table_cache_bytes`]), so the tables stay within it
+//! whatever the robots do; [`SessionFootprint`] estimates a session's memory
+//! before it is built.
 //!
 //! A step that took longer than its budget is counted as an overrun; its
 //! moves still go out.
 
 pub mod bound;
+pub mod footprint;
 mod reach;
 pub mod tasks;
 
@@ -48,6 +57,7 @@ use crate::planner::{Episode, EpisodeError, Mode, PlanSettings, PlannerOptions, 
 use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
 use crate::policy::BatchPolicy;
 use crate::solvers::flow::FlowWeights;
+pub use footprint::{SessionFootprint, SessionRefusal};
 use rows::RowBudget;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -66,7 +76,9 @@ pub struct SessionOptions {
     pub step_seconds: f64,
     /// Share of the step budget that computing new goal tables may take.
     pub table_share: f64,
-    /// Memory bound of the goal-table cache, in bytes.
+    /// Memory bound of the session's goal tables, in bytes: every table
+    /// alive counts, those robots steer by and those only cached. A robot
+    /// whose table finds no room waits parked until a holder lets go.
     pub table_cache_bytes: usize,
     pub seed: u64,
     /// The step: `pibt` or `shielded` options ([`PlanSettings::for_mode`]).
@@ -135,6 +147,8 @@ pub enum SessionError {
     Jump { robot: usize, from: u32, to: u32 },
     #[error("robots {first} and {second} would both stand on location {cell}")]
     Collision { first: usize, second: usize, cell: u32 },
+    #[error("one goal table of this map takes {table_bytes} bytes, over the session's table bound of {bound_bytes}")]
+    TablesDoNotFit { table_bytes: usize, bound_bytes: usize },
     #[error("the learned policy plans in the grid model only; the rotation model plans in `pibt`")]
     PolicyNeedsGrid,
     #[error(transparent)]
@@ -163,15 +177,22 @@ pub enum Work {
     },
 }
 
-/// The goal-table cache of a session, for its state and its memory.
+/// The goal tables of a session, for its state and its memory.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct TableUse {
-    /// Tables in the cache now.
+    /// Tables alive now (every one is in the cache, held or not).
     pub cached: usize,
-    /// Their bytes.
+    /// Their bytes: all the session's table memory.
     pub bytes: usize,
     /// Tables computed so far (cache misses).
     pub computed: u64,
+    /// Of `cached`, those some robot steers by.
+    pub held: usize,
+    /// Robots with a goal but no table yet (no room, or the step's table
+    /// share was spent).
+    pub waiting: usize,
+    /// The bound `bytes` stays within.
+    pub bound_bytes: usize,
 }
 
 /// What one step did.
@@ -202,6 +223,9 @@ pub struct Session {
     /// Per robot: its controller's goal, if any (then it holds no task).
     goal_of: Vec<Option<Cell>>,
     cache: GoalTables,
+    /// Per robot: the step since which it has had a goal but no table. Such
+    /// robots are served first, longest waiting first, so none starves.
+    table_wait: Vec<Option<usize>>,
     options: SessionOptions,
 }
 
@@ -223,8 +247,14 @@ impl Session {
         check_tasks(&grid, &regions, &tasks)?;
         let n = starts.len();
         let mut board = TaskBoard::new(grid.clone(), regions.clone(), tasks, pool_size, n);
-        board.assign_free(starts, |_| false);
+        board.assign_free(starts, |_| false, None);
         let cache = GoalTables::new(grid.clone(), options.table_cache_bytes);
+        if cache.capacity() == 0 {
+            return Err(SessionError::TablesDoNotFit {
+                table_bytes: cache.table_bytes(),
+                bound_bytes: options.table_cache_bytes,
+            });
+        }
         let free = cache.free_cells().clone();
         let mut episode = Episode::open(
             grid.clone(),
@@ -247,6 +277,7 @@ impl Session {
             regions,
             goal_of: vec![None; n],
             cache,
+            table_wait: vec![None; n],
             options,
         })
     }
@@ -256,11 +287,18 @@ impl Session {
         (0..self.num_robots()).filter_map(|r| self.board.task_of(r).map(|k| (r, k))).collect()
     }
 
-    /// Computes every robot's first table now, outside any step's budget
-    /// (LoRR allows a preprocessing phase before the first step).
+    /// Computes every robot's first table and guide now, outside any step's
+    /// budget (LoRR allows a preprocessing phase before the first step).
     pub fn prepare(&mut self) {
-        self.refresh_tables(None);
-        self.episode.plan_guides(None);
+        self.prepare_by(None);
+    }
+
+    /// [`Session::prepare`] until `by` (no limit when None): tables and
+    /// guides not done by then are done by the steps, as for a goal given
+    /// later. With room and time for all, the same as `prepare`.
+    pub fn prepare_by(&mut self, by: Option<Instant>) {
+        self.refresh_tables(by);
+        self.episode.plan_guides(by);
     }
 
     pub fn positions(&self) -> &[Cell] {
@@ -311,6 +349,11 @@ impl Session {
         self.board.open_count()
     }
 
+    /// Of the open tasks, those not yet measured, so not yet offered.
+    pub fn tasks_unmeasured(&self) -> usize {
+        self.board.unmeasured_count()
+    }
+
     /// Tasks the session knows (the file's and those posted).
     pub fn tasks_known(&self) -> usize {
         self.board.known()
@@ -318,7 +361,14 @@ impl Session {
 
     pub fn table_use(&self) -> TableUse {
         let c = &self.cache;
-        TableUse { cached: c.len(), bytes: c.len() * c.table_bytes(), computed: c.computed() }
+        TableUse {
+            cached: c.len(),
+            bytes: c.bytes(),
+            computed: c.computed(),
+            held: c.held(),
+            waiting: self.table_wait.iter().filter(|w| w.is_some()).count(),
+            bound_bytes: self.options.table_cache_bytes,
+        }
     }
 
     pub fn work(&self, robot: usize) -> Work {
@@ -356,8 +406,11 @@ impl Session {
         Ok(released)
     }
 
-    /// Adds tasks, open at once; free robots take them at the end of the
-    /// next step. Returns their ids. All or none: a bad task adds nothing.
+    /// Adds tasks, open at once. Their legs are measured (for the assignment
+    /// rule, a search each) by the next steps within their budgets, one a
+    /// step at least; with time for all, free robots take them at the end
+    /// of the next step. Returns their ids. All or none: a bad task adds
+    /// nothing. The command itself searches nothing.
     pub fn post_tasks(&mut self, tasks: Vec<Errands>) -> Result<std::ops::Range<usize>, SessionError> {
         check_tasks(&self.grid, &self.regions, &tasks)?;
         Ok(self.board.post(tasks))
@@ -438,35 +491,73 @@ impl Session {
             }
         }
         let goal_of = &self.goal_of;
-        report.assigned = self.board.assign_free(self.episode.positions(), |r| goal_of[r].is_some());
+        let busy = |r: usize| goal_of[r].is_some();
+        report.assigned = self.board.assign_free(self.episode.positions(), busy, Some(started + budget));
         report.seconds = started.elapsed().as_secs_f64();
         report.overran = started.elapsed() > budget;
         Ok(report)
     }
 
+    /// Where `robot` is headed: its controller's goal or its task's next
+    /// errand (None: idle).
+    fn target(&self, robot: usize) -> Option<Cell> {
+        self.goal_of[robot].or_else(|| self.board.next_errand(robot))
+    }
+
     /// Steers each robot to its goal or next errand by that cell's table
     /// (idle robots: parked on their own cell, no table). Missing tables are
-    /// computed until `by` (no limit when None); a robot still without one
-    /// is parked where it stands.
+    /// computed until `by` (no limit when None) while the table bound has
+    /// room; a robot still without one is parked where it stands and served
+    /// first on later calls.
     fn refresh_tables(&mut self, by: Option<Instant>) {
-        for r in 0..self.num_robots() {
+        let n = self.num_robots();
+        // Tables no robot will steer by after this call are let go first, so
+        // their room serves the robots below rather than waiting a step.
+        for r in 0..n {
+            if !self.target(r).is_some_and(|goal| self.episode.aim().leads_to(r, goal)) {
+                self.episode.release_table(r);
+            }
+        }
+        // Longest waiting first, then the rest in index order: with room and
+        // time for all, index order alone, as before anyone waits.
+        let mut waiting: Vec<(usize, usize)> =
+            self.table_wait.iter().enumerate().filter_map(|(r, w)| w.map(|since| (since, r))).collect();
+        waiting.sort_unstable();
+        let rest = (0..n).filter(|&r| self.table_wait[r].is_none());
+        let order: Vec<usize> = waiting.iter().map(|&(_, r)| r).chain(rest).collect();
+        let t = self.t();
+        // Once the bound refuses a table, it refuses the rest of this call:
+        // nothing is let go below.
+        let mut room = true;
+        for r in order {
             let at = self.positions()[r];
-            let Some(errand) = self.goal_of[r].or_else(|| self.board.next_errand(r)) else {
+            let Some(goal) = self.target(r) else {
                 self.episode.steer(r, at, None);
+                self.table_wait[r] = None;
                 continue;
             };
-            if self.episode.aim().leads_to(r, errand) {
+            if self.episode.aim().leads_to(r, goal) {
                 continue;
             }
-            let may_compute = by.is_none_or(|by| Instant::now() < by);
-            let table = match self.cache.cached(errand) {
-                Some(t) => Some(t),
-                None if may_compute => Some(self.cache.get(errand)),
+            let may_compute = room && by.is_none_or(|by| Instant::now() < by);
+            let table = match self.cache.cached(goal) {
+                Some(table) => Some(table),
+                None if may_compute => {
+                    let table = self.cache.get(goal);
+                    room = table.is_some();
+                    table
+                }
                 None => None,
             };
             match table {
-                Some(table) => self.episode.steer(r, errand, Some(table)),
-                None => self.episode.steer(r, at, None),
+                Some(table) => {
+                    self.episode.steer(r, goal, Some(table));
+                    self.table_wait[r] = None;
+                }
+                None => {
+                    self.episode.steer(r, at, None);
+                    self.table_wait[r].get_or_insert(t);
+                }
             }
         }
     }

@@ -1,6 +1,12 @@
 //! A session's tasks: the open pool (LoRR's reveal rule for the tasks a
 //! session starts with; tasks posted later are open at once), who holds
 //! what, errands done, and the greedy assignment of open tasks to free robots.
+//!
+//! The assignment's map searches are the board's only work that grows with
+//! the map, so they run within a deadline ([`TaskBoard::assign_free`]): a
+//! task revealed or posted is measured (its legs, for the rule) there, not
+//! when it arrives, and robots a step had no time for are served first on
+//! the next. Each call does at least one of each, so all work goes on.
 //! The same rules as `core::lifelong::replay`, kept apart on purpose: the
 //! replay checks this bookkeeping, it does not share it.
 
@@ -8,6 +14,7 @@ use super::reach::Reach;
 use crate::core::grid::{Cell, Grid};
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
+use std::time::Instant;
 
 /// One task's errands, to be reached in order.
 pub type Errands = Vec<Cell>;
@@ -104,7 +111,13 @@ pub struct TaskBoard {
     regions: Regions,
     /// The session's first tasks not yet revealed, in order.
     hidden: VecDeque<Task>,
+    /// Tasks revealed or posted whose legs are not measured yet: open, but
+    /// not offered until measured.
+    unmeasured: VecDeque<Task>,
     open: OpenTasks,
+    /// The robot the next assignment starts from: the first one the last
+    /// ran out of time for (0 when it served all).
+    next_robot: usize,
     /// Per robot: the task it holds and the errands of it done.
     holding: Vec<Option<(Task, usize)>>,
     /// Tasks known so far (the next task's id).
@@ -124,6 +137,8 @@ impl TaskBoard {
             grid,
             regions,
             hidden: VecDeque::new(),
+            unmeasured: VecDeque::new(),
+            next_robot: 0,
             holding: vec![None; robots],
             known: 0,
             finished: 0,
@@ -141,10 +156,12 @@ impl TaskBoard {
     }
 
     /// Adds tasks open at once (a controller's posts); returns their ids.
+    /// They are measured by the next assignments, and offered from then on.
     pub fn post(&mut self, tasks: Vec<Errands>) -> std::ops::Range<usize> {
         let from = self.known;
-        for task in self.make(tasks) {
-            self.open.insert(task);
+        for errands in tasks {
+            let task = self.unmeasured(errands);
+            self.unmeasured.push_back(task);
         }
         from..self.known
     }
@@ -191,8 +208,14 @@ impl TaskBoard {
         self.finished
     }
 
+    /// Open tasks, those not measured yet included.
     pub fn open_count(&self) -> usize {
-        self.open.len()
+        self.open.len() + self.unmeasured.len()
+    }
+
+    /// Open tasks not measured yet, so not yet offered to robots.
+    pub fn unmeasured_count(&self) -> usize {
+        self.unmeasured.len()
     }
 
     /// The task robot `r` holds, if any.
@@ -205,14 +228,44 @@ impl TaskBoard {
         self.holding[robot].as_ref().map(|(task, done)| task.errands[*done])
     }
 
+    /// Measures the tasks waiting for it, oldest first, until `by` (all when
+    /// None; at least one a call, so each is measured within as many calls
+    /// as there are tasks before it), and offers them.
+    fn measure_unmeasured(&mut self, by: Option<Instant>) {
+        let mut measured = 0;
+        while let Some(mut task) = self.unmeasured.pop_front() {
+            if measured > 0 && by.is_some_and(|by| Instant::now() >= by) {
+                self.unmeasured.push_front(task);
+                break;
+            }
+            self.measure(&mut task);
+            self.open.insert(task);
+            measured += 1;
+        }
+    }
+
     /// Gives every free robot the open task it can finish soonest: the
     /// fewest steps on the map to its first errand and on through the rest
-    /// (the kit's greedy rule). Robots are served in index order, a tie goes
-    /// to the older task; those `busy` says are busy (a controller's goal)
-    /// are not free. Returns the `(robot, task)` pairs.
-    pub fn assign_free(&mut self, positions: &[Cell], busy: impl Fn(usize) -> bool) -> Vec<(usize, usize)> {
+    /// (the kit's greedy rule), after measuring the tasks revealed or posted
+    /// since. A tie goes to the older task; those `busy` says are busy (a
+    /// controller's goal) are not free. Robots are served in index order
+    /// until `by` (all when None), starting from the first robot the last
+    /// call had no time for, so that every robot is served within as many
+    /// calls as there are robots (each call serves one at least). Returns
+    /// the `(robot, task)` pairs.
+    pub fn assign_free(
+        &mut self,
+        positions: &[Cell],
+        busy: impl Fn(usize) -> bool,
+        by: Option<Instant>,
+    ) -> Vec<(usize, usize)> {
+        self.measure_unmeasured(by);
         let mut made = Vec::new();
-        for (robot, &position) in positions.iter().enumerate() {
+        let n = positions.len();
+        let first = std::mem::take(&mut self.next_robot).min(n);
+        let mut searched = 0;
+        for robot in (first..n).chain(0..first) {
+            let position = positions[robot];
             if self.open.len() == 0 {
                 break;
             }
@@ -221,6 +274,11 @@ impl TaskBoard {
             if self.holding[robot].is_some() || busy(robot) || none_here {
                 continue;
             }
+            if searched > 0 && by.is_some_and(|by| Instant::now() >= by) {
+                self.next_robot = robot;
+                break;
+            }
+            searched += 1;
             let open = &self.open;
             let offers = |cell: Cell| open.starting_at[cell.index()].iter().map(|id| (open.by_id[id].inner, *id));
             if let Some((_, id)) = self.reach.nearest(&self.grid, position, offers) {
@@ -245,10 +303,10 @@ impl TaskBoard {
         }
         self.holding[robot] = None;
         self.finished += 1;
-        // A finished task's place in the pool goes to the next in the file.
-        if let Some(mut next) = self.hidden.pop_front() {
-            self.measure(&mut next);
-            self.open.insert(next);
+        // A finished task's place in the pool goes to the next in the file,
+        // offered once measured.
+        if let Some(next) = self.hidden.pop_front() {
+            self.unmeasured.push_back(next);
         }
         Some(Progress::Finished { task: id })
     }
@@ -264,7 +322,7 @@ mod tests {
         let tasks = vec![vec![Cell(4)], vec![Cell(1), Cell(0)], vec![Cell(2)]];
         let mut board = TaskBoard::new(g.clone(), Regions::of(&g), tasks, 2, 2);
         // Robot 0 on cell 0: task 1 costs 1 + 1, task 0 costs 4.
-        let made = board.assign_free(&[Cell(0), Cell(3)], |_| false);
+        let made = board.assign_free(&[Cell(0), Cell(3)], |_| false, None);
         assert_eq!(made, [(0, 1), (1, 0)]);
         assert_eq!(board.open_count(), 0, "task 2 is not revealed yet");
         assert_eq!(board.arrive(0, Cell(0)), None, "not the next errand");
@@ -272,7 +330,7 @@ mod tests {
         assert_eq!(board.next_errand(0), Some(Cell(0)));
         assert_eq!(board.arrive(0, Cell(0)), Some(Progress::Finished { task: 1 }));
         assert_eq!((board.finished(), board.open_count(), board.task_of(0)), (1, 1, None));
-        assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |_| false), [(0, 2)]);
+        assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |_| false, None), [(0, 2)]);
     }
 
     #[test]
@@ -281,11 +339,45 @@ mod tests {
         let mut board = TaskBoard::new(g.clone(), Regions::of(&g), vec![vec![Cell(4)]], 0, 2);
         assert_eq!(board.open_count(), 0, "the file's task waits for a finished one");
         assert_eq!(board.post(vec![vec![Cell(1), Cell(2)]]), 1..2);
-        assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |r| r == 0), [(1, 1)], "robot 0 is busy");
+        assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |r| r == 0, None), [(1, 1)], "robot 0 is busy");
         assert_eq!(board.arrive(1, Cell(1)), Some(Progress::Errand { task: 1 }));
         assert_eq!(board.release(1), Some(1));
-        assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |_| false), [(0, 1)]);
+        assert_eq!(board.assign_free(&[Cell(0), Cell(3)], |_| false, None), [(0, 1)]);
         assert_eq!(board.next_errand(0), Some(Cell(1)), "from its first errand again");
+    }
+
+    #[test]
+    fn out_of_time_one_robot_is_served_and_the_next_call_goes_on_from_the_next() {
+        let g = Arc::new(Grid::new(6, 1, vec![true; 6]).unwrap());
+        let tasks = vec![vec![Cell(5)], vec![Cell(4)], vec![Cell(3)]];
+        let mut board = TaskBoard::new(g.clone(), Regions::of(&g), tasks, 3, 3);
+        let at = [Cell(0), Cell(1), Cell(2)];
+        let past = Some(Instant::now());
+        assert_eq!(board.assign_free(&at, |_| false, past), [(0, 2)]);
+        // Robot 0 is free again; by index it would come first, but robot 1
+        // had no time last call and goes first now.
+        board.release(0);
+        assert_eq!(board.assign_free(&at, |_| false, past), [(1, 2)]);
+        assert_eq!(board.assign_free(&at, |_| false, past), [(2, 1)]);
+        assert_eq!(board.assign_free(&at, |_| false, past), [(0, 0)]);
+        assert_eq!(board.open_count(), 0);
+    }
+
+    #[test]
+    fn revealed_and_posted_tasks_are_measured_by_the_assignment_one_at_least_a_call() {
+        let g = Arc::new(Grid::new(5, 1, vec![true; 5]).unwrap());
+        let mut board = TaskBoard::new(g.clone(), Regions::of(&g), vec![vec![Cell(4)], vec![Cell(3)]], 1, 2);
+        assert_eq!(board.assign_free(&[Cell(0), Cell(1)], |_| false, None), [(0, 0)]);
+        assert_eq!(board.arrive(0, Cell(4)), Some(Progress::Finished { task: 0 }));
+        assert_eq!(board.post(vec![vec![Cell(0), Cell(2)]]), 2..3);
+        assert_eq!((board.open_count(), board.unmeasured_count()), (2, 2), "task 1 revealed, task 2 posted");
+        // Both robots free, no time: one task measured (the revealed one),
+        // one robot served.
+        let past = Some(Instant::now());
+        assert_eq!(board.assign_free(&[Cell(4), Cell(1)], |_| false, past), [(0, 1)]);
+        assert_eq!(board.unmeasured_count(), 1);
+        assert_eq!(board.assign_free(&[Cell(4), Cell(1)], |_| false, past), [(1, 2)]);
+        assert_eq!(board.open_count(), 0);
     }
 
     #[test]
@@ -295,7 +387,7 @@ mod tests {
         let mut board = TaskBoard::new(g.clone(), Regions::of(&g), vec![vec![Cell(4)], vec![Cell(0)]], 2, 2);
         // Robot 0 on cell 2: both tasks are 2 away, and task 0 would win the
         // tie, but it is behind the wall.
-        assert_eq!(board.assign_free(&[Cell(2), Cell(6)], |_| false), [(0, 1), (1, 0)]);
+        assert_eq!(board.assign_free(&[Cell(2), Cell(6)], |_| false, None), [(0, 1), (1, 0)]);
     }
 
     #[test]
@@ -308,11 +400,11 @@ mod tests {
         let g = Arc::new(Grid::new(5, 3, passable).unwrap());
         let tasks = vec![vec![Cell(10)], vec![Cell(3)]];
         let mut board = TaskBoard::new(g.clone(), Regions::of(&g), tasks, 2, 1);
-        assert_eq!(board.assign_free(&[Cell(0)], |_| false), [(0, 1)]);
+        assert_eq!(board.assign_free(&[Cell(0)], |_| false, None), [(0, 1)]);
         // The legs between errands count the same way: (4, 0) then (0, 2)
         // is 4 + 6 more, against (0, 2) alone from (4, 2).
         let tasks = vec![vec![Cell(4), Cell(10)], vec![Cell(10)]];
         let mut board = TaskBoard::new(g.clone(), Regions::of(&g), tasks, 2, 1);
-        assert_eq!(board.assign_free(&[Cell(14)], |_| false), [(0, 1)]);
+        assert_eq!(board.assign_free(&[Cell(14)], |_| false, None), [(0, 1)]);
     }
 }
