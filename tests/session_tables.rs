@@ -156,10 +156,15 @@ fn tables_alive_stay_within_the_bound_and_robots_waiting_for_room_get_theirs() {
     let table = 2 * grid.free_count();
     let options = SessionOptions { table_cache_bytes: 6 * table, seed: 11, ..SessionOptions::default() };
     let mut session = Session::new(grid.clone(), &starts, tasks.clone(), 24, options).unwrap();
-    watch(table);
+    // A table is one shared slice of u16: its allocation holds the two
+    // reference counts, then the distances.
+    let counts = Layout::new::<[usize; 2]>();
+    let (shared, _) = counts.extend(Layout::array::<u16>(grid.free_count()).unwrap()).unwrap();
+    watch(shared.pad_to_align().size());
     session.prepare();
     let mut finished_by = vec![0usize; 24];
     let mut most_waiting = 0;
+    let mut steps_seconds = Vec::new();
     let mut positions = vec![session.positions().to_vec()];
     let mut assignments = vec![Vec::new(); 24];
     for (r, task) in session.initial_assignments() {
@@ -167,6 +172,7 @@ fn tables_alive_stay_within_the_bound_and_robots_waiting_for_room_get_theirs() {
     }
     for _ in 0..600 {
         let report = session.step(None).unwrap();
+        steps_seconds.push(report.seconds);
         let used = session.table_use();
         assert!(used.bytes <= 6 * table && used.cached <= 6, "{used:?}");
         assert_eq!(watched(), used.cached as isize, "the state counts every table alive ({used:?})");
@@ -180,6 +186,12 @@ fn tables_alive_stay_within_the_bound_and_robots_waiting_for_room_get_theirs() {
         }
         positions.push(session.positions().to_vec());
     }
+    let seconds: f64 = steps_seconds.iter().sum();
+    eprintln!(
+        "600 steps of 24 robots, room for 6 tables: {:.1} us a step, {} tasks",
+        seconds / 600.0 * 1e6,
+        session.tasks_finished()
+    );
     assert!(most_waiting > 0, "the bound made robots wait");
     assert!(finished_by.iter().all(|&k| k > 0), "every robot finished a task: {finished_by:?}");
     let run = himap::core::lifelong::LifelongRun {
@@ -308,13 +320,18 @@ fn prepare_past_its_deadline_computes_nothing_and_the_steps_do_it() {
         let options = SessionOptions { seed, ..SessionOptions::default() };
         Session::new(grid.clone(), &starts, tasks.clone(), 8, options).unwrap()
     };
+    // Past its deadline, one task is measured and given, and no table or
+    // guide computed; the steps do the rest within their budgets.
     let mut late = session(4);
     late.prepare_by(Some(Instant::now()));
+    assert_eq!(late.initial_assignments().len(), 1);
     let used = late.table_use();
-    assert_eq!((used.computed, used.waiting), (0, 8), "every robot waits for its first table");
+    assert_eq!((used.computed, used.waiting), (0, 1), "the robot with a task waits for its table");
     assert_eq!(late.guides_planned(), 0);
-    late.step(None).unwrap();
-    assert_eq!(late.table_use().waiting, 0, "the first step's budget serves them");
+    let first = late.step(None).unwrap();
+    assert!(first.assigned.len() >= 7, "the others take theirs at the first step's end");
+    let second = late.step(None).unwrap();
+    assert!(late.table_use().waiting <= second.assigned.len(), "and their tables at the next");
     // With time for all, prepare_by is prepare: the same run step for step.
     let (mut a, mut b) = (session(4), session(4));
     a.prepare();

@@ -3,11 +3,11 @@
 //! in one cache under a byte bound.
 //!
 //! A table holds one distance per free cell (not per cell), as narrow as the
-//! map allows while staying exact ([`TableWidth`]): `u16` while the free
-//! cells are few enough that no distance reaches `u16::MAX` (the unreachable
-//! mark), else `u32`. The width is chosen once per map, so that 10 000
-//! robots' tables on LoRR's 140 × 500 warehouse (38 586 free cells) take
-//! 77 KB each, and a 2 048-side floor's far errands still have a gradient.
+//! map allows while staying exact ([`TableWidth`]): `u16` while no distance
+//! on the map can reach `u16::MAX` (the unreachable mark), else `u32`. The
+//! width is chosen once per map, so that 10 000 robots' tables on LoRR's
+//! 140 × 500 warehouse (38 586 free cells) take 77 KB each, and a long
+//! corridor's far errands still have a gradient.
 //!
 //! The bound counts every table alive, held by robots or only cached: a table
 //! leaves the cache only when nothing else holds it, and a table that finds
@@ -31,10 +31,15 @@ pub enum TableWidth {
 }
 
 impl TableWidth {
-    /// The narrowest exact width for a map of `free_cells` free cells: no
-    /// shortest path is longer than `free_cells - 1` steps.
-    pub fn for_free_cells(free_cells: usize) -> TableWidth {
-        if free_cells <= u16::MAX as usize {
+    /// The narrowest width that holds every distance on `grid` exactly. No
+    /// shortest path is longer than the free cells less one, nor than twice
+    /// the farthest any cell of its part is from one cell of that part (a
+    /// breadth-first search per part, run only when the first bound does
+    /// not settle it), so open floors of any side the grid admits stay
+    /// narrow and only long winding corridors go wide.
+    pub fn for_map(grid: &Grid) -> TableWidth {
+        let narrow = |longest: usize| longest < u16::MAX as usize;
+        if narrow(grid.free_count().saturating_sub(1)) || narrow(2 * farthest_in_a_part(grid)) {
             TableWidth::Narrow
         } else {
             TableWidth::Wide
@@ -49,16 +54,34 @@ impl TableWidth {
     }
 }
 
-/// One goal's distances, indexed by free-cell number; the maximum of the
-/// type marks a cell with no way to the goal.
-#[derive(Debug)]
-pub enum Distances {
-    Narrow(Box<[u16]>),
-    Wide(Box<[u32]>),
+/// One goal's table, shared by every robot heading there: its distances
+/// indexed by free-cell number, the maximum of the type marking a cell with
+/// no way to the goal. The width is the variant, so a lookup reads the
+/// distances with no pointer between.
+#[derive(Clone, Debug)]
+pub enum GoalTable {
+    Narrow(Arc<[u16]>),
+    Wide(Arc<[u32]>),
 }
 
-/// One goal's table, shared by every robot heading there.
-pub type GoalTable = Arc<Distances>;
+impl GoalTable {
+    /// The same table (not merely equal distances).
+    pub fn same(&self, other: &GoalTable) -> bool {
+        match (self, other) {
+            (GoalTable::Narrow(a), GoalTable::Narrow(b)) => Arc::ptr_eq(a, b),
+            (GoalTable::Wide(a), GoalTable::Wide(b)) => Arc::ptr_eq(a, b),
+            _ => false,
+        }
+    }
+
+    /// References to this table alive, the cache's included.
+    fn holders(&self) -> usize {
+        match self {
+            GoalTable::Narrow(d) => Arc::strong_count(d),
+            GoalTable::Wide(d) => Arc::strong_count(d),
+        }
+    }
+}
 
 /// The map's free cells, numbered densely.
 #[derive(Clone, Debug)]
@@ -90,17 +113,17 @@ impl FreeCells {
 
     /// Steps from `cell` to the table's goal, as the solvers read distances.
     #[inline]
-    pub fn distance(&self, table: &Distances, cell: Cell) -> u32 {
+    pub fn distance(&self, table: &GoalTable, cell: Cell) -> u32 {
         let n = self.number[cell.index()];
         if n == NOT_FREE {
             return UNREACHABLE;
         }
         match table {
-            Distances::Narrow(d) => match d[n as usize] {
+            GoalTable::Narrow(d) => match d[n as usize] {
                 u16::MAX => UNREACHABLE,
                 d => u32::from(d),
             },
-            Distances::Wide(d) => d[n as usize],
+            GoalTable::Wide(d) => d[n as usize],
         }
     }
 }
@@ -128,7 +151,7 @@ impl GoalTables {
     /// none when one table is larger).
     pub fn new(grid: Arc<Grid>, max_bytes: usize) -> GoalTables {
         let free = FreeCells::new(&grid);
-        let width = TableWidth::for_free_cells(free.count());
+        let width = TableWidth::for_map(&grid);
         let capacity = max_bytes / table_bytes(free.count(), width).max(1);
         GoalTables { grid, free, width, tables: HashMap::new(), capacity, clock: 0, computed: 0, queue: Vec::new() }
     }
@@ -202,24 +225,25 @@ impl GoalTables {
         if self.tables.len() >= self.capacity && !self.evict() {
             return None;
         }
-        let table = Arc::new(self.compute(goal));
+        let table = self.compute(goal);
         self.tables.insert(goal, Entry { table: table.clone(), last_asked: self.clock });
         Some(table)
     }
 
-    fn compute(&mut self, goal: Cell) -> Distances {
+    fn compute(&mut self, goal: Cell) -> GoalTable {
         self.computed += 1;
         let count = self.free.count();
+        // Filled in place: a table costs no copy beside itself.
         match self.width {
             TableWidth::Narrow => {
-                let mut d = vec![u16::MAX; count];
-                self.fill(goal, &mut d, u16::MAX, |d| d as u16);
-                Distances::Narrow(d.into())
+                let mut d: Arc<[u16]> = std::iter::repeat_n(u16::MAX, count).collect();
+                self.fill(goal, Arc::get_mut(&mut d).expect("a new table"), u16::MAX, |d| d as u16);
+                GoalTable::Narrow(d)
             }
             TableWidth::Wide => {
-                let mut d = vec![u32::MAX; count];
-                self.fill(goal, &mut d, u32::MAX, |d| d);
-                Distances::Wide(d.into())
+                let mut d: Arc<[u32]> = std::iter::repeat_n(u32::MAX, count).collect();
+                self.fill(goal, Arc::get_mut(&mut d).expect("a new table"), u32::MAX, |d| d);
+                GoalTable::Wide(d)
             }
         }
     }
@@ -271,6 +295,35 @@ impl GoalTables {
     }
 }
 
+/// Over the map's parts, the largest distance from the first cell of the
+/// part (in index order) to any cell of it.
+fn farthest_in_a_part(grid: &Grid) -> usize {
+    let mut depth = vec![u32::MAX; grid.num_cells()];
+    let mut queue = Vec::new();
+    let mut farthest = 0;
+    for start in grid.passable_cells() {
+        if depth[start.index()] != u32::MAX {
+            continue;
+        }
+        depth[start.index()] = 0;
+        queue.clear();
+        queue.push(start);
+        let mut head = 0;
+        while let Some(&c) = queue.get(head) {
+            head += 1;
+            let d = depth[c.index()];
+            farthest = farthest.max(d as usize);
+            for n in grid.neighbors(c) {
+                if depth[n.index()] == u32::MAX {
+                    depth[n.index()] = d + 1;
+                    queue.push(n);
+                }
+            }
+        }
+    }
+    farthest
+}
+
 /// Bytes of one table of `free_cells` entries of `width`.
 pub fn table_bytes(free_cells: usize, width: TableWidth) -> usize {
     free_cells.saturating_mul(width.bytes())
@@ -279,7 +332,7 @@ pub fn table_bytes(free_cells: usize, width: TableWidth) -> usize {
 /// Something besides the cache holds `table`. The cache's is the one
 /// reference when no robot's is left; nothing holds weak references.
 fn is_held(table: &GoalTable) -> bool {
-    Arc::strong_count(table) > 1
+    table.holders() > 1
 }
 
 #[cfg(test)]
@@ -305,18 +358,37 @@ mod tests {
         assert_eq!(cache.table_bytes(), 2 * 7);
     }
 
+    /// `corridors` rows of `width` cells joined at alternate ends through
+    /// gaps in the walls between: one path through every free cell.
+    fn winding(width: u32, corridors: u32) -> Grid {
+        let passable = (0..2 * corridors - 1)
+            .flat_map(|y| (0..width).map(move |x| y % 2 == 0 || x == if (y / 2) % 2 == 0 { width - 1 } else { 0 }))
+            .collect();
+        Grid::new(width, 2 * corridors - 1, passable).unwrap()
+    }
+
     #[test]
     fn the_width_is_the_narrowest_that_holds_every_distance() {
-        assert_eq!(TableWidth::for_free_cells(u16::MAX as usize), TableWidth::Narrow);
-        assert_eq!(TableWidth::for_free_cells(u16::MAX as usize + 1), TableWidth::Wide);
-        // 65 536 free cells in a row: the far end is 65 535 steps away,
-        // the narrow type's "no way" mark; the wide table reads it exactly.
-        let g = Arc::new(Grid::new(1 << 16, 1, vec![true; 1 << 16]).unwrap());
+        // 65 535 free cells: 65 534 steps at most, narrow.
+        assert_eq!(winding(255, 256).free_count(), 65_535);
+        assert_eq!(TableWidth::for_map(&winding(255, 256)), TableWidth::Narrow);
+        // An open floor of 300 × 300 (90 000 free cells) is 598 steps across.
+        assert_eq!(TableWidth::for_map(&Grid::new(300, 300, vec![true; 90_000]).unwrap()), TableWidth::Narrow);
+        // Two parts of 40 000 cells each: neither is long.
+        let mut halves = vec![true; 400 * 201];
+        halves[200 * 400..201 * 400].fill(false);
+        assert_eq!(TableWidth::for_map(&Grid::new(400, 201, halves).unwrap()), TableWidth::Narrow);
+        // 65 791 free cells in one corridor: its ends are 65 790 steps apart,
+        // past the narrow type; the wide table reads them exactly.
+        let g = Arc::new(winding(256, 256));
         let mut cache = GoalTables::new(g.clone(), 1 << 20);
-        assert_eq!((cache.width(), cache.table_bytes()), (TableWidth::Wide, 4 << 16));
+        assert_eq!((cache.width(), cache.table_bytes()), (TableWidth::Wide, 4 * 65_791));
         let table = cache.get(Cell(0)).unwrap();
-        assert_eq!(cache.free_cells().distance(&table, Cell(u16::MAX as u32)), u16::MAX as u32);
-        assert_eq!(cache.free_cells().distance(&table, Cell(12_345)), 12_345);
+        let full = bfs(&g, Cell(0));
+        assert_eq!(full.iter().filter(|&&d| d != UNREACHABLE).max(), Some(&65_790));
+        for c in g.passable_cells() {
+            assert_eq!(cache.free_cells().distance(&table, c), full[c.index()]);
+        }
     }
 
     #[test]

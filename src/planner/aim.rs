@@ -79,7 +79,7 @@ impl Open {
             return true;
         }
         let same_table = match (&self.tables[agent], &table) {
-            (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+            (Some(a), Some(b)) => a.same(b),
             (None, None) => true,
             _ => false,
         };

@@ -4,7 +4,7 @@
 //! shows what congestion costs at each team size. It is a bound for this
 //! assignment rule, not for every possible one.
 
-use crate::core::goal_tables::{GoalTable, GoalTables};
+use crate::core::goal_tables::{table_bytes, GoalTable, GoalTables, TableWidth};
 use crate::core::grid::{Cell, Grid};
 use crate::planner::lifelong::tasks::{Errands, Regions, TaskBoard};
 use std::sync::Arc;
@@ -21,10 +21,12 @@ pub fn congestion_free_tasks(
     let mut board = TaskBoard::new(grid.clone(), Regions::of(&grid), tasks, pool_size, starts.len());
     let mut at = starts.to_vec();
     board.assign_free(&at, |_| false, None);
-    let mut tables = GoalTables::new(grid.clone(), table_cache_bytes);
+    // Room for every robot's table at once: a bound on throughput must not
+    // have robots wait for memory.
+    let one = table_bytes(grid.free_count(), TableWidth::for_map(&grid));
+    let mut tables = GoalTables::new(grid.clone(), table_cache_bytes.max(one.saturating_mul(starts.len())));
     // Each robot keeps its errand's table, as a session does: the cache is
-    // asked only when an errand changes, and a robot whose table finds no
-    // room under the bound waits where it is.
+    // asked only when an errand changes.
     let mut held: Vec<Option<(Cell, GoalTable)>> = vec![None; starts.len()];
     for _ in 0..steps {
         for (r, slot) in held.iter_mut().enumerate() {

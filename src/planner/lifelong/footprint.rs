@@ -27,12 +27,13 @@ const BYTES_PER_ROBOT: u64 = 512;
 /// Heap bytes per robot per cell of map side (width + height): its flow
 /// guide, a path about as long as the map is wide.
 const BYTES_PER_ROBOT_SIDE: u64 = 4;
-/// Heap bytes per errand of the session's tasks (a task as the board keeps
-/// it, its place in the open pool or the hidden queue, its errand cells).
-const BYTES_PER_ERRAND: u64 = 64;
+/// Heap bytes per errand of the session's tasks: a task as the board keeps
+/// it, open (by id and by its first cell) or hidden, with its errand cells;
+/// the figure of tasks of one errand, the costliest per errand.
+const BYTES_PER_ERRAND: u64 = 192;
 /// Bytes per robot per observation float in `shielded` mode: the step's
 /// observation batch and its encoder's scratch.
-const BYTES_PER_ROBOT_FLOAT: u64 = 4;
+const BYTES_PER_ROBOT_FLOAT: u64 = 8;
 /// What any session holds beside the above.
 const FIXED_BYTES: u64 = 64 << 10;
 
@@ -67,7 +68,7 @@ impl SessionFootprint {
     pub fn estimate(grid: &Grid, robots: usize, errands: usize, options: &SessionOptions) -> SessionFootprint {
         let (robots, errands) = (robots as u64, errands as u64);
         let free = grid.free_count();
-        let table = table_bytes(free, TableWidth::for_free_cells(free)) as u64;
+        let table = table_bytes(free, TableWidth::for_map(grid)) as u64;
         let bound = options.table_cache_bytes as u64;
         let capacity = bound / table.max(1);
         let side = u64::from(grid.width()) + u64::from(grid.height());
@@ -160,39 +161,44 @@ mod tests {
 
     #[test]
     fn tables_follow_the_map_width_and_the_bound() {
-        // 300 × 300 open floor: 90 000 free cells, past u16, so 4 bytes each.
+        // 300 × 300 open floor: 90 000 free cells, 598 steps across: 2 bytes each.
         let open = Grid::new(300, 300, vec![true; 90_000]).unwrap();
         let f = SessionFootprint::estimate(&open, 10, 1_000, &options(36_000_000));
-        assert_eq!((f.table_bytes, f.table_capacity, f.tables_reachable), (360_000, 100, 100));
+        assert_eq!((f.table_bytes, f.table_capacity, f.tables_reachable), (180_000, 200, 200));
         assert_eq!(f.ceiling_bytes(), f.total_bytes());
         let f = SessionFootprint::estimate(&open, 10, 40, &options(36_000_000));
         assert_eq!(f.tables_reachable, 40, "no more tables than errands");
-        assert_eq!(f.ceiling_bytes() - f.total_bytes(), 60 * 360_000);
-        // 200 × 200: 40 000 free cells, 2 bytes each.
-        let small = Grid::new(200, 200, vec![true; 40_000]).unwrap();
-        assert_eq!(SessionFootprint::estimate(&small, 1, 1, &options(1 << 20)).table_bytes, 80_000);
+        assert_eq!(f.ceiling_bytes() - f.total_bytes(), 160 * 180_000);
+        // One corridor winding through 80 199 cells: 4 bytes each.
+        let winding = Grid::new(400, 399, (0..399 * 400).map(|i| winding_free(i % 400, i / 400)).collect()).unwrap();
+        assert_eq!(SessionFootprint::estimate(&winding, 1, 1, &options(1 << 20)).table_bytes, 4 * 80_199);
+    }
+
+    /// Rows of 400 cells joined at alternate ends through gaps in the walls between.
+    fn winding_free(x: usize, y: usize) -> bool {
+        y % 2 == 0 || x == if (y / 2) % 2 == 0 { 399 } else { 0 }
     }
 
     #[test]
     fn admission_refuses_a_map_whose_table_does_not_fit_and_more_robots_than_tables() {
         let open = Grid::new(300, 300, vec![true; 90_000]).unwrap();
-        let f = SessionFootprint::estimate(&open, 10, 10, &options(359_999));
-        assert_eq!(f.admit(), Err(SessionRefusal::MapTooLarge { table_bytes: 360_000, bound_bytes: 359_999 }));
+        let f = SessionFootprint::estimate(&open, 10, 10, &options(179_999));
+        assert_eq!(f.admit(), Err(SessionRefusal::MapTooLarge { table_bytes: 180_000, bound_bytes: 179_999 }));
         assert_eq!(f.admit().unwrap_err().field(), "map");
-        let f = SessionFootprint::estimate(&open, 101, 10, &options(36_000_000));
+        let f = SessionFootprint::estimate(&open, 201, 10, &options(36_000_000));
         let e = f.admit().unwrap_err();
         assert_eq!(
             e,
             SessionRefusal::TooManyRobots {
-                robots: 101,
-                max_robots: 100,
-                table_bytes: 360_000,
+                robots: 201,
+                max_robots: 200,
+                table_bytes: 180_000,
                 bound_bytes: 36_000_000
             }
         );
         assert_eq!(e.field(), "robots");
-        assert!(e.to_string().contains("holds 100"), "{e}");
-        assert_eq!(SessionFootprint::estimate(&open, 100, 10, &options(36_000_000)).admit(), Ok(()));
+        assert!(e.to_string().contains("holds 200"), "{e}");
+        assert_eq!(SessionFootprint::estimate(&open, 200, 10, &options(36_000_000)).admit(), Ok(()));
     }
 
     #[test]

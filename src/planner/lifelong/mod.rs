@@ -226,12 +226,17 @@ pub struct Session {
     /// Per robot: the step since which it has had a goal but no table. Such
     /// robots are served first, longest waiting first, so none starves.
     table_wait: Vec<Option<usize>>,
+    /// Whether free robots took their first tasks ([`Session::prepare_by`],
+    /// or the end of the first step when it was not called).
+    started: bool,
     options: SessionOptions,
 }
 
 impl Session {
     /// A session of robots on `starts` with `tasks` (errands in order), the
-    /// first `pool_size` open; free robots take their first tasks at once.
+    /// first `pool_size` open. It searches nothing yet: free robots take
+    /// their first tasks in [`Session::prepare_by`] (unprepared, at the end
+    /// of the first step).
     pub fn new(
         grid: Arc<Grid>,
         starts: &[Cell],
@@ -246,8 +251,7 @@ impl Session {
         let regions = Regions::of(&grid);
         check_tasks(&grid, &regions, &tasks)?;
         let n = starts.len();
-        let mut board = TaskBoard::new(grid.clone(), regions.clone(), tasks, pool_size, n);
-        board.assign_free(starts, |_| false, None);
+        let board = TaskBoard::new(grid.clone(), regions.clone(), tasks, pool_size, n);
         let cache = GoalTables::new(grid.clone(), options.table_cache_bytes);
         if cache.capacity() == 0 {
             return Err(SessionError::TablesDoNotFit {
@@ -278,27 +282,40 @@ impl Session {
             goal_of: vec![None; n],
             cache,
             table_wait: vec![None; n],
+            started: false,
             options,
         })
     }
 
-    /// The tasks given at step 0 (before the first move).
+    /// The tasks given at step 0 (before the first move), once prepared.
     pub fn initial_assignments(&self) -> Vec<(usize, usize)> {
         (0..self.num_robots()).filter_map(|r| self.board.task_of(r).map(|k| (r, k))).collect()
     }
 
-    /// Computes every robot's first table and guide now, outside any step's
-    /// budget (LoRR allows a preprocessing phase before the first step).
+    /// Gives free robots their first tasks and computes every robot's first
+    /// table and guide now, outside any step's budget (LoRR allows a
+    /// preprocessing phase before the first step).
     pub fn prepare(&mut self) {
         self.prepare_by(None);
     }
 
-    /// [`Session::prepare`] until `by` (no limit when None): tables and
-    /// guides not done by then are done by the steps, as for a goal given
-    /// later. With room and time for all, the same as `prepare`.
+    /// [`Session::prepare`] until `by` (no limit when None): the tasks'
+    /// measures, assignments, tables and guides not done by then are done
+    /// by the steps, as for tasks and goals given later (one task measured
+    /// and one robot assigned at least). With time for all, the same as
+    /// `prepare`.
     pub fn prepare_by(&mut self, by: Option<Instant>) {
+        self.start(by);
         self.refresh_tables(by);
         self.episode.plan_guides(by);
+    }
+
+    /// Free robots take their first tasks, once.
+    fn start(&mut self, by: Option<Instant>) {
+        if !std::mem::replace(&mut self.started, true) {
+            let goal_of = &self.goal_of;
+            self.board.assign_free(self.episode.positions(), |r| goal_of[r].is_some(), by);
+        }
     }
 
     pub fn positions(&self) -> &[Cell] {
@@ -469,6 +486,8 @@ impl Session {
         let started = Instant::now();
         let budget = Duration::from_secs_f64(self.options.step_seconds.max(0.0));
         let tables_by = started + budget.mul_f64(self.options.table_share.clamp(0.0, 1.0));
+        // Unprepared, free robots take their first tasks at this step's end.
+        self.started = true;
         self.refresh_tables(Some(tables_by));
         self.episode.plan_guides(Some(started + budget.mul_f64(self.options.guide_share.clamp(0.0, 1.0))));
         if self.uses_policy() {

@@ -127,8 +127,8 @@ pub struct TaskBoard {
 }
 
 impl TaskBoard {
-    /// `pool_size` tasks open at first, in file order; task ids are indices
-    /// in `tasks`. Every task must have at least one errand on `grid`, all
+    /// `pool_size` tasks open at first, in file order (measured by the first
+    /// assignment); task ids are indices in `tasks`. Every task must have at least one errand on `grid`, all
     /// in one of `regions`.
     pub fn new(grid: Arc<Grid>, regions: Regions, tasks: Vec<Errands>, pool_size: usize, robots: usize) -> TaskBoard {
         let mut board = TaskBoard {
@@ -145,12 +145,12 @@ impl TaskBoard {
         };
         let pool_size = pool_size.min(tasks.len());
         let mut all = tasks.into_iter();
-        let first: Vec<Errands> = all.by_ref().take(pool_size).collect();
-        for task in board.make(first) {
-            board.open.insert(task);
+        // Measured by the first assignment, within its deadline; the rest
+        // when revealed, rather than all up front.
+        for errands in all.by_ref().take(pool_size) {
+            let task = board.unmeasured(errands);
+            board.unmeasured.push_back(task);
         }
-        // The rest are measured when revealed, a few per step, rather than
-        // all up front.
         board.hidden = all.map(|errands| board.unmeasured(errands)).collect();
         board
     }
@@ -164,17 +164,6 @@ impl TaskBoard {
             self.unmeasured.push_back(task);
         }
         from..self.known
-    }
-
-    fn make(&mut self, tasks: Vec<Errands>) -> Vec<Task> {
-        tasks
-            .into_iter()
-            .map(|errands| {
-                let mut task = self.unmeasured(errands);
-                self.measure(&mut task);
-                task
-            })
-            .collect()
     }
 
     /// A task with the next id, its errands' length not yet measured.
@@ -352,6 +341,7 @@ mod tests {
         let tasks = vec![vec![Cell(5)], vec![Cell(4)], vec![Cell(3)]];
         let mut board = TaskBoard::new(g.clone(), Regions::of(&g), tasks, 3, 3);
         let at = [Cell(0), Cell(1), Cell(2)];
+        assert!(board.assign_free(&at, |_| true, None).is_empty(), "all busy: the tasks measured, none given");
         let past = Some(Instant::now());
         assert_eq!(board.assign_free(&at, |_| false, past), [(0, 2)]);
         // Robot 0 is free again; by index it would come first, but robot 1
