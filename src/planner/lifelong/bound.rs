@@ -4,7 +4,7 @@
 //! shows what congestion costs at each team size. It is a bound for this
 //! assignment rule, not for every possible one.
 
-use crate::core::goal_tables::{GoalTable, GoalTables};
+use crate::core::goal_tables::{table_bytes, GoalTable, GoalTables, TableWidth};
 use crate::core::grid::{Cell, Grid};
 use crate::planner::lifelong::tasks::{Errands, Regions, TaskBoard};
 use std::sync::Arc;
@@ -20,16 +20,24 @@ pub fn congestion_free_tasks(
 ) -> usize {
     let mut board = TaskBoard::new(grid.clone(), Regions::of(&grid), tasks, pool_size, starts.len());
     let mut at = starts.to_vec();
-    board.assign_free(&at, |_| false);
-    let mut tables = GoalTables::new(grid.clone(), table_cache_bytes);
+    board.assign_free(&at, |_| false, None);
+    // Room for every robot's table at once: a bound on throughput must not
+    // have robots wait for memory.
+    let one = table_bytes(grid.free_count(), TableWidth::for_map(&grid));
+    let mut tables = GoalTables::new(grid.clone(), table_cache_bytes.max(one.saturating_mul(starts.len())));
     // Each robot keeps its errand's table, as a session does: the cache is
     // asked only when an errand changes.
     let mut held: Vec<Option<(Cell, GoalTable)>> = vec![None; starts.len()];
     for _ in 0..steps {
+        for (r, slot) in held.iter_mut().enumerate() {
+            if slot.as_ref().is_some_and(|(goal, _)| Some(*goal) != board.next_errand(r)) {
+                *slot = None;
+            }
+        }
         for (r, here) in at.iter_mut().enumerate() {
             let Some(errand) = board.next_errand(r) else { continue };
-            if held[r].as_ref().is_none_or(|(goal, _)| *goal != errand) {
-                held[r] = Some((errand, tables.cached(errand).unwrap_or_else(|| tables.get(errand))));
+            if held[r].is_none() {
+                held[r] = tables.get(errand).map(|table| (errand, table));
             }
             let Some((_, table)) = &held[r] else { continue };
             let free = tables.free_cells();
@@ -42,7 +50,7 @@ pub fn congestion_free_tasks(
             // Only the errand progress matters here; the board counts finishes.
             board.arrive(r, here);
         }
-        board.assign_free(&at, |_| false);
+        board.assign_free(&at, |_| false, None);
     }
     board.finished()
 }
