@@ -5,11 +5,16 @@
 //! needs a nightly toolchain (sanitizer flags), and this project builds on
 //! stable only. Each parser gets arbitrary bytes and mutations of a valid
 //! file (byte flips, cuts, splices of hostile tokens such as huge numbers),
-//! and must return Ok or its typed error, never panic (proptest reports a
-//! panic as a failure, with the shrunk input); a valid file round-trips.
+//! and must never panic (proptest reports a panic as a failure, with the
+//! shrunk input); a valid file round-trips. Surviving is not enough: each
+//! answer is held to an independent reading of the format
+//! (`parser_oracles`), so a parser that accepts what the format refuses,
+//! refuses what it accepts, or names the wrong fault or line fails the test.
 
-use himap::core::formats::map::{parse_map, write_map, MapParseError};
-use himap::core::formats::scen::{parse_scen, write_scen, ScenEntry, ScenParseError, Scenario};
+mod parser_oracles;
+
+use himap::core::formats::map::{parse_map, write_map};
+use himap::core::formats::scen::{parse_scen, write_scen, ScenEntry, Scenario};
 use himap::core::{Coord, Grid, Solution};
 use himap::policy::model_file::{ModelFile, ModelFileError, NetConfig, METADATA_KEY};
 use proptest::prelude::*;
@@ -113,13 +118,14 @@ proptest! {
 
     #[test]
     fn map_parser_survives_arbitrary_bytes(bytes in prop::collection::vec(any::<u8>(), 0..256)) {
-        let _: Result<Grid, MapParseError> = parse_map(&text(&bytes));
+        let text = text(&bytes);
+        parser_oracles::check_map(&text, parse_map(&text)).map_err(TestCaseError::fail)?;
     }
 
     #[test]
     fn map_parser_survives_mutated_maps(edits in edits()) {
-        let bytes = mutate(SMALL_MAP.as_bytes().to_vec(), &edits);
-        let _: Result<Grid, MapParseError> = parse_map(&text(&bytes));
+        let text = text(&mutate(SMALL_MAP.as_bytes().to_vec(), &edits));
+        parser_oracles::check_map(&text, parse_map(&text)).map_err(TestCaseError::fail)?;
     }
 
     #[test]
@@ -156,13 +162,14 @@ proptest! {
 
     #[test]
     fn scen_parser_survives_arbitrary_bytes(bytes in prop::collection::vec(any::<u8>(), 0..256)) {
-        let _: Result<Scenario, ScenParseError> = parse_scen(&text(&bytes));
+        let text = text(&bytes);
+        parser_oracles::check_scen(&text, parse_scen(&text)).map_err(TestCaseError::fail)?;
     }
 
     #[test]
     fn scen_parser_survives_mutated_scenarios(edits in edits()) {
-        let bytes = mutate(SMALL_SCEN.as_bytes().to_vec(), &edits);
-        let _: Result<Scenario, ScenParseError> = parse_scen(&text(&bytes));
+        let text = text(&mutate(SMALL_SCEN.as_bytes().to_vec(), &edits));
+        parser_oracles::check_scen(&text, parse_scen(&text)).map_err(TestCaseError::fail)?;
     }
 
     #[test]
@@ -192,13 +199,14 @@ proptest! {
 
     #[test]
     fn solution_parser_survives_arbitrary_bytes(bytes in prop::collection::vec(any::<u8>(), 0..256)) {
-        let _ = Solution::parse(&text(&bytes));
+        let text = text(&bytes);
+        parser_oracles::check_solution(&text, Solution::parse(&text)).map_err(TestCaseError::fail)?;
     }
 
     #[test]
     fn solution_parser_survives_mutated_solutions(edits in edits()) {
-        let bytes = mutate(SMALL_SOLUTION.as_bytes().to_vec(), &edits);
-        let _ = Solution::parse(&text(&bytes));
+        let text = text(&mutate(SMALL_SOLUTION.as_bytes().to_vec(), &edits));
+        parser_oracles::check_solution(&text, Solution::parse(&text)).map_err(TestCaseError::fail)?;
     }
 
     #[test]
@@ -211,10 +219,10 @@ proptest! {
 
 /// The smallest valid architecture (hidden 16, view 9): a few thousand
 /// weights, so each case parses a whole file in microseconds.
-static MODEL_BYTES: LazyLock<Vec<u8>> = LazyLock::new(|| {
-    let config = NetConfig::paper(16, 9);
-    ModelFile::random(config, 1, None).expect("a valid config").to_bytes().expect("serializes")
-});
+static MODEL: LazyLock<ModelFile> =
+    LazyLock::new(|| ModelFile::random(NetConfig::paper(16, 9), 1, None).expect("a valid config"));
+
+static MODEL_BYTES: LazyLock<Vec<u8>> = LazyLock::new(|| MODEL.to_bytes().expect("serializes"));
 
 /// Length of the safetensors header (after its 8-byte length prefix).
 fn header_len(bytes: &[u8]) -> usize {
@@ -233,6 +241,16 @@ fn with_header(header: &str) -> Vec<u8> {
     out.extend_from_slice(header.as_bytes());
     out.extend_from_slice(data);
     out
+}
+
+/// The valid file's header JSON with the text of our metadata edited.
+fn with_mutated_metadata(edits: &[Edit]) -> String {
+    let valid = &*MODEL_BYTES;
+    let mut header: serde_json::Value =
+        serde_json::from_slice(&valid[8..8 + header_len(valid)]).expect("the header is JSON");
+    let meta = header["__metadata__"][METADATA_KEY].as_str().expect("our metadata").as_bytes().to_vec();
+    header["__metadata__"][METADATA_KEY] = serde_json::Value::String(text(&mutate(meta, edits)));
+    header.to_string()
 }
 
 /// What loading our valid hidden-16 file should give with these metadata values.
@@ -270,17 +288,24 @@ proptest! {
 
     #[test]
     fn model_loader_survives_arbitrary_bytes(bytes in prop::collection::vec(any::<u8>(), 0..512)) {
-        let _ = load(&bytes);
+        parser_oracles::check_model(&bytes, &MODEL_BYTES, &MODEL, load(&bytes)).map_err(TestCaseError::fail)?;
     }
 
-    /// Edits aimed at the length prefix and the JSON header, where the parsing is.
+    /// Edits aimed at the length prefix and the JSON header, where the
+    /// parsing is; or at our metadata inside it (the header re-framed around
+    /// it), which edits of the whole header rarely leave readable.
     #[test]
-    fn model_loader_survives_mutated_headers(edits in edits()) {
+    fn model_loader_survives_mutated_headers(edits in edits(), in_metadata in any::<bool>()) {
         let valid = &*MODEL_BYTES;
-        let end = 8 + header_len(valid);
-        let mut bytes = mutate(valid[..end].to_vec(), &edits);
-        bytes.extend_from_slice(&valid[end..]);
-        let _ = load(&bytes);
+        let bytes = if in_metadata {
+            with_header(&with_mutated_metadata(&edits))
+        } else {
+            let end = 8 + header_len(valid);
+            let mut bytes = mutate(valid[..end].to_vec(), &edits);
+            bytes.extend_from_slice(&valid[end..]);
+            bytes
+        };
+        parser_oracles::check_model(&bytes, valid, &MODEL, load(&bytes)).map_err(TestCaseError::fail)?;
     }
 
     /// Our metadata with hostile values: each refused with the typed error
