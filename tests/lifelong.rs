@@ -261,7 +261,11 @@ fn himap_lifelong_writes_a_run_that_validate_replays_to_the_same_count() {
     forged["numTaskFinished"] = serde_json::json!(finished + 1);
     std::fs::write(&out, forged.to_string()).unwrap();
     let check = himap().args(["validate", "--lifelong"]).arg(&out).arg("--problem").arg(&problem).output().unwrap();
-    assert_eq!(check.status.code(), Some(2), "{}", String::from_utf8_lossy(&check.stdout));
+    let said = String::from_utf8_lossy(&check.stdout);
+    // Exit 2 alone is also a usage error's: the refusal must be the count's.
+    assert_eq!(check.status.code(), Some(2), "{said}{}", String::from_utf8_lossy(&check.stderr));
+    let refusal = format!("invalid: the run claims {} tasks finished; the replay counts {finished}", finished + 1);
+    assert!(said.contains(&refusal), "expected `{refusal}` in: {said}");
     let _ = std::fs::remove_file(&out);
 }
 

@@ -27,7 +27,10 @@ fn soon() -> &'static Budget {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(40))]
+    // A case a solver leaves unsolved in its budget is discarded, not passed
+    // (`prop_assume!`); past as many discards as cases, the test fails: a
+    // solver that stops solving cannot pass it on checks never reached.
+    #![proptest_config(ProptestConfig { cases: 40, max_global_rejects: 40, ..ProptestConfig::default() })]
 
     /// Every PIBT step, on maps with up to half the free cells occupied, is a
     /// legal transition according to the validator's step check.
@@ -51,17 +54,16 @@ proptest! {
     #[test]
     fn refined_plans_are_valid_and_no_dearer(seed in 0u64..100_000, size in 5u32..12, fill in 0.05f64..0.4) {
         let inst = dense_instance(seed, size, 0.2, fill);
-        if let Ok(configs) = pibt::solve_from(&inst, inst.starts(), 500, seed, soon()) {
-            let before = PlanMetrics::compute(&inst, &configurations_to_solution(&inst, &configs), None);
-            let (refined, stats) = refine(&inst, &configs, seed, 30, soon());
-            let s = configurations_to_solution(&inst, &refined);
-            prop_assert_eq!(validate(&inst, &s), Ok(()));
-            let after = PlanMetrics::compute(&inst, &s, None);
-            prop_assert!(after.all_arrived());
-            prop_assert_eq!(after.sum_of_costs as u64, stats.cost_after);
-            prop_assert_eq!(before.sum_of_costs as u64, stats.cost_before);
-            prop_assert!(stats.cost_after <= stats.cost_before);
-        }
+        let configs = pibt_within_its_step_limit(pibt::solve_from(&inst, inst.starts(), 500, seed, soon()))?;
+        let before = PlanMetrics::compute(&inst, &configurations_to_solution(&inst, &configs), None);
+        let (refined, stats) = refine(&inst, &configs, seed, 30, soon());
+        let s = configurations_to_solution(&inst, &refined);
+        prop_assert_eq!(validate(&inst, &s), Ok(()));
+        let after = PlanMetrics::compute(&inst, &s, None);
+        prop_assert!(after.all_arrived());
+        prop_assert_eq!(after.sum_of_costs as u64, stats.cost_after);
+        prop_assert_eq!(before.sum_of_costs as u64, stats.cost_before);
+        prop_assert!(stats.cost_after <= stats.cost_before);
     }
 
     /// LaCAM's plans are valid and bring every agent home, dense instances
@@ -70,10 +72,16 @@ proptest! {
     #[test]
     fn lacam_solutions_are_valid(seed in 0u64..100_000, size in 4u32..10, fill in 0.05f64..0.45) {
         let inst = dense_instance(seed, size, 0.2, fill);
-        if let Ok(s) = lacam::solve(&inst, seed, &Budget::seconds(2.0)) {
-            prop_assert_eq!(validate(&inst, &s), Ok(()));
-            prop_assert!(PlanMetrics::compute(&inst, &s, None).all_arrived());
-        }
+        let s = match lacam::solve(&inst, seed, &Budget::seconds(2.0)) {
+            Ok(s) => s,
+            // Out of time, or a dense map that admits no plan: nothing to check.
+            Err(LacamError::Exhausted { why: Exhausted::Time, .. } | LacamError::Unsolvable { .. }) => {
+                return Err(TestCaseError::reject("not solved within 2 s"));
+            }
+            Err(e) => return Err(TestCaseError::fail(format!("{e}"))),
+        };
+        prop_assert_eq!(validate(&inst, &s), Ok(()));
+        prop_assert!(PlanMetrics::compute(&inst, &s, None).all_arrived());
     }
 
     /// PIBT as a solver on sparse instances: valid whenever it succeeds.
@@ -82,10 +90,20 @@ proptest! {
         let g = generate_map(20, 0.2, MapStyle::Connected, &mut map_rng(seed, 0)).unwrap();
         let a = generate_agents(&g, agents, &mut scenario_rng(seed, 0, agents as u64)).unwrap();
         let inst = Instance::new(Arc::new(g), &a).unwrap();
-        if let Ok(s) = pibt::solve(&inst, 500, seed, soon()) {
-            prop_assert_eq!(validate(&inst, &s), Ok(()));
-            prop_assert!(PlanMetrics::compute(&inst, &s, None).all_arrived());
-        }
+        let s = pibt_within_its_step_limit(pibt::solve(&inst, 500, seed, soon()))?;
+        prop_assert_eq!(validate(&inst, &s), Ok(()));
+        prop_assert!(PlanMetrics::compute(&inst, &s, None).all_arrived());
+    }
+}
+
+/// PIBT's plan, or the case discarded when PIBT (incomplete) did not bring
+/// every agent home within its step limit; any other end is a failure (the
+/// budget is one nobody stops).
+fn pibt_within_its_step_limit<T>(result: Result<T, pibt::PibtError>) -> Result<T, TestCaseError> {
+    match result {
+        Ok(plan) => Ok(plan),
+        Err(pibt::PibtError::StepLimit { .. }) => Err(TestCaseError::reject("PIBT did not finish in 500 steps")),
+        Err(e) => Err(TestCaseError::fail(format!("{e}"))),
     }
 }
 
@@ -148,9 +166,11 @@ fn lacam_respects_its_deadline() {
 #[test]
 fn lacam_is_deterministic() {
     let inst = dense_instance(11, 12, 0.2, 0.3);
-    let a = lacam::solve(&inst, 4, soon());
-    let b = lacam::solve(&inst, 4, soon());
-    assert_eq!(a.map(|s| s.to_text()), b.map(|s| s.to_text()));
+    // Both runs must solve: two runs that fail alike would compare equal too.
+    let a = lacam::solve(&inst, 4, soon()).expect("LaCAM solves the instance");
+    let b = lacam::solve(&inst, 4, soon()).expect("LaCAM solves it again");
+    assert_eq!(validate(&inst, &a), Ok(()));
+    assert_eq!(a.to_text(), b.to_text());
 }
 
 /// `steps` PIBT steps with `pref` from the starts, each checked by the
