@@ -44,6 +44,42 @@ pub async fn spawn_engine(configure: impl FnOnce(&mut himap::service::Settings))
     finish_spawn(app, token)
 }
 
+/// The real engine as a [`Subject`]: its live plan in the shielded mode, the
+/// model's rows behind PIBT, which falls back to search when it stalls.
+pub async fn engine_subject(configure: impl FnOnce(&mut himap::service::Settings)) -> Subject {
+    let mode = himap::planner::Mode::Shielded.as_str();
+    let mut live_body = unsolvable_fleet_body();
+    live_body["options"]["mode"] = mode.into();
+    Subject {
+        app: spawn_engine(configure).await,
+        model_id: model().1.clone(),
+        mode: mode.into(),
+        live_body,
+        falls_back: true,
+    }
+}
+
+/// 64 robots (the test settings' most) on a 32 x 33 map: two trade the ends of
+/// a corridor walled off from the rest, which no plan can do, and 62 cross
+/// the open floor below. The plan runs to its step limit, every step a
+/// forward pass over 64 observations and the resolution of their moves, its
+/// stalls fallback searches over all 64 on the search pool: CPU-bound
+/// throughout, unlike the greedy source's sleeps.
+pub fn unsolvable_fleet_body() -> serde_json::Value {
+    const W: i32 = 32;
+    let mut rows = vec![".".repeat(W as usize), "@".repeat(W as usize)];
+    rows.extend((0..31).map(|_| ".".repeat(W as usize)));
+    let mut agents = vec![
+        serde_json::json!({"start": xy(0, 0), "goal": xy(W - 1, 0)}),
+        serde_json::json!({"start": xy(W - 1, 0), "goal": xy(0, 0)}),
+    ];
+    agents.extend((0..62).map(|i| {
+        let (column, row) = (i % 2, 2 + i / 2);
+        serde_json::json!({"start": xy(column, row), "goal": xy(W - 1 - column, 34 - row)})
+    }));
+    serde_json::json!({"map": {"rows": rows}, "agents": agents, "options": {"step_limit": 2048, "seed": 1}})
+}
+
 #[tokio::test]
 async fn the_real_engine_streams_a_validator_clean_plan() {
     let app = spawn_engine(|_| {}).await;
@@ -97,10 +133,12 @@ async fn concurrent_plans_share_the_engine_and_the_same_seed_gives_the_same_plan
     for d in &docs[1..] {
         assert_eq!(d["steps"], docs[0]["steps"], "seed 3 each time: the same plan");
     }
+    let text = app.metrics().await;
     assert_eq!(
-        app.metric(&plans_series(&model().1, "himap", "solved")).await
-            + app.metric(&plans_series(&model().1, "himap", "step_limit")).await,
-        4.0
+        metric_or_zero(&text, &plans_series(&model().1, "himap", "solved"))
+            + metric_or_zero(&text, &plans_series(&model().1, "himap", "step_limit")),
+        4.0,
+        "{text}"
     );
 }
 
@@ -204,13 +242,12 @@ impl ChildServer {
         events(r)
     }
 
-    pub async fn metric(&self, series: &str) -> f64 {
-        let text = self.client.get(self.url("/metrics")).send().await.unwrap().text().await.unwrap();
-        metric_value(&text, series)
+    pub async fn metrics(&self) -> String {
+        self.client.get(self.url("/metrics")).send().await.unwrap().text().await.unwrap()
     }
 
     pub async fn wait_for_metric(&self, series: &str, within: Duration, pred: impl Fn(f64) -> bool) -> f64 {
-        poll_until(series, within, pred, || self.metric(series)).await
+        poll_until(series, within, pred, || self.metrics()).await
     }
 
     pub fn terminate(&self) {

@@ -198,16 +198,17 @@ async fn beyond_the_live_plan_bound_a_plan_is_resource_exhausted_with_retry_info
 
     // Cancelling the call (dropping its stream) cancels the plan, as an SSE disconnect does.
     drop(live);
-    app.wait_for_metric(&grpc_plans_total("cancelled"), Duration::from_secs(5), |v| v == 1.0).await;
+    app.wait_for_metric(&grpc_plans_total("cancelled"), Duration::from_secs(30), |v| v == 1.0).await;
     assert_eq!(app.metric("himap_live_plans").await, 0.0);
 }
 
-#[tokio::test]
-async fn a_client_deadline_ends_the_stream_and_the_plan() {
-    let app = spawn_greedy(|_| {}, Duration::from_millis(20)).await;
-    let mut call = request(&app, plan_request(&never_finishing_body()));
+/// A client's `grpc-timeout` ends its stream with DEADLINE_EXCEEDED and
+/// cancels its plan.
+async fn a_client_deadline_ends_the_stream_and_the_plan_on(s: Subject) {
+    let app = &s.app;
+    let mut call = request(app, plan_request(&s.live_body));
     call.set_timeout(Duration::from_millis(300));
-    let mut stream = client(&app).await.plan(call).await.expect("accepted").into_inner();
+    let mut stream = client(app).await.plan(call).await.expect("accepted").into_inner();
     let status = loop {
         match stream.message().await {
             Ok(Some(_)) => continue,
@@ -216,7 +217,19 @@ async fn a_client_deadline_ends_the_stream_and_the_plan() {
         }
     };
     assert_eq!(status.code(), Code::DeadlineExceeded);
-    app.wait_for_metric(&grpc_plans_total("cancelled"), Duration::from_secs(5), |v| v == 1.0).await;
+    let cancelled = plans_series_over(&s.model_id, &s.mode, "cancelled", "grpc");
+    app.wait_for_metric(&cancelled, Duration::from_secs(30), |v| v == 1.0).await;
+    app.wait_for_metric("himap_searches_running", Duration::from_secs(30), |v| v == 0.0).await;
+}
+
+#[tokio::test]
+async fn a_client_deadline_ends_the_stream_and_the_plan() {
+    a_client_deadline_ends_the_stream_and_the_plan_on(greedy_subject(|_| {}, Duration::from_millis(20)).await).await;
+}
+
+#[tokio::test]
+async fn a_client_deadline_ends_the_stream_and_the_plan_on_the_real_engine() {
+    a_client_deadline_ends_the_stream_and_the_plan_on(crate::engine::engine_subject(|_| {}).await).await;
 }
 
 #[tokio::test]

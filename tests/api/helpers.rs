@@ -152,6 +152,54 @@ pub async fn spawn_greedy(configure: impl FnOnce(&mut Settings), delay: Duration
     spawn_app(s, Arc::new(GreedySource::new(delay))).await
 }
 
+/// The server a lifecycle test (drain, deadline, keep-alive, cancellation)
+/// runs on: the greedy source, whose steps only sleep, or the real engine
+/// (`engine::engine_subject`), whose steps compute: observations, a forward
+/// pass, conflict resolution, and stall fallbacks on the search pool.
+pub struct Subject {
+    pub app: TestApp,
+    /// The model and mode its plans are counted under.
+    pub model_id: String,
+    pub mode: String,
+    /// A plan that never gets every agent home, so that it is still live
+    /// when the test acts on it.
+    pub live_body: Value,
+    /// Whether that plan stalls into fallback searches.
+    pub falls_back: bool,
+}
+
+impl Subject {
+    /// Its `himap_plans_total` series for `outcome`, over HTTP.
+    pub fn plans_total(&self, outcome: &str) -> String {
+        plans_series(&self.model_id, &self.mode, outcome)
+    }
+
+    /// Its `himap_agent_steps_total` series.
+    pub fn agent_steps(&self) -> String {
+        of_model("himap_agent_steps_total", &self.model_id)
+    }
+}
+
+/// The greedy source as a [`Subject`].
+pub async fn greedy_subject(configure: impl FnOnce(&mut Settings), delay: Duration) -> Subject {
+    Subject {
+        app: spawn_greedy(configure, delay).await,
+        model_id: GREEDY_MODEL.into(),
+        mode: himap::planner::DEFAULT_MODE.as_str().into(),
+        live_body: never_finishing_body(),
+        falls_back: false,
+    }
+}
+
+/// Polls `GET /readyz` until it fails (the drain has begun); panics after 30 s.
+pub async fn wait_until_draining(app: &TestApp) {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while app.get("/readyz").await.status() != 503 {
+        assert!(tokio::time::Instant::now() < deadline, "/readyz still ready 30 s after the stop");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
 pub type Events = Pin<Box<dyn Stream<Item = Event> + Send>>;
 
 impl TestApp {
@@ -218,12 +266,24 @@ impl TestApp {
         headers: &[(&str, &str)],
         body: impl Into<reqwest::Body>,
     ) -> reqwest::Response {
+        self.try_send_raw(method, path, headers, body).await.expect("request")
+    }
+
+    /// [`TestApp::send_raw`], with a request that gets no answer (the
+    /// client's 60 s timeout, a dropped connection) as an error.
+    pub async fn try_send_raw(
+        &self,
+        method: &str,
+        path: &str,
+        headers: &[(&str, &str)],
+        body: impl Into<reqwest::Body>,
+    ) -> Result<reqwest::Response, reqwest::Error> {
         let method = reqwest::Method::from_bytes(method.as_bytes()).expect("a method token");
         let mut rb = self.authed(self.client.request(method, self.url(path)));
         for (name, value) in headers {
             rb = rb.header(*name, *value);
         }
-        rb.body(body).send().await.expect("request")
+        rb.body(body).send().await
     }
 
     /// `POST /plan` with this Content-Type (or none) and a JSON reply asked for.
@@ -243,14 +303,15 @@ impl TestApp {
         self.client.get(self.ops_url("/metrics")).send().await.expect("metrics").text().await.expect("text")
     }
 
-    /// The value of one series in /metrics (0 when absent).
+    /// The value of one series in /metrics; panics when it is absent.
     pub async fn metric(&self, series: &str) -> f64 {
         metric_value(&self.metrics().await, series)
     }
 
-    /// Polls until `series` satisfies `pred` (or panics after `within`).
+    /// Polls until `series` is exported and satisfies `pred` (or panics after
+    /// `within`): a labelled counter appears only once first counted.
     pub async fn wait_for_metric(&self, series: &str, within: Duration, pred: impl Fn(f64) -> bool) -> f64 {
-        poll_until(series, within, pred, || self.metric(series)).await
+        poll_until(series, within, pred, || self.metrics()).await
     }
 
     /// Triggers the shutdown path, as SIGTERM does.
@@ -261,13 +322,24 @@ impl TestApp {
     }
 }
 
+/// The value of one series in a /metrics text, None when it is absent.
+pub fn metric_series(text: &str, series: &str) -> Option<f64> {
+    text.lines().filter(|l| !l.starts_with('#')).find_map(|l| {
+        l.strip_prefix(series).and_then(|rest| rest.strip_prefix(' ')).map(|v| v.trim().parse().unwrap_or(f64::NAN))
+    })
+}
+
+/// The value of one series in a /metrics text. An absent series panics,
+/// naming it: read as 0 it would let every `== 0` check pass once a metric
+/// or a label is renamed.
 pub fn metric_value(text: &str, series: &str) -> f64 {
-    text.lines()
-        .filter(|l| !l.starts_with('#'))
-        .find_map(|l| {
-            l.strip_prefix(series).and_then(|rest| rest.strip_prefix(' ')).map(|v| v.trim().parse().unwrap_or(f64::NAN))
-        })
-        .unwrap_or(0.0)
+    metric_series(text, series).unwrap_or_else(|| panic!("no series `{series}` in the metrics:\n{text}"))
+}
+
+/// One series of a sum of outcomes, 0 when it was never counted. Only for a
+/// sum the test asserts above zero: a renamed metric then reads as 0 and fails.
+pub fn metric_or_zero(text: &str, series: &str) -> f64 {
+    metric_series(text, series).unwrap_or(0.0)
 }
 
 pub fn events(r: reqwest::Response) -> Events {
@@ -375,21 +447,23 @@ pub async fn contract_error(r: reqwest::Response) -> Result<(u16, Value), String
     Ok((status, body))
 }
 
-/// Reads `what` with `read` every 20 ms until `pred` holds, and returns that
-/// value; panics after `within`.
-pub async fn poll_until<F: std::future::Future<Output = f64>>(
-    what: &str,
+/// Reads the metrics text with `read` every 20 ms until `series` is in it
+/// and its value satisfies `pred`, and returns that value; panics after
+/// `within`, with the last text read.
+pub async fn poll_until<F: std::future::Future<Output = String>>(
+    series: &str,
     within: Duration,
     pred: impl Fn(f64) -> bool,
     mut read: impl FnMut() -> F,
 ) -> f64 {
     let deadline = tokio::time::Instant::now() + within;
     loop {
-        let v = read().await;
-        if pred(v) {
+        let text = read().await;
+        let value = metric_series(&text, series);
+        if let Some(v) = value.filter(|v| pred(*v)) {
             return v;
         }
-        assert!(tokio::time::Instant::now() < deadline, "{what} stayed at {v}");
+        assert!(tokio::time::Instant::now() < deadline, "{series} stayed at {value:?} for {within:?}:\n{text}");
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }

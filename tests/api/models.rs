@@ -114,8 +114,8 @@ async fn a_plan_runs_on_the_model_for_its_map_else_the_default_or_the_one_it_nam
     // Per-model plan counts: two on each.
     let text = app.metrics().await;
     let finished = |id: &str, mode: &str| {
-        metric_value(&text, &plans_series(id, mode, "solved"))
-            + metric_value(&text, &plans_series(id, mode, "step_limit"))
+        metric_or_zero(&text, &plans_series(id, mode, "solved"))
+            + metric_or_zero(&text, &plans_series(id, mode, "step_limit"))
     };
     assert_eq!((finished(TUNED, "himap"), finished(TUNED, "pibt")), (1.0, 1.0), "{text}");
     assert_eq!(finished(default, "himap"), 2.0, "{text}");

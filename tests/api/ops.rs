@@ -10,6 +10,11 @@ async fn metrics_after_a_plan() {
     let app = spawn_greedy(|_| {}, Duration::ZERO).await;
     let doc: Value = app.post_json(&plan_body(4, 64)).await.json().await.unwrap();
     let steps = doc["summary"]["steps"].as_u64().unwrap();
+    // The plan's task counts it, and frees its place, just after its last
+    // event (which ended the answer): wait for that before reading the rest.
+    let within = Duration::from_secs(30);
+    app.wait_for_metric(&plans_total("solved"), within, |v| v == 1.0).await;
+    app.wait_for_metric("himap_live_plans", within, |v| v == 0.0).await;
     let text = app.metrics().await;
     assert_eq!(metric_value(&text, &plans_total("solved")), 1.0);
     assert_eq!(metric_value(&text, &of_model("himap_agent_steps_total", GREEDY_MODEL)), (4 * steps) as f64);
@@ -69,7 +74,7 @@ async fn bearer_authentication_guards_the_api_but_not_health_or_metrics() {
     assert_eq!(app.get("/healthz").await.status(), 200);
     assert_eq!(app.get("/metrics").await.status(), 200);
     app.token = token;
-    assert_eq!(app.metric(&rejected("unauthorized", "http")).await, 2.0);
+    app.wait_for_metric(&rejected("unauthorized", "http"), Duration::from_secs(30), |v| v == 2.0).await;
 }
 
 #[tokio::test]

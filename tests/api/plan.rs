@@ -131,15 +131,35 @@ async fn a_step_the_validator_rejects_is_never_sent() {
     assert!(data(last)["message"].as_str().unwrap().contains("jumps"), "{}", last.data);
     // Steps 0 and 1 went out; the bad step 2 did not.
     assert_eq!(events.iter().filter(|e| e.event == "step").count(), 2);
-    assert_eq!(app.metric(&plans_total("failed")).await, 1.0);
+    app.wait_for_metric(&plans_total("failed"), Duration::from_secs(30), |v| v == 1.0).await;
 }
 
 #[tokio::test]
 async fn a_finished_plan_is_dropped_after_its_retention_time() {
-    let app = spawn_greedy(|s| s.plans.retention_seconds = 0.2, Duration::ZERO).await;
+    // Long enough that the first read falls inside it even on a loaded machine.
+    let retention = Duration::from_secs(2);
+    let app = spawn_greedy(|s| s.plans.retention_seconds = retention.as_secs_f64(), Duration::ZERO).await;
+    // The plan ends on the server after this instant: its retention runs from then.
+    let posted = std::time::Instant::now();
     let doc: serde_json::Value = app.post_json(&plan_body(2, 20)).await.json().await.unwrap();
     let id = doc["plan_id"].as_str().unwrap();
-    assert_eq!(app.get(&format!("/plans/{id}")).await.status(), 200);
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    assert_eq!(app.get(&format!("/plans/{id}")).await.status(), 404);
+    let first = app.get(&format!("/plans/{id}")).await.status();
+    if posted.elapsed() < retention {
+        assert_eq!(first, 200, "retrievable within its retention time");
+    }
+    // Then it goes: wait for that (bounded), never for a fixed time.
+    let deadline = std::time::Instant::now() + retention + Duration::from_secs(30);
+    loop {
+        match app.get(&format!("/plans/{id}")).await.status().as_u16() {
+            404 => break,
+            200 => assert!(std::time::Instant::now() < deadline, "still retained 30 s past its retention time"),
+            other => panic!("status {other}"),
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(
+        posted.elapsed() >= retention,
+        "dropped {:?} after it was asked for, within its retention time",
+        posted.elapsed()
+    );
 }

@@ -175,7 +175,7 @@ async fn a_fast_session_does_its_tasks_and_every_streamed_step_is_valid() {
     let at_end = Fleet::from_state(grid_10(), &last);
     assert_eq!(at_end.at, run.fleet.at, "the deltas add up to the final state");
     assert!(app.metric("himap_session_tasks_done_total").await >= 30.0);
-    assert_eq!(app.metric("himap_sessions_ended_total{reason=\"horizon\"}").await, 1.0);
+    app.wait_for_metric("himap_sessions_ended_total{reason=\"horizon\"}", Duration::from_secs(30), |v| v == 1.0).await;
     assert_eq!(app.metric("himap_live_sessions").await, 0.0);
 }
 
@@ -530,17 +530,25 @@ async fn sessions_beyond_the_limit_are_overloaded_and_an_idle_one_ends() {
     let app = spawn_greedy(
         |s| {
             s.sessions.max_live = 1;
-            s.sessions.idle_timeout_seconds = 0.3;
+            s.sessions.idle_timeout_seconds = 1.0;
         },
         Duration::ZERO,
     )
     .await;
     let body = json!({"map": {"rows": rows_10()}, "robots": [robot("a", 0, 0)], "options": {"step_seconds": 0.05}});
-    create(&app, &body).await;
+    let id = create(&app, &body).await["id"].as_str().unwrap().to_owned();
+    // A stream client keeps it from idling while the limit is checked, however
+    // long that takes on a loaded machine.
+    let mut follower = app.get_sse(&format!("/sessions/{id}/events"), None).await;
+    assert_eq!(read_events(&mut follower, |e| e.event == "snapshot").await[0].event, "snapshot");
     let (status, e) = contract_error(post(&app, "/sessions", &body).await).await.unwrap();
     assert_eq!((status, e["code"].as_str()), (503, Some("overloaded")));
+    assert_eq!(state(&app, &id).await["status"], "running");
     // Nobody asks and nobody follows: it ends by itself, and frees its place.
+    drop(follower);
     app.wait_for_metric("himap_sessions_ended_total{reason=\"idle\"}", Duration::from_secs(30), |v| v == 1.0).await;
+    let ended = wait_state(&app, &id, |s| s["status"] == "ended").await;
+    assert_eq!(ended["ended_reason"], "idle");
     create(&app, &body).await;
 }
 
@@ -587,7 +595,24 @@ fn shelf_free_cells() -> Vec<(i32, i32)> {
 /// robots, tasks posted while they run, one stream client that falls
 /// behind and catches up from snapshots; the server's RSS (a child `himap
 /// serve`, so the figure is the server's alone) grows by less than 16 MiB
-/// from step 6 000 to the end.
+/// from step 6 000 to the end, and does not grow with the tasks done: the
+/// slope of RSS over tasks finished (a least-squares fit of every sample
+/// from step 6 000 on) stays under [`LEAK_BYTES_PER_TASK`], which a leak of
+/// one task record per finished task would pass.
+/// The most RSS a finished task may add, on the trend over the whole run.
+/// A finished task's record (its id, its errands, its robot) is larger than
+/// this, so keeping it is caught; the allocator's one-off steps, spread over
+/// the tens of thousands of tasks a run finishes, stay well under it.
+const LEAK_BYTES_PER_TASK: f64 = 24.0;
+
+/// The least-squares slope of `y` over `x`; None when `x` does not vary.
+fn slope(samples: &[(f64, f64)]) -> Option<f64> {
+    let n = samples.len() as f64;
+    let (mx, my) = samples.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+    let (sxy, sxx) = samples.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + (x - mx) * (y - my), b + (x - mx).powi(2)));
+    (sxx > 0.0).then(|| sxy / sxx)
+}
+
 #[test]
 fn a_long_session_keeps_its_memory_bounded() {
     use crate::engine::{model, serve, ChildServer};
@@ -625,6 +650,8 @@ fn a_long_session_keeps_its_memory_bounded() {
         });
         // The controller: more tasks whenever the open pool runs low.
         let (mut at_start, mut posted) = (None, 1);
+        // (tasks done, RSS bytes) from the early sample on.
+        let mut samples: Vec<(f64, f64)> = Vec::new();
         let deadline = tokio::time::Instant::now() + Duration::from_secs(600);
         let state = loop {
             assert!(tokio::time::Instant::now() < deadline, "the session did not end");
@@ -634,6 +661,10 @@ fn a_long_session_keeps_its_memory_bounded() {
             }
             if at_start.is_none() && state["t"].as_u64() >= Some(horizon / 10) {
                 at_start = Some(server.rss_bytes());
+            }
+            if at_start.is_some() {
+                let done = state["tasks"]["done"].as_u64().expect("tasks done") as f64;
+                samples.push((done, server.rss_bytes() as f64));
             }
             if state["tasks"]["open"].as_u64() < Some(600) {
                 let r = client.post(server.url(&format!("/sessions/{id}/tasks"))).json(&json!({"tasks": batch(posted)})).send().await.unwrap();
@@ -655,5 +686,8 @@ fn a_long_session_keeps_its_memory_bounded() {
         );
         assert!(done > 5000, "{done} tasks done");
         assert!(end < start + (16 << 20), "RSS grew from {start} to {end} bytes");
+        let per_task = slope(&samples).expect("tasks were finished between the samples");
+        eprintln!("session soak: {per_task:.1} bytes of RSS per finished task over {} samples", samples.len());
+        assert!(per_task < LEAK_BYTES_PER_TASK, "RSS grows {per_task:.1} bytes per finished task");
     });
 }
