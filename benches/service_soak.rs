@@ -15,7 +15,9 @@
 //! at the end. Then, per mode, a plan on the hard instance is abandoned by its
 //! client once its search (or its stepping) is under way, and the time until
 //! the server reports no live plan and no running search is the cancellation
-//! latency. Traffic goes to 127.0.0.1 only; every loop is bounded.
+//! latency. Traffic goes to 127.0.0.1 only; every loop is bounded. The run
+//! fails (after printing everything) when the RSS once the clients'
+//! connections closed is over 1.5 x the start's plus the retained documents.
 //!
 //! With `--grpc`, half the plans go over gRPC instead (the same body, as its
 //! proto message, streamed to its end or cancelled after five steps as the
@@ -305,12 +307,12 @@ async fn main() {
     // Every plan is retained: scale the sample to the cap.
     let per_doc = retained_bytes as f64 / retained.max(1) as f64;
     let docs_mib = per_doc * o.retained.min(finished) as f64 / (1 << 20) as f64;
+    let bound = 1.5 * start_rss + docs_mib;
     println!(
         "\n{finished} plans in {wall:.0} s; RSS start {start_rss:.1} MiB, end {end_rss:.1} MiB \
          ({closed_rss:.1} MiB once the clients' connections closed), peak {peak:.1} MiB; \
          retained documents ~{docs_mib:.1} MiB ({per_doc:.0} bytes per JSON document over {retained} sampled); \
-         bound 1.5 x start + documents = {:.1} MiB",
-        1.5 * start_rss + docs_mib
+         bound 1.5 x start + documents = {bound:.1} MiB"
     );
     for (series, label) in [
         ("himap_searches_total{kind=\"whole\",result=\"timeout\"}", "whole searches at their time budget"),
@@ -327,4 +329,11 @@ async fn main() {
         let s = cancellation_latency(&client, &addr, mode).await;
         println!("{mode}\t{s:.3}");
     }
+    // The bound is on what the plans leave: the RSS once the clients'
+    // connections (whose buffers are the clients', not the plans') closed.
+    // Checked last, so that a run that misses it still prints every figure.
+    assert!(
+        closed_rss <= bound,
+        "RSS {closed_rss:.1} MiB once the connections closed, over the bound 1.5 x start + documents = {bound:.1} MiB"
+    );
 }

@@ -45,26 +45,21 @@ pub async fn spawn_engine(configure: impl FnOnce(&mut himap::service::Settings))
 }
 
 /// The real engine as a [`Subject`]: its live plan in the shielded mode, the
-/// model's rows behind PIBT, which falls back to search when it stalls.
+/// model's rows behind PIBT, which falls back to search when it stalls (here
+/// LaCAM proves the corridor swap impossible at once: the long search of
+/// these tests is a whole-plan one, `limits::a_stream_silent_…`).
 pub async fn engine_subject(configure: impl FnOnce(&mut himap::service::Settings)) -> Subject {
     let mode = himap::planner::Mode::Shielded.as_str();
     let mut live_body = unsolvable_fleet_body();
     live_body["options"]["mode"] = mode.into();
-    Subject {
-        app: spawn_engine(configure).await,
-        model_id: model().1.clone(),
-        mode: mode.into(),
-        live_body,
-        falls_back: true,
-    }
+    Subject { app: spawn_engine(configure).await, model_id: model().1.clone(), mode: mode.into(), live_body }
 }
 
 /// 64 robots (the test settings' most) on a 32 x 33 map: two trade the ends of
 /// a corridor walled off from the rest, which no plan can do, and 62 cross
 /// the open floor below. The plan runs to its step limit, every step a
-/// forward pass over 64 observations and the resolution of their moves, its
-/// stalls fallback searches over all 64 on the search pool: CPU-bound
-/// throughout, unlike the greedy source's sleeps.
+/// forward pass over 64 observations and the resolution of their moves:
+/// CPU-bound throughout, unlike the greedy source's sleeps.
 pub fn unsolvable_fleet_body() -> serde_json::Value {
     const W: i32 = 32;
     let mut rows = vec![".".repeat(W as usize), "@".repeat(W as usize)];

@@ -6,10 +6,16 @@
 //! content types, methods, paths and `Last-Event-ID` vary too. Every reply
 //! must be a 2xx or the error contract (`helpers::contract_error`), and the
 //! server must still answer `/healthz` and plan a good request afterwards.
+//!
+//! Each case runs from a seed of its own, printed with its failure and kept
+//! in `fuzz.seeds` beside this file, which every run replays first; a request
+//! that goes unanswered is a failing case like any other (with its seed),
+//! not a panic that ends the run. `HIMAP_FUZZ_SEED=0x… cargo test --release
+//! --test api -- fuzz::` replays one seed alone.
 
 use crate::helpers::*;
 use proptest::prelude::*;
-use proptest::test_runner::{Config, TestCaseError, TestRunner};
+use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
 use serde_json::{json, Value};
 use std::time::Duration;
 
@@ -351,13 +357,21 @@ async fn check(app: &TestApp, case: &Case) -> Result<u16, String> {
             headers.push(("last-event-id", id.as_str()));
         }
     }
-    let reply = app.send_raw(case.method, &case.path, &headers, body_bytes(&case.base, &case.body)).await;
+    let reply = app
+        .try_send_raw(case.method, &case.path, &headers, body_bytes(&case.base, &case.body))
+        .await
+        .map_err(|e| format!("no answer: {e}"))?;
     let status = reply.status().as_u16();
     if status == 201 && case.path == "/sessions" {
         // A session that got through: end it, so the next ones find room.
         let created: Value = reply.json().await.map_err(|e| format!("201 without a JSON state: {e}"))?;
         let id = created["id"].as_str().ok_or(format!("201 without an id: {created}"))?;
-        let ended = app.send_raw("DELETE", &format!("/sessions/{id}"), &[], "").await.status().as_u16();
+        let ended = app
+            .try_send_raw("DELETE", &format!("/sessions/{id}"), &[], "")
+            .await
+            .map_err(|e| format!("ending a fuzzed session: no answer: {e}"))?
+            .status()
+            .as_u16();
         return (ended == 200).then_some(status).ok_or(format!("ending a fuzzed session: {ended}"));
     }
     if reply.status().is_success() {
@@ -375,6 +389,97 @@ async fn check(app: &TestApp, case: &Case) -> Result<u16, String> {
     contract_error(reply).await.map(|(status, _)| status)
 }
 
+/// Where the seeds of failed cases are kept: `NAME 0xSEED` a line.
+const KEPT_SEEDS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/api/fuzz.seeds");
+
+/// Failing cases reported (and kept) before a run stops.
+const MOST_FAILURES: usize = 5;
+
+/// A 64-bit seed spread over the 32 bytes ChaCha takes (splitmix64).
+fn rng_of(seed: u64) -> TestRng {
+    let mut state = seed;
+    let mut bytes = Vec::with_capacity(32);
+    for _ in 0..4 {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d4_049b_b133_111b);
+        bytes.extend_from_slice(&(z ^ (z >> 31)).to_le_bytes());
+    }
+    TestRng::from_seed(RngAlgorithm::ChaCha, &bytes)
+}
+
+fn parse_seed(text: &str) -> Option<u64> {
+    u64::from_str_radix(text.trim().trim_start_matches("0x"), 16).ok()
+}
+
+/// The seeds `name` runs: `HIMAP_FUZZ_SEED` alone when set; else the kept
+/// seeds of `name`, then `cases` fresh ones from a base seed printed here.
+fn seeds(name: &str, cases: u32) -> Vec<u64> {
+    if let Some(seed) = std::env::var("HIMAP_FUZZ_SEED").ok().and_then(|s| parse_seed(&s)) {
+        return vec![seed];
+    }
+    let kept = std::fs::read_to_string(KEPT_SEEDS).unwrap_or_default();
+    let mut seeds: Vec<u64> = kept
+        .lines()
+        .filter_map(|l| l.split_once(' ').filter(|(n, _)| *n == name).and_then(|(_, seed)| parse_seed(seed)))
+        .collect();
+    let clock = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+    let base = clock ^ ((std::process::id() as u64) << 32);
+    eprintln!("{name}: {} kept seeds, then {cases} cases from base seed {base:#018x}", seeds.len());
+    seeds.extend((0..cases as u64).map(|i| base.wrapping_add(i.wrapping_mul(0x9e37_79b9_7f4a_7c15))));
+    seeds
+}
+
+/// Runs one case of `strategy` per seed of `name` through `test` (each
+/// shrunk on failure); returns the statuses seen, or panics naming every
+/// failing case's seed after keeping the new ones in [`KEPT_SEEDS`].
+fn run_seeded<S: Strategy>(
+    name: &str,
+    cases: u32,
+    strategy: &S,
+    test: impl Fn(S::Value) -> Result<u16, String>,
+) -> std::collections::BTreeMap<u16, usize> {
+    // Shrinking re-sends requests; one that hangs costs a client timeout each time.
+    let config = Config { cases: 1, failure_persistence: None, max_shrink_time: 120_000, ..Config::default() };
+    let seen = std::cell::RefCell::new(std::collections::BTreeMap::<u16, usize>::new());
+    let mut failures = Vec::new();
+    for seed in seeds(name, cases) {
+        let mut runner = TestRunner::new_with_rng(config.clone(), rng_of(seed));
+        let result = runner.run(strategy, |case| {
+            let status = test(case).map_err(TestCaseError::fail)?;
+            *seen.borrow_mut().entry(status).or_default() += 1;
+            Ok(())
+        });
+        if let Err(e) = result {
+            eprintln!("{name}: case seed {seed:#018x} failed: {e}");
+            failures.push((seed, e.to_string()));
+            if failures.len() == MOST_FAILURES {
+                break;
+            }
+        }
+    }
+    if failures.is_empty() {
+        return seen.into_inner();
+    }
+    let kept = std::fs::read_to_string(KEPT_SEEDS).unwrap_or_default();
+    let new: String = failures
+        .iter()
+        .map(|(seed, _)| format!("{name} {seed:#018x}\n"))
+        .filter(|line| !kept.lines().any(|k| format!("{k}\n") == *line))
+        .collect();
+    if !new.is_empty() {
+        use std::io::Write;
+        let file = std::fs::OpenOptions::new().append(true).create(true).open(KEPT_SEEDS);
+        if let Err(e) = file.and_then(|mut f| f.write_all(new.as_bytes())) {
+            eprintln!("could not keep the seeds in {KEPT_SEEDS}: {e}");
+        }
+    }
+    let report: Vec<String> =
+        failures.iter().map(|(seed, e)| format!("seed {seed:#018x} (HIMAP_FUZZ_SEED={seed:#x}): {e}")).collect();
+    panic!("{name}: {} failing cases, seeds kept in {KEPT_SEEDS}:\n{}", failures.len(), report.join("\n"));
+}
+
 #[test]
 fn hostile_requests_get_a_2xx_or_the_error_contract() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("runtime");
@@ -386,22 +491,13 @@ fn hostile_requests_get_a_2xx_or_the_error_contract() {
         },
         Duration::ZERO,
     ));
-    let config = Config { cases: CASES, failure_persistence: None, ..Config::default() };
-    let mut runner = TestRunner::new(config);
     let started = std::time::Instant::now();
-    let seen = std::sync::Mutex::new(std::collections::BTreeMap::<u16, usize>::new());
-    let result = runner.run(&case(), |case| {
-        let status = rt.block_on(check(&app, &case)).map_err(TestCaseError::fail)?;
-        *seen.lock().expect("tally").entry(status).or_default() += 1;
-        Ok(())
-    });
-    if let Err(e) = result {
-        panic!("{e}");
-    }
-    let seen = seen.into_inner().expect("tally");
+    let seen = run_seeded("hostile_requests", CASES, &case(), |case| rt.block_on(check(&app, &case)));
     eprintln!("{CASES} fuzz cases in {:.1} s, by status: {seen:?}", started.elapsed().as_secs_f64());
-    // The generator reaches every class of answer, so a passing run means something.
-    for status in [200, 400, 404, 405, 415, 422] {
+    // The generator reaches every class of answer, so a passing run means something
+    // (a single replayed seed cannot, and is not held to it).
+    let replaying_one = std::env::var_os("HIMAP_FUZZ_SEED").is_some();
+    for status in [200, 400, 404, 405, 415, 422].into_iter().filter(|_| !replaying_one) {
         assert!(seen.contains_key(&status), "no case answered {status}: {seen:?}");
     }
 
@@ -469,20 +565,10 @@ fn hostile_session_requests_get_a_2xx_or_the_error_contract() {
         last_event_id: None,
         body,
     });
-    let config = Config { cases: CASES / 2, failure_persistence: None, ..Config::default() };
-    let mut runner = TestRunner::new(config);
-    let seen = std::sync::Mutex::new(std::collections::BTreeMap::<u16, usize>::new());
-    let result = runner.run(&cases, |case| {
-        let status = rt.block_on(check(&app, &case)).map_err(TestCaseError::fail)?;
-        *seen.lock().expect("tally").entry(status).or_default() += 1;
-        Ok(())
-    });
-    if let Err(e) = result {
-        panic!("{e}");
-    }
-    let seen = seen.into_inner().expect("tally");
+    let seen = run_seeded("hostile_session_requests", CASES / 2, &cases, |case| rt.block_on(check(&app, &case)));
     eprintln!("session fuzz cases by status: {seen:?}");
-    for status in [200, 201, 400, 422] {
+    let replaying_one = std::env::var_os("HIMAP_FUZZ_SEED").is_some();
+    for status in [200, 201, 400, 422].into_iter().filter(|_| !replaying_one) {
         assert!(seen.contains_key(&status), "no case answered {status}: {seen:?}");
     }
     rt.block_on(async {

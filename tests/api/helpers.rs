@@ -164,8 +164,6 @@ pub struct Subject {
     /// A plan that never gets every agent home, so that it is still live
     /// when the test acts on it.
     pub live_body: Value,
-    /// Whether that plan stalls into fallback searches.
-    pub falls_back: bool,
 }
 
 impl Subject {
@@ -187,7 +185,6 @@ pub async fn greedy_subject(configure: impl FnOnce(&mut Settings), delay: Durati
         model_id: GREEDY_MODEL.into(),
         mode: himap::planner::DEFAULT_MODE.as_str().into(),
         live_body: never_finishing_body(),
-        falls_back: false,
     }
 }
 
