@@ -598,12 +598,12 @@ fn shelf_free_cells() -> Vec<(i32, i32)> {
 /// from step 6 000 to the end, and does not grow with the tasks done: the
 /// slope of RSS over tasks finished (a least-squares fit of every sample
 /// from step 6 000 on) stays under [`LEAK_BYTES_PER_TASK`], which a leak of
-/// one task record per finished task would pass.
+/// one task record per finished task would exceed.
 /// The most RSS a finished task may add, on the trend over the whole run.
 /// A finished task's record (its id, its errands, its robot) is larger than
 /// this, so keeping it is caught; the allocator's one-off steps, spread over
 /// the tens of thousands of tasks a run finishes, stay well under it.
-const LEAK_BYTES_PER_TASK: f64 = 24.0;
+const LEAK_BYTES_PER_TASK: f64 = 16.0;
 
 /// The least-squares slope of `y` over `x`; None when `x` does not vary.
 fn slope(samples: &[(f64, f64)]) -> Option<f64> {
