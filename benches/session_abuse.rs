@@ -83,6 +83,28 @@ fn task_json(grid: &Grid, errands: &[Cell]) -> Value {
     json!({"errands": errands.iter().map(|&c| xy(grid, c)).collect::<Vec<_>>()})
 }
 
+/// `POST /plan` announcing a 2 MiB body (over the default 1 MiB limit)
+/// and sending none of it: the answer must be a 413 in the contract.
+async fn too_large_announced(addr: &str) -> Result<(), String> {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut tcp = tokio::net::TcpStream::connect(addr).await.map_err(|e| e.to_string())?;
+    let head = format!(
+        "POST /plan HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n",
+        2 << 20
+    );
+    tcp.write_all(head.as_bytes()).await.map_err(|e| e.to_string())?;
+    let mut answer = vec![0u8; 4096];
+    let n = tokio::time::timeout(Duration::from_secs(10), tcp.read(&mut answer))
+        .await
+        .map_err(|_| "no answer in 10 s".to_string())?
+        .map_err(|e| e.to_string())?;
+    let text = String::from_utf8_lossy(&answer[..n]);
+    match text.starts_with("HTTP/1.1 413") && text.contains("\"code\":\"body_too_large\"") {
+        true => Ok(()),
+        false => Err(text.lines().next().unwrap_or("").to_owned()),
+    }
+}
+
 /// What the run found wrong, by kind.
 #[derive(Default)]
 struct Faults {
@@ -105,7 +127,8 @@ async fn main() {
     );
     let server = Server::start(&[]);
     let base = format!("http://{}", server.addr);
-    let client = reqwest::Client::builder().no_proxy().timeout(Duration::from_secs(60)).build().expect("client");
+    // No overall timeout: it would cut the follower's stream too.
+    let client = reqwest::Client::builder().no_proxy().build().expect("client");
     let robots: Vec<Value> =
         problem.starts.iter().enumerate().map(|(i, &c)| json!({"id": format!("r{i}"), "at": xy(&grid, c)})).collect();
     let first: Vec<Value> = problem.tasks[..pool].iter().map(|t| task_json(&grid, t)).collect();
@@ -121,6 +144,10 @@ async fn main() {
     let posted_tasks = Arc::new(AtomicU64::new(pool as u64));
     let (posts, retries) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
     let ended = Arc::new(AtomicBool::new(false));
+    // Per controller key, the task ids each of its tries was answered.
+    let answers: Arc<Mutex<std::collections::HashMap<String, Vec<Value>>>> = Arc::default();
+    // The server's own step times, as its step events say.
+    let step_seconds: Arc<Mutex<Vec<f64>>> = Arc::default();
 
     // The follower and first controller: rebuilds the fleet, validates each
     // step, and posts the next tasks as tasks finish.
@@ -130,6 +157,7 @@ async fn main() {
         let (client, session, grid, faults) = (client.clone(), session.clone(), grid.clone(), faults.clone());
         let (tasks, posted_tasks, posts, retries) =
             (problem.tasks.clone(), posted_tasks.clone(), posts.clone(), retries.clone());
+        let (answers, step_seconds) = (answers.clone(), step_seconds.clone());
         let by_id: std::collections::HashMap<String, usize> =
             (0..problem.starts.len()).map(|i| (format!("r{i}"), i)).collect();
         let mut positions = problem.starts.clone();
@@ -163,6 +191,7 @@ async fn main() {
                             positions[by_id[id.as_str().unwrap()]] = grid.cell(at).expect("on the map");
                         }
                         let t = d["t"].as_u64().unwrap() as usize;
+                        step_seconds.lock().unwrap().push(d["seconds"].as_f64().unwrap_or(f64::NAN));
                         // A position report's move shows in the next step's delta: check the step's own moves only.
                         if t == last_t + 1 && checker.check(&grid, t, &before, &positions).is_err() {
                             faults.lock().unwrap().invalid_steps += 1;
@@ -184,12 +213,25 @@ async fn main() {
                             for _ in 0..tries {
                                 let (client, url, body, key) =
                                     (client.clone(), format!("{session}/tasks"), body.clone(), key.clone());
-                                // A controller retries a busy answer (503) with the same key.
+                                // A controller retries a busy answer (503) with the same key;
+                                // each 200's task ids are kept by key.
+                                let answers = answers.clone();
                                 tokio::spawn(async move {
                                     for _ in 0..50 {
                                         let sent =
                                             client.post(&url).header("idempotency-key", &key).json(&body).send().await;
-                                        if sent.is_ok_and(|r| r.status() != 503) {
+                                        let Ok(r) = sent else { break };
+                                        if r.status() == 200 {
+                                            let ids: Value = r.json().await.unwrap_or_default();
+                                            answers
+                                                .lock()
+                                                .unwrap()
+                                                .entry(key)
+                                                .or_default()
+                                                .push(ids["task_ids"].clone());
+                                            break;
+                                        }
+                                        if r.status() != 503 {
                                             break;
                                         }
                                         tokio::time::sleep(Duration::from_millis(100)).await;
@@ -258,7 +300,7 @@ async fn main() {
         let (client, base, session, faults, ended) =
             (client.clone(), base.clone(), session.clone(), faults.clone(), ended.clone());
         let far = xy(&grid, problem.tasks[0][0]);
-        let lone = reqwest::Client::builder().no_proxy().pool_max_idle_per_host(0).build().expect("client");
+        let addr = base.trim_start_matches("http://").to_owned();
         tokio::spawn(async move {
             let mut rounds = 0u64;
             while !ended.load(Ordering::Relaxed) {
@@ -306,15 +348,6 @@ async fn main() {
                         &[422],
                     ),
                     ("bad id", client.get(format!("{base}/sessions/not-a-uuid")), &[404]),
-                    // On a connection of its own: the server closes one after a
-                    // 413 with the body unread, and a pooled one would fail the next request.
-                    (
-                        "big plan",
-                        lone.post(format!("{base}/plan"))
-                            .header("content-type", "application/json")
-                            .body(vec![b' '; 2 << 20]),
-                        &[413],
-                    ),
                 ];
                 for (what, request, expected) in cases {
                     let answer = async {
@@ -322,7 +355,8 @@ async fn main() {
                         let status = r.status().as_u16();
                         let body: Value = r.json().await.unwrap_or_default();
                         let in_contract = status < 300 || (body["code"].is_string() && body["message"].is_string());
-                        if expected.contains(&status) && in_contract {
+                        // 409: the session reached its horizon while the round ran.
+                        if (expected.contains(&status) || status == 409) && in_contract {
                             Ok(())
                         } else {
                             Err(format!("{status} {body}"))
@@ -331,6 +365,12 @@ async fn main() {
                     if let Err(e) = answer.await {
                         faults.lock().unwrap().out_of_contract.push(format!("{what}: {e}"));
                     }
+                }
+                // A plan body announced past the limit: 413 before it is sent
+                // (raw TCP: a client that writes the body first sees the
+                // server close the connection before it reads the answer).
+                if let Err(e) = too_large_announced(&addr).await {
+                    faults.lock().unwrap().out_of_contract.push(format!("big plan: {e}"));
                 }
                 // A Last-Event-ID from nowhere: a snapshot, at once.
                 let r = client
@@ -354,7 +394,7 @@ async fn main() {
                     .map(|_| client.post(format!("{session}/positions")).json(&json!({"positions": []})).send());
                 for r in futures_util::future::join_all(burst).await {
                     match r.map(|r| r.status().as_u16()) {
-                        Ok(200 | 503) | Err(_) => {}
+                        Ok(200 | 503 | 409) | Err(_) => {}
                         Ok(other) => faults.lock().unwrap().out_of_contract.push(format!("burst: {other}")),
                     }
                 }
@@ -388,7 +428,13 @@ async fn main() {
 
     let faults = faults.lock().unwrap();
     let known = state["tasks"]["known"].as_u64().unwrap_or(0);
-    let posted = posted_tasks.load(Ordering::Relaxed).min(problem.tasks.len() as u64);
+    let answers = answers.lock().unwrap();
+    // Each key's tries answered alike, and the tasks the answers name.
+    let alike = answers.values().filter(|tries| tries.iter().all(|a| *a == tries[0])).count();
+    let applied: u64 = answers.values().map(|tries| tries[0].as_array().map_or(0, Vec::len) as u64).sum();
+    let mut steps = step_seconds.lock().unwrap().clone();
+    steps.sort_by(f64::total_cmp);
+    let at = |q: f64| steps.get(((steps.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(f64::NAN);
     let (t300, rss300) = rss_at_300.unwrap_or((0, f64::NAN));
     let growth = rss_end / rss300 - 1.0;
     println!(
@@ -403,10 +449,12 @@ async fn main() {
         "follower: {steps_seen} steps seen and checked by the validator (the rest behind a snapshot), {} failed",
         faults.invalid_steps
     );
+    println!("server step seconds: p50 {:.3}, p99 {:.3}, max {:.3}", at(0.5), at(0.99), at(1.0));
     println!(
-        "controllers: {} task posts ({} sent twice); tasks known {known}, tasks posted {posted} (the hostile client's at most one a round besides)",
+        "controllers: {} task posts ({} sent twice), {} answered, {alike} alike across tries; tasks known {known} = {pool} at creation + {applied} in answered posts (+ at most one a hostile round)",
         posts.load(Ordering::Relaxed),
-        retries.load(Ordering::Relaxed)
+        retries.load(Ordering::Relaxed),
+        answers.len()
     );
     println!("hostile client: {rounds} rounds, {} answers out of contract", faults.out_of_contract.len());
     for f in faults.out_of_contract.iter().take(10) {
@@ -415,7 +463,8 @@ async fn main() {
     println!("server RSS: {rss300:.0} MiB at step {t300}, {rss_end:.0} MiB at the end ({:+.1} %)", growth * 100.0);
     // The hostile client's accepted posts ("reused key 1" posts none;
     // "reused key 2" is refused or, once the key is forgotten, adds one).
-    let exactly_once = known >= posted && known <= posted + rounds;
+    let base = pool as u64 + applied;
+    let exactly_once = alike == answers.len() && known >= base && known <= base + rounds;
     let ok = growth.abs() <= 0.05
         && faults.invalid_steps == 0
         && state["overruns"] == 0

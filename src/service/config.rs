@@ -136,6 +136,7 @@ pub struct SessionSettings {
     pub max_errands: usize,
     pub max_session_memory_mb: usize,
     pub run_window_steps: usize,
+    pub prepare_seconds: f64,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -307,6 +308,7 @@ impl Settings {
             ("sessions.idle_timeout_seconds", ss.idle_timeout_seconds),
             ("sessions.max_step_seconds", ss.max_step_seconds),
             ("sessions.retention_seconds", ss.retention_seconds),
+            ("sessions.prepare_seconds", ss.prepare_seconds),
             ("server.keepalive_seconds", self.server.keepalive_seconds),
             ("server.request_timeout_seconds", self.server.request_timeout_seconds),
             ("limits.plan_deadline_seconds", self.limits.plan_deadline_seconds),

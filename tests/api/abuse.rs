@@ -281,19 +281,29 @@ async fn a_fast_session_steps_at_a_lower_priority_than_the_server() {
             stat[stat.rfind(')')? + 2..].split(' ').nth(16)?.parse().ok()
         })
     };
+    // This process's own nice (the test may run under `nice`).
+    let own: i64 = {
+        let stat = std::fs::read_to_string("/proc/self/stat").expect("procfs");
+        stat[stat.rfind(')').unwrap() + 2..].split(' ').nth(16).unwrap().parse().unwrap()
+    };
     let realtime = create(&app, &paused_session()).await;
-    assert_eq!(nice_of(&realtime), Some(0), "a realtime session keeps the server's priority");
+    assert_eq!(nice_of(&realtime), Some(own), "a realtime session keeps the server's priority");
     let mut fast = paused_session();
     fast["options"] = json!({"clock": "fast"});
     let fast = create(&app, &fast).await;
-    let nice = poll_until(
-        "a fast session's nice",
-        Duration::from_secs(30),
-        |n| n == 10.0,
-        || async { nice_of(&fast).unwrap_or(-1) as f64 },
-    )
-    .await;
-    assert_eq!(nice, himap::service::session::actor::FAST_NICE as f64);
+    // The thread lowers its priority as it starts running.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    let nice = loop {
+        match nice_of(&fast) {
+            // Under nice 19 there is no nicer to be: nothing to wait for.
+            Some(n) if n != own || own == 19 => break n,
+            seen => assert!(tokio::time::Instant::now() < deadline, "a fast session's nice stayed {seen:?}"),
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    let fast_nice = himap::service::session::actor::FAST_NICE as i64;
+    assert_eq!(nice, (own + fast_nice).min(19));
+    assert!(own == 19 || nice > own, "nicer than the server");
 }
 
 /// A planner that panics: plans at their second step, sessions' policies at
@@ -424,4 +434,29 @@ async fn a_sessions_run_reads_as_the_lorr_layout_live_and_after_it_ends() {
     }
     let last: Vec<himap::core::Coord> = end["robots"].as_array().unwrap().iter().map(coord).collect();
     assert_eq!(positions[30].iter().map(|&c| grid.coord(c)).collect::<Vec<_>>(), last, "it ends where the session did");
+}
+
+#[tokio::test]
+async fn a_session_that_could_outgrow_the_server_is_refused_before_it_is_built() {
+    let app = spawn_greedy(
+        |s| {
+            s.sessions.max_session_memory_mb = 8;
+            s.sessions.table_cache_mb = 1;
+        },
+        Duration::ZERO,
+    )
+    .await;
+    // Its event window alone (16 MiB by default) is past 8 MiB.
+    let (status, body) = contract_error(post(&app, "/sessions", &paused_session(), None).await).await.unwrap();
+    assert_eq!(
+        (status, body["code"].as_str(), body["field"].as_str()),
+        (422, Some("session_too_large"), Some("robots"))
+    );
+    // One goal table of an open 800 × 800 floor (1.2 MiB) is past the tables' 1 MiB.
+    let rows = vec![".".repeat(800); 800];
+    let big =
+        json!({"map": {"rows": rows}, "robots": [{"id": "a", "at": xy(0, 0)}], "options": {"start_paused": true}});
+    let (status, body) = contract_error(post(&app, "/sessions", &big, None).await).await.unwrap();
+    assert_eq!((status, body["code"].as_str(), body["field"].as_str()), (422, Some("session_too_large"), Some("map")));
+    app.wait_for_metric("himap_live_sessions", Duration::from_secs(5), |v| v == 0.0).await;
 }

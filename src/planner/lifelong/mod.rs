@@ -117,7 +117,7 @@ impl Default for SessionOptions {
         SessionOptions {
             step_seconds: 1.0,
             table_share: 0.5,
-            table_cache_bytes: 512 << 20,
+            table_cache_bytes: 1024 << 20,
             seed: 0,
             planner,
             spec: NO_OBSERVATION,

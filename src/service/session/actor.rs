@@ -318,17 +318,20 @@ pub fn fail_after_panic(state: &AppState, handle: &SessionHandle) {
 /// it can, one core's worth, so on a small machine a few of them would leave
 /// the async runtime (every client's requests) and the `realtime` sessions
 /// (robots that move on a clock) only what the scheduler shares out evenly.
-/// Its thread runs at this nice value instead, so that those come first and
-/// a simulation takes what is left.
+/// Its thread runs this much nicer than the server instead (at most 19),
+/// so that those come first and a simulation takes what is left.
 pub const FAST_NICE: i32 = 10;
 
-/// Lowers this thread's priority to [`FAST_NICE`] (Linux: per thread).
+/// Makes this thread [`FAST_NICE`] nicer than it is (Linux: per thread).
 fn yield_to_the_rest() {
     #[cfg(target_os = "linux")]
     {
         // SAFETY: plain syscalls on this thread's own id.
-        let tid = unsafe { libc::gettid() };
-        if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, FAST_NICE) } != 0 {
+        let tid = unsafe { libc::gettid() } as libc::id_t;
+        // A failed read (-1, a valid nice too) leaves the thread 9: still nicer.
+        let now = unsafe { libc::getpriority(libc::PRIO_PROCESS, tid) };
+        let nicer = (now + FAST_NICE).min(19);
+        if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid, nicer) } != 0 {
             tracing::warn!(error = %std::io::Error::last_os_error(), "could not lower a fast session's priority");
         }
     }

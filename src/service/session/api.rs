@@ -6,7 +6,8 @@
 //! happens here.
 
 use crate::planner::lifelong::record::RunRecorder;
-use crate::planner::lifelong::SessionError;
+use crate::planner::lifelong::{SessionError, SessionFootprint};
+use crate::policy::observation::NO_OBSERVATION;
 use crate::service::error::{ApiError, Refusal};
 use crate::service::request::session::{self as parse, describe};
 use crate::service::session::actor::{Command, CommandError};
@@ -37,24 +38,39 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
         |e: &dyn std::fmt::Display| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string());
     let parsing = state.clone();
     let seed = rand::random::<u32>() as u64;
-    let mut request = tokio::task::spawn_blocking(move || parse::parse_create(&body, &parsing.settings.sessions, seed))
+    let request = tokio::task::spawn_blocking(move || parse::parse_create(&body, &parsing.settings.sessions, seed))
         .await
         .map_err(|e| ("unavailable", internal(&e)))?
         .map_err(|e| ("invalid", e))?;
-    let policy = if request.spec.mode.uses_model() {
-        let model = state
-            .source
-            .models()
-            .select(request.spec.model.as_deref(), &request.grid)
-            .map_err(|e| ("invalid", e.into()))?;
-        request.spec.model = Some(model.model_id.clone());
-        let policy = state.source.session_policy(model).map_err(|e| {
+    let model = match request.spec.mode.uses_model() {
+        true => Some(
+            state
+                .source
+                .models()
+                .select(request.spec.model.as_deref(), &request.grid)
+                .map_err(|e| ("invalid", e.into()))?,
+        ),
+        false => None,
+    };
+    let observation = model.map_or(NO_OBSERVATION, |m| {
+        crate::policy::observation::ObservationSpec::new(m.observation, m.view).unwrap_or(NO_OBSERVATION)
+    });
+    // The estimate may search the map (the table width): off the runtime too.
+    let checking = state.clone();
+    let (request_back, checked) = tokio::task::spawn_blocking(move || {
+        let checked = check_footprint(&checking, &request, observation);
+        (request, checked)
+    })
+    .await
+    .map_err(|e| ("unavailable", internal(&e)))?;
+    checked?;
+    let mut request = request_back;
+    request.spec.model = model.map(|m| m.model_id.clone());
+    let policy = match model {
+        Some(model) => Some(state.source.session_policy(model).map_err(|e| {
             ("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "planner_unavailable", e.to_string()))
-        })?;
-        Some(policy)
-    } else {
-        request.spec.model = None;
-        None
+        })?),
+        None => None,
     };
     let (handle, first) = state.sessions.start(state.clone(), request, policy, permit).await.map_err(|e| match e {
         StartError::Overloaded => overloaded(),
@@ -67,6 +83,48 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
     // The state before the first step (a fast session may be far on by now).
     let document = state_document(&handle, &first);
     Ok((handle, document))
+}
+
+/// 422 `session_too_large` for a session that could outgrow what the server
+/// allows one (`sessions.max_session_memory_mb`), or whose robots could not
+/// each hold a goal table within `sessions.table_cache_mb`: estimated from
+/// its request before anything is built, as `POST /plan` estimates a plan.
+fn check_footprint(
+    state: &AppState,
+    request: &parse::CreateSession,
+    observation: crate::policy::observation::ObservationSpec,
+) -> Result<(), Refusal> {
+    let limits = &state.settings.sessions;
+    let refuse =
+        |field: &str, message: String| ("invalid", ApiError::unprocessable("session_too_large", field, message));
+    let Some(options) = crate::service::session::session_options(limits, &request.spec, observation) else {
+        return Ok(());
+    };
+    let errands = request.tasks.iter().map(Vec::len).sum();
+    let planner = SessionFootprint::estimate(&request.grid, request.starts.len(), errands, &options);
+    planner.admit().map_err(|e| refuse(e.field(), e.to_string()))?;
+    let service = crate::service::session::service_bytes(limits, request.starts.len());
+    let total = planner.ceiling_bytes() + service;
+    let max = (limits.max_session_memory_mb as u64) << 20;
+    if total > max {
+        let mib = |b: u64| b as f64 / (1 << 20) as f64;
+        // The robots' share (their tables, buffers, records) or the map's.
+        let field = if planner.map_bytes > total / 2 { "map" } else { "robots" };
+        return Err(refuse(
+            field,
+            format!(
+                "this session could hold {:.0} MiB ({:.0} MiB of goal tables at their bound, {:.0} MiB for {} robots, {:.0} MiB of map, {:.0} MiB of events and run record); a session may hold at most {} MiB",
+                mib(total),
+                mib(planner.table_bound_bytes),
+                mib(planner.robots_bytes),
+                request.starts.len(),
+                mib(planner.map_bytes),
+                mib(service),
+                limits.max_session_memory_mb
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// The session `id` names (404 naming `field` when there is none).

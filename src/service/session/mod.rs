@@ -22,7 +22,8 @@ use crate::core::validator::StepChecker;
 use crate::planner::lifelong::record::RunRecorder;
 use crate::planner::lifelong::{Session, SessionError, SessionOptions};
 use crate::planner::PlanSettings;
-use crate::policy::observation::NO_OBSERVATION;
+use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
+use crate::service::config::SessionSettings;
 use crate::service::lock;
 use crate::service::request::session::{CreateSession, Guides, RobotIndex, SessionSpec};
 use crate::service::run::GaugeHeld;
@@ -36,7 +37,7 @@ use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
 use std::sync::mpsc::{self, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use tokio::sync::{oneshot, OwnedSemaphorePermit, Semaphore};
 use uuid::Uuid;
 
@@ -176,6 +177,40 @@ impl SessionHub {
 /// builds answers the creation 500; a panic while it runs ends the session
 /// `failed` with an `ended` event, so followers and shutdown are not left
 /// waiting on a thread that is gone.
+/// The planner's options for a session of `spec` whose policy observes
+/// `observation` (none in `pibt`); None for a mode that plans no sessions.
+pub fn session_options(
+    limits: &SessionSettings,
+    spec: &SessionSpec,
+    observation: ObservationSpec,
+) -> Option<SessionOptions> {
+    let base = SessionOptions::for_mode(spec.mode, &PlanSettings::default(), observation)?;
+    Some(SessionOptions {
+        step_seconds: spec.step_seconds,
+        table_cache_bytes: limits.table_cache_mb << 20,
+        seed: spec.seed,
+        flow: match spec.guides {
+            Guides::Flow => base.flow.or_else(|| Some(FlowWeights::default())),
+            Guides::Off => None,
+        },
+        model: spec.action_model,
+        ..base
+    })
+}
+
+/// What a session may hold beside its planner: its event window, its run
+/// record, its kept answers, its queue and snapshots, at their bounds.
+pub fn service_bytes(limits: &SessionSettings, robots: usize) -> u64 {
+    // A snapshot holds a cell, a heading and a `Work` per robot; the log
+    // and the actor keep one each, and the recorder two configurations.
+    let per_robot = 2 * 32 + 4 * 8;
+    let recorder = robots as u64 * limits.run_window_steps as u64;
+    (limits.event_window_kb as u64 + limits.idempotency_kb as u64) * 1024
+        + recorder
+        + (robots * per_robot) as u64
+        + limits.command_queue as u64 * 1024
+}
+
 fn run_thread(
     state: Arc<AppState>,
     id: Uuid,
@@ -217,21 +252,10 @@ fn build(
 ) -> Option<Actor> {
     let CreateSession { grid, robots, starts, tasks, spec } = request;
     let observation = policy.as_ref().map_or(NO_OBSERVATION, |p| p.spec());
-    let Some(base) = SessionOptions::for_mode(spec.mode, &PlanSettings::default(), observation) else {
+    let Some(options) = session_options(&state.settings.sessions, &spec, observation) else {
         // The request parser offers session modes only.
         let _ = built.send(Err(StartError::Thread(format!("{} does not plan sessions", spec.mode))));
         return None;
-    };
-    let options = SessionOptions {
-        step_seconds: spec.step_seconds,
-        table_cache_bytes: state.settings.sessions.table_cache_mb << 20,
-        seed: spec.seed,
-        flow: match spec.guides {
-            Guides::Flow => base.flow.or_else(|| Some(FlowWeights::default())),
-            Guides::Off => None,
-        },
-        model: spec.action_model,
-        ..base
     };
     let pool = tasks.len();
     let mut session = match Session::new(grid.clone(), &starts, tasks, pool, options) {
@@ -241,7 +265,10 @@ fn build(
             return None;
         }
     };
-    session.prepare();
+    // The first tables within `prepare_seconds` (a pod's grace outlasts it);
+    // robots still without theirs get them on the first steps, as any robot
+    // given a new goal does.
+    session.prepare_by(Some(Instant::now() + Duration::from_secs_f64(state.settings.sessions.prepare_seconds)));
     let mut checker = StepChecker::new(&grid);
     if let Err(v) = checker.check_initial(&grid, &starts) {
         // The request parser refuses shared and blocked starts: this is a bug.
