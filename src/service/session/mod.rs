@@ -154,14 +154,13 @@ impl SessionHub {
         Ok((handle, first))
     }
 
-    /// Drops ended sessions older than the retention.
     /// Drops ended sessions older than the retention, and past the
     /// `max_retained` most recently ended.
     fn purge(&self) {
         let retention = self.retention;
         let mut sessions = lock(&self.sessions);
         sessions.retain(|_, h| h.log.ended_at().is_none_or(|at| at.elapsed() < retention));
-        let mut ended: Vec<(std::time::Instant, Uuid)> =
+        let mut ended: Vec<(Instant, Uuid)> =
             sessions.iter().filter_map(|(&id, h)| Some((h.log.ended_at()?, id))).collect();
         if ended.len() > self.max_retained {
             ended.sort_unstable();
@@ -172,11 +171,6 @@ impl SessionHub {
     }
 }
 
-/// The session thread: builds, reports back, runs, and holds the live
-/// permit (and the live gauge) until the session ends. A panic while it
-/// builds answers the creation 500; a panic while it runs ends the session
-/// `failed` with an `ended` event, so followers and shutdown are not left
-/// waiting on a thread that is gone.
 /// The planner's options for a session of `spec` whose policy observes
 /// `observation` (none in `pibt`); None for a mode that plans no sessions.
 pub fn session_options(
@@ -211,6 +205,11 @@ pub fn service_bytes(limits: &SessionSettings, robots: usize) -> u64 {
         + limits.command_queue as u64 * 1024
 }
 
+/// The session thread: builds, reports back, runs, and holds the live
+/// permit (and the live gauge) until the session ends. A panic while it
+/// builds answers the creation 500; a panic while it runs ends the session
+/// `failed` with an `ended` event, so followers and shutdown are not left
+/// waiting on a thread that is gone.
 fn run_thread(
     state: Arc<AppState>,
     id: Uuid,
