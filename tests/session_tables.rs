@@ -199,6 +199,7 @@ fn tables_alive_stay_within_the_bound_and_robots_waiting_for_room_get_theirs() {
         headings: None,
         assignments,
         claimed_finished: session.tasks_finished(),
+        claimed_errands: None,
     };
     let replayed = replay(&grid, &starts, &tasks, 24, &run).expect("a valid run");
     assert_eq!(replayed.finished.len(), session.tasks_finished());

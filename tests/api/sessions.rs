@@ -537,15 +537,23 @@ async fn sessions_beyond_the_limit_are_overloaded_and_an_idle_one_ends() {
     .await;
     let body = json!({"map": {"rows": rows_10()}, "robots": [robot("a", 0, 0)], "options": {"step_seconds": 0.05}});
     let id = create(&app, &body).await["id"].as_str().unwrap().to_owned();
-    // A stream client keeps it from idling while the limit is checked, however
-    // long that takes on a loaded machine.
-    let mut follower = app.get_sse(&format!("/sessions/{id}/events"), None).await;
-    assert_eq!(read_events(&mut follower, |e| e.event == "snapshot").await[0].event, "snapshot");
+    // A client asking every 100 ms keeps it from idling while the limit is
+    // checked, however long that takes on a loaded machine (a follower
+    // would not: following alone does not count).
+    let asking = {
+        let (client, url) = (app.client.clone(), app.url(&format!("/sessions/{id}")));
+        tokio::spawn(async move {
+            loop {
+                let _ = client.get(&url).send().await;
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        })
+    };
     let (status, e) = contract_error(post(&app, "/sessions", &body).await).await.unwrap();
     assert_eq!((status, e["code"].as_str()), (503, Some("overloaded")));
     assert_eq!(state(&app, &id).await["status"], "running");
-    // Nobody asks and nobody follows: it ends by itself, and frees its place.
-    drop(follower);
+    // Nobody asks: it ends by itself, and frees its place.
+    asking.abort();
     app.wait_for_metric("himap_sessions_ended_total{reason=\"idle\"}", Duration::from_secs(30), |v| v == 1.0).await;
     let ended = wait_state(&app, &id, |s| s["status"] == "ended").await;
     assert_eq!(ended["ended_reason"], "idle");

@@ -384,7 +384,7 @@ mod tests {
         let g = Arc::new(Grid::new(5, 1, vec![true; 5]).unwrap());
         let mut board = TaskBoard::new(g.clone(), Regions::of(&g), vec![vec![Cell(4)], vec![Cell(3)]], 1, 2);
         assert_eq!(board.assign_free(&[Cell(0), Cell(1)], |_| false, None), [(0, 0)]);
-        assert_eq!(board.arrive(0, Cell(4)), Some(Progress::Finished { task: 0 }));
+        assert_eq!(board.arrive(0, Cell(4)), Some(Progress::Finished { task: 0, reached: 1 }));
         assert_eq!(board.post(vec![vec![Cell(0), Cell(2)]]), 2..3);
         assert_eq!((board.open_count(), board.unmeasured_count()), (2, 2), "task 1 revealed, task 2 posted");
         // Both robots free, no time: one task measured (the revealed one),
