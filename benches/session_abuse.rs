@@ -105,6 +105,11 @@ async fn too_large_announced(addr: &str) -> Result<(), String> {
     }
 }
 
+/// The session's goal tables, held and cached, in MiB (its state says).
+fn table_mib(state: &Value) -> f64 {
+    state["goal_tables"]["bytes"].as_f64().unwrap_or(f64::NAN) / (1 << 20) as f64
+}
+
 /// What the run found wrong, by kind.
 #[derive(Default)]
 struct Faults {
@@ -412,7 +417,7 @@ async fn main() {
         let s: Value = client.get(&session).send().await.expect("state").json().await.expect("JSON");
         let t = s["t"].as_u64().unwrap_or(0);
         if rss_at_300.is_none() && t >= 300 {
-            rss_at_300 = Some((t, server.rss_mib()));
+            rss_at_300 = Some((t, server.rss_mib(), table_mib(&s)));
         }
         if s["status"] == "ended" {
             break s;
@@ -435,7 +440,7 @@ async fn main() {
     let mut steps = step_seconds.lock().unwrap().clone();
     steps.sort_by(f64::total_cmp);
     let at = |q: f64| steps.get(((steps.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(f64::NAN);
-    let (t300, rss300) = rss_at_300.unwrap_or((0, f64::NAN));
+    let (t300, rss300, tables300) = rss_at_300.unwrap_or((0, f64::NAN, f64::NAN));
     let growth = rss_end / rss300 - 1.0;
     println!(
         "ended `{}` at step {} after {:.0} s; tasks done {}; overruns {}",
@@ -461,6 +466,10 @@ async fn main() {
         println!("  {f}");
     }
     println!("server RSS: {rss300:.0} MiB at step {t300}, {rss_end:.0} MiB at the end ({:+.1} %)", growth * 100.0);
+    println!(
+        "goal tables (held and cached, within sessions.table_cache_mb): {tables300:.0} MiB at step {t300}, {:.0} MiB at the end",
+        table_mib(&state)
+    );
     // The hostile client's accepted posts ("reused key 1" posts none;
     // "reused key 2" is refused or, once the key is forgotten, adds one).
     let base = pool as u64 + applied;
