@@ -180,7 +180,7 @@ impl Drop for Watcher {
 pub struct PlanStore {
     plans: Mutex<HashMap<Uuid, Arc<PlanEntry>>>,
     /// Finished plans in the order they were noticed finished, for eviction.
-    finished: Mutex<VecDeque<Uuid>>,
+    finished: Mutex<Retained>,
     retention: Duration,
     max_retained: usize,
     max_retained_bytes: usize,
@@ -192,7 +192,7 @@ impl PlanStore {
     pub fn new(retention: Duration, max_retained: usize, max_retained_bytes: usize) -> PlanStore {
         PlanStore {
             plans: Mutex::new(HashMap::new()),
-            finished: Mutex::new(VecDeque::new()),
+            finished: Mutex::new(Retained::default()),
             retention,
             max_retained,
             max_retained_bytes,
@@ -201,9 +201,7 @@ impl PlanStore {
 
     /// Bytes the finished plans' records hold.
     pub fn retained_bytes(&self) -> usize {
-        let finished = lock(&self.finished);
-        let plans = lock(&self.plans);
-        finished.iter().filter_map(|id| plans.get(id)).map(|e| e.bytes()).sum()
+        lock(&self.finished).bytes
     }
 
     /// A new plan record.
@@ -216,7 +214,12 @@ impl PlanStore {
 
     /// Called by the runner when a plan has its final event.
     pub fn finished(&self, id: Uuid) {
-        lock(&self.finished).push_back(id);
+        // A finished plan's record no longer grows: its size is taken once.
+        let bytes = lock(&self.plans).get(&id).map_or(0, |e| e.bytes());
+        let mut retained = lock(&self.finished);
+        retained.plans.push_back((id, bytes));
+        retained.bytes += bytes;
+        drop(retained);
         self.sweep();
     }
 
@@ -236,21 +239,27 @@ impl PlanStore {
     /// Drops finished plans past their retention, and the oldest beyond
     /// the count and byte caps.
     fn sweep(&self) {
-        let mut finished = lock(&self.finished);
+        let mut retained = lock(&self.finished);
         let mut plans = lock(&self.plans);
-        let mut bytes: usize = finished.iter().filter_map(|id| plans.get(id)).map(|e| e.bytes()).sum();
-        while let Some(id) = finished.front().copied() {
-            let entry = plans.get(&id);
-            let expired = entry.and_then(|e| *lock(&e.finished_at)).is_none_or(|at| at.elapsed() >= self.retention);
-            if expired || finished.len() > self.max_retained || bytes > self.max_retained_bytes {
-                bytes -= entry.map_or(0, |e| e.bytes());
-                finished.pop_front();
+        while let Some(&(id, bytes)) = retained.plans.front() {
+            let finished_at = plans.get(&id).and_then(|e| *lock(&e.finished_at));
+            let expired = finished_at.is_none_or(|at| at.elapsed() >= self.retention);
+            if expired || retained.plans.len() > self.max_retained || retained.bytes > self.max_retained_bytes {
+                retained.plans.pop_front();
+                retained.bytes -= bytes;
                 plans.remove(&id);
             } else {
                 break;
             }
         }
     }
+}
+
+/// Finished plans, oldest first, with their records' sizes, and the sum.
+#[derive(Default)]
+struct Retained {
+    plans: VecDeque<(Uuid, usize)>,
+    bytes: usize,
 }
 
 #[cfg(test)]

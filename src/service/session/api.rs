@@ -7,7 +7,7 @@
 
 use crate::planner::lifelong::record::RunRecorder;
 use crate::planner::lifelong::{SessionError, SessionFootprint};
-use crate::policy::observation::NO_OBSERVATION;
+use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
 use crate::service::error::{ApiError, Refusal};
 use crate::service::request::session::{self as parse, describe};
 use crate::service::session::actor::{Command, CommandError};
@@ -36,40 +36,21 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
     let permit = state.sessions.reserve().map_err(|_| overloaded())?;
     let internal =
         |e: &dyn std::fmt::Display| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string());
-    let parsing = state.clone();
-    let seed = rand::random::<u32>() as u64;
-    let request = tokio::task::spawn_blocking(move || parse::parse_create(&body, &parsing.settings.sessions, seed))
-        .await
-        .map_err(|e| ("unavailable", internal(&e)))?
-        .map_err(|e| ("invalid", e))?;
-    let model = match request.spec.mode.uses_model() {
-        true => Some(
-            state
-                .source
-                .models()
-                .select(request.spec.model.as_deref(), &request.grid)
-                .map_err(|e| ("invalid", e.into()))?,
-        ),
-        false => None,
-    };
-    let observation = model.map_or(NO_OBSERVATION, |m| {
-        crate::policy::observation::ObservationSpec::new(m.observation, m.view).unwrap_or(NO_OBSERVATION)
-    });
-    // The estimate may search the map (the table width): off the runtime too.
+    // Parsing a fleet's worth of JSON, choosing its model and estimating its
+    // memory (which may search the map) run on the blocking pool.
     let checking = state.clone();
-    let (request_back, checked) = tokio::task::spawn_blocking(move || {
-        let checked = check_footprint(&checking, &request, observation);
-        (request, checked)
-    })
-    .await
-    .map_err(|e| ("unavailable", internal(&e)))?;
-    checked?;
-    let mut request = request_back;
-    request.spec.model = model.map(|m| m.model_id.clone());
-    let policy = match model {
-        Some(model) => Some(state.source.session_policy(model).map_err(|e| {
-            ("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "planner_unavailable", e.to_string()))
-        })?),
+    let seed = rand::random::<u32>() as u64;
+    let request = tokio::task::spawn_blocking(move || admissible(&checking, &body, seed))
+        .await
+        .map_err(|e| ("unavailable", internal(&e)))??;
+    let policy = match request.spec.model.as_deref() {
+        Some(id) => {
+            // The id was chosen above: this finds that model again.
+            let model = state.source.models().select(Some(id), &request.grid).map_err(|e| ("invalid", e.into()))?;
+            Some(state.source.session_policy(model).map_err(|e| {
+                ("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "planner_unavailable", e.to_string()))
+            })?)
+        }
         None => None,
     };
     let (handle, first) = state.sessions.start(state.clone(), request, policy, permit).await.map_err(|e| match e {
@@ -85,6 +66,27 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
     Ok((handle, document))
 }
 
+/// The creation request parsed, its model chosen (its id in the spec; none
+/// in a mode that runs no model) and its memory within the server's bounds.
+fn admissible(state: &AppState, body: &[u8], seed: u64) -> Result<parse::CreateSession, Refusal> {
+    let mut request = parse::parse_create(body, &state.settings.sessions, seed).map_err(|e| ("invalid", e))?;
+    let model = match request.spec.mode.uses_model() {
+        true => Some(
+            state
+                .source
+                .models()
+                .select(request.spec.model.as_deref(), &request.grid)
+                .map_err(|e| ("invalid", e.into()))?,
+        ),
+        false => None,
+    };
+    let observation =
+        model.map_or(NO_OBSERVATION, |m| ObservationSpec::new(m.observation, m.view).unwrap_or(NO_OBSERVATION));
+    check_footprint(state, &request, observation)?;
+    request.spec.model = model.map(|m| m.model_id.clone());
+    Ok(request)
+}
+
 /// 422 `session_too_large` for a session that could outgrow what the server
 /// allows one (`sessions.max_session_memory_mb`), or whose robots could not
 /// each hold a goal table within `sessions.table_cache_mb`: estimated from
@@ -92,7 +94,7 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
 fn check_footprint(
     state: &AppState,
     request: &parse::CreateSession,
-    observation: crate::policy::observation::ObservationSpec,
+    observation: ObservationSpec,
 ) -> Result<(), Refusal> {
     let limits = &state.settings.sessions;
     let refuse =
@@ -204,25 +206,26 @@ pub fn idempotency_key(text: &str, field: &str) -> Result<String, ApiError> {
     Ok(text.to_owned())
 }
 
-/// Which command a body is for, so that one key cannot answer two kinds.
-#[derive(Clone, Copy)]
-enum Kind {
-    Goals,
-    Tasks,
-    Positions,
-}
-
-/// Runs `apply` at most once per `key` (none: every time). The first try's
-/// answer is recorded by a task of its own, so that it is kept even when
-/// this request is dropped before the session answers.
-async fn once_per_key<F>(handle: &Arc<SessionHandle>, key: Option<String>, kind: Kind, body: &Bytes, apply: F) -> Answer
+/// Runs a command from its body: refused once the session has ended, then
+/// `apply` (parse, ask the session, answer) at most once per `key` (none:
+/// every time). `what` names the command, so one key cannot answer two
+/// kinds. The first try's answer is recorded by a task of its own, so that
+/// it is kept even when this request is dropped before the session answers.
+async fn command<F, Fut>(
+    state: &Arc<AppState>,
+    handle: &Arc<SessionHandle>,
+    key: Option<String>,
+    what: &'static str,
+    body: Bytes,
+    apply: F,
+) -> Answer
 where
-    F: std::future::Future<Output = Answer> + Send + 'static,
+    F: FnOnce(Arc<AppState>, Arc<SessionHandle>, Bytes) -> Fut,
+    Fut: std::future::Future<Output = Answer> + Send + 'static,
 {
-    let Some(key) = key else { return apply.await };
-    let mut claimed = vec![kind as u8];
-    claimed.extend_from_slice(body);
-    match handle.answers.claim(&key, &claimed) {
+    refuse_if_ended(handle)?;
+    let Some(key) = key else { return apply(state.clone(), handle.clone(), body).await };
+    match handle.answers.claim(&key, what, &body) {
         Claim::Reused => Err(ApiError::unprocessable(
             "idempotency_key_reused",
             "Idempotency-Key",
@@ -231,9 +234,10 @@ where
         Claim::Replay(answer) => once::answer_of(answer).await,
         Claim::First(sender) => {
             let answer = sender.subscribe();
+            let applying = apply(state.clone(), handle.clone(), body);
             let handle = handle.clone();
             tokio::spawn(async move {
-                let answered = apply.await;
+                let answered = applying.await;
                 handle.answers.settle(&key, &sender, answered);
             });
             once::answer_of(answer).await
@@ -243,10 +247,7 @@ where
 
 /// `POST /sessions/{id}/goals`: `{released_tasks}`.
 pub async fn goals(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
-    refuse_if_ended(handle)?;
-    let (state_, handle_, bytes) = (state.clone(), handle.clone(), body.clone());
-    once_per_key(handle, key, Kind::Goals, &body, async move {
-        let (state, handle) = (state_, handle_);
+    command(state, handle, key, "goals", body, |state, handle, bytes| async move {
         let goals = parse::parse_goals(&bytes, &handle.grid, &handle.robots)?;
         let robots: Vec<usize> = goals.iter().map(|&(r, _)| r).collect();
         let released = handle.ask(|r| Command::Goals(goals, r)).await.map_err(|e| not_asked(&state, e))?;
@@ -258,10 +259,7 @@ pub async fn goals(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Opti
 
 /// `POST /sessions/{id}/tasks`: `{task_ids}`.
 pub async fn tasks(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
-    refuse_if_ended(handle)?;
-    let (state_, handle_, bytes) = (state.clone(), handle.clone(), body.clone());
-    once_per_key(handle, key, Kind::Tasks, &body, async move {
-        let (state, handle) = (state_, handle_);
+    command(state, handle, key, "tasks", body, |state, handle, bytes| async move {
         let tasks = parse::parse_tasks(&bytes, &handle.grid, &state.settings.sessions)?;
         let ids = handle.ask(|r| Command::Tasks(tasks, r)).await.map_err(|e| not_asked(&state, e))?;
         let ids = ids.map_err(|e| command_error(&handle, e, "tasks", &[]))?;
@@ -272,10 +270,7 @@ pub async fn tasks(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Opti
 
 /// `POST /sessions/{id}/positions`: `{accepted, dropped_work}`.
 pub async fn positions(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
-    refuse_if_ended(handle)?;
-    let (state_, handle_, bytes) = (state.clone(), handle.clone(), body.clone());
-    once_per_key(handle, key, Kind::Positions, &body, async move {
-        let (state, handle) = (state_, handle_);
+    command(state, handle, key, "positions", body, |state, handle, bytes| async move {
         let reports = parse::parse_positions(&bytes, &handle.grid, &handle.robots)?;
         let robots: Vec<usize> = reports.iter().map(|r| r.robot).collect();
         let accepted = reports.len();

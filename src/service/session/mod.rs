@@ -16,7 +16,7 @@ pub mod log;
 pub mod once;
 pub mod sse;
 
-use crate::core::grid::Grid;
+use crate::core::grid::{Cell, Grid};
 use crate::core::motion::Heading;
 use crate::core::validator::StepChecker;
 use crate::planner::lifelong::record::RunRecorder;
@@ -192,17 +192,15 @@ pub fn session_options(
     })
 }
 
-/// What a session may hold beside its planner: its event window, its run
-/// record, its kept answers, its queue and snapshots, at their bounds.
+/// What a session may hold beside its planner, at its bounds: its event
+/// window, its kept answers, its run record (one byte a robot a step) and
+/// its snapshots (the log's and the actor's). Commands waiting in its queue
+/// are not counted: each is bounded by the body limit, the queue by count.
 pub fn service_bytes(limits: &SessionSettings, robots: usize) -> u64 {
-    // A snapshot holds a cell, a heading and a `Work` per robot; the log
-    // and the actor keep one each, and the recorder two configurations.
-    let per_robot = 2 * 32 + 4 * 8;
+    use crate::planner::lifelong::Work;
+    let snapshot = size_of::<Cell>() + size_of::<Heading>() + size_of::<Work>();
     let recorder = robots as u64 * limits.run_window_steps as u64;
-    (limits.event_window_kb as u64 + limits.idempotency_kb as u64) * 1024
-        + recorder
-        + (robots * per_robot) as u64
-        + limits.command_queue as u64 * 1024
+    (limits.event_window_kb as u64 + limits.idempotency_kb as u64) * 1024 + recorder + (2 * robots * snapshot) as u64
 }
 
 /// The session thread: builds, reports back, runs, and holds the live

@@ -67,8 +67,9 @@ impl Answers {
         Answers { inner: Mutex::new(Inner::default()), max_keys: max_keys.max(1), max_bytes }
     }
 
-    pub fn claim(&self, key: &str, body: &[u8]) -> Claim {
-        let body = digest(body);
+    /// Claims `key` for the command `what` (its kind) with `body`.
+    pub fn claim(&self, key: &str, what: &str, body: &[u8]) -> Claim {
+        let body = digest(what, body);
         let mut inner = lock(&self.inner);
         if let Some(kept) = inner.by_key.get(key) {
             return if kept.body == body { Claim::Replay(kept.answer.clone()) } else { Claim::Reused };
@@ -118,8 +119,9 @@ impl Answers {
     }
 }
 
-fn digest(body: &[u8]) -> u64 {
+fn digest(what: &str, body: &[u8]) -> u64 {
     let mut h = DefaultHasher::new();
+    what.hash(&mut h);
     body.hash(&mut h);
     h.finish()
 }
@@ -145,36 +147,36 @@ mod tests {
     #[test]
     fn a_key_answers_its_first_answer_and_refuses_another_body() {
         let answers = Answers::new(8, 1 << 20);
-        let Claim::First(tx) = answers.claim("k", b"body") else { panic!("a new key") };
-        let Claim::Replay(pending) = answers.claim("k", b"body") else { panic!("the same key and body") };
+        let Claim::First(tx) = answers.claim("k", "tasks", b"body") else { panic!("a new key") };
+        let Claim::Replay(pending) = answers.claim("k", "tasks", b"body") else { panic!("the same key and body") };
         assert!(pending.borrow().is_none(), "not yet answered");
         answers.settle("k", &tx, Ok(json!({"task_ids": [7]})));
         assert_eq!(pending.borrow().clone().unwrap().unwrap(), json!({"task_ids": [7]}));
-        assert!(matches!(answers.claim("k", b"other"), Claim::Reused));
+        assert!(matches!(answers.claim("k", "tasks", b"other"), Claim::Reused));
     }
 
     #[test]
     fn a_try_again_answer_is_not_kept() {
         let answers = Answers::new(8, 1 << 20);
-        let Claim::First(tx) = answers.claim("k", b"b") else { panic!() };
+        let Claim::First(tx) = answers.claim("k", "tasks", b"b") else { panic!() };
         answers.settle("k", &tx, Err(ApiError::overloaded(1)));
-        assert!(matches!(answers.claim("k", b"b"), Claim::First(_)), "the retry is applied");
+        assert!(matches!(answers.claim("k", "tasks", b"b"), Claim::First(_)), "the retry is applied");
     }
 
     #[test]
     fn old_keys_are_forgotten_by_count_and_by_bytes() {
         let answers = Answers::new(2, 1 << 20);
         for key in ["a", "b", "c"] {
-            let Claim::First(tx) = answers.claim(key, b"") else { panic!() };
+            let Claim::First(tx) = answers.claim(key, "tasks", b"") else { panic!() };
             answers.settle(key, &tx, Ok(json!(1)));
         }
-        assert!(matches!(answers.claim("a", b""), Claim::First(_)), "`a` was the oldest of three");
+        assert!(matches!(answers.claim("a", "tasks", b""), Claim::First(_)), "`a` was the oldest of three");
         let small = Answers::new(100, 64);
         for key in ["a", "b"] {
-            let Claim::First(tx) = small.claim(key, b"") else { panic!() };
+            let Claim::First(tx) = small.claim(key, "tasks", b"") else { panic!() };
             small.settle(key, &tx, Ok(json!("x".repeat(40))));
         }
         assert!(small.bytes() <= 64, "{} bytes kept", small.bytes());
-        assert!(matches!(small.claim("b", b""), Claim::Replay(_)), "the newest stays");
+        assert!(matches!(small.claim("b", "tasks", b""), Claim::Replay(_)), "the newest stays");
     }
 }
