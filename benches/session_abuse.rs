@@ -6,8 +6,8 @@
 //!   with an `Idempotency-Key` and a share of them sent twice (a retry);
 //!   every 20 steps they give a few robots goals and report a few robots'
 //!   positions;
-//! - a follower rebuilds the fleet from the step deltas and checks every
-//!   step with the core validator;
+//! - a follower rebuilds the fleet from the step deltas (and the position
+//!   reports' `reported` moves) and checks every step with the core validator;
 //! - a hostile client, in rounds: a task of far too many errands, a reused
 //!   key with another body, a cross-site form pause, malformed JSON, an
 //!   unknown robot, an over-large plan, a bad session id, a `Last-Event-ID`
@@ -165,7 +165,16 @@ async fn main() {
         let (answers, step_seconds) = (answers.clone(), step_seconds.clone());
         let by_id: std::collections::HashMap<String, usize> =
             (0..problem.starts.len()).map(|i| (format!("r{i}"), i)).collect();
+        let grid_for_place = grid.clone();
         let mut positions = problem.starts.clone();
+        // Puts the robots a step's or a report's `moved` columns list where they say.
+        let place = move |positions: &mut Vec<Cell>, moved: &Value| {
+            let column = |name: &str| moved[name].as_array().cloned().unwrap_or_default();
+            for ((id, x), y) in column("robots").iter().zip(column("x")).zip(column("y")) {
+                let at = himap::core::Coord::new(x.as_i64().unwrap() as i32, y.as_i64().unwrap() as i32);
+                positions[by_id[id.as_str().unwrap()]] = grid_for_place.cell(at).expect("on the map");
+            }
+        };
         tokio::spawn(async move {
             let mut checker = StepChecker::new(&grid);
             let (mut steps, mut done_since, mut last_t) = (0u64, 0usize, 0usize);
@@ -182,22 +191,13 @@ async fn main() {
                         }
                         last_t = d["t"].as_u64().unwrap_or(0) as usize;
                     }
+                    // Robots carried by hand between steps: no move to check.
+                    "reported" => place(&mut positions, &d["moved"]),
                     "step" => {
                         let before = positions.clone();
-                        let moved = &d["moved"];
-                        for ((id, x), y) in moved["robots"]
-                            .as_array()
-                            .unwrap()
-                            .iter()
-                            .zip(moved["x"].as_array().unwrap())
-                            .zip(moved["y"].as_array().unwrap())
-                        {
-                            let at = himap::core::Coord::new(x.as_i64().unwrap() as i32, y.as_i64().unwrap() as i32);
-                            positions[by_id[id.as_str().unwrap()]] = grid.cell(at).expect("on the map");
-                        }
+                        place(&mut positions, &d["moved"]);
                         let t = d["t"].as_u64().unwrap() as usize;
                         step_seconds.lock().unwrap().push(d["seconds"].as_f64().unwrap_or(f64::NAN));
-                        // A position report's move shows in the next step's delta: check the step's own moves only.
                         if t == last_t + 1 && checker.check(&grid, t, &before, &positions).is_err() {
                             faults.lock().unwrap().invalid_steps += 1;
                         }

@@ -13,6 +13,14 @@
 //! leaves the cache only when nothing else holds it, and a table that finds
 //! no room is not computed ([`GoalTables::get`] answers None; the asker
 //! waits until a holder lets go).
+//!
+//! Tables no robot holds are kept for reuse, but only an eighth of the bound
+//! of them ([`IDLE_SHARE`]): LoRR's task files draw errands from tens of
+//! thousands of cells, so a cache free to fill the whole bound with tables
+//! no one holds would creep toward it for hours (measured: 617 → 912 MiB
+//! over 400 steps of a 5 000-robot session) for a hit rate a BFS of a
+//! fraction of a millisecond makes up for. A session's tables settle at
+//! what its robots hold plus that share within its first steps.
 
 use crate::core::distance::UNREACHABLE;
 use crate::core::grid::{Cell, Grid};
@@ -20,6 +28,9 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 const NOT_FREE: u32 = u32::MAX;
+
+/// Tables no one holds are kept up to the bound's capacity divided by this.
+pub const IDLE_SHARE: usize = 8;
 
 /// How wide a table's distances are on a map.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -140,6 +151,10 @@ pub struct GoalTables {
     width: TableWidth,
     tables: HashMap<Cell, Entry>,
     capacity: usize,
+    /// Tables no one holds kept at most (checked every `sweep_every`
+    /// insertions, since a robot letting go is not seen when it happens).
+    idle_capacity: usize,
+    inserted_since_sweep: usize,
     clock: u64,
     computed: u64,
     /// The breadth-first queue of free-cell numbers, kept between tables.
@@ -153,7 +168,18 @@ impl GoalTables {
         let free = FreeCells::new(&grid);
         let width = TableWidth::for_map(&grid);
         let capacity = max_bytes / table_bytes(free.count(), width).max(1);
-        GoalTables { grid, free, width, tables: HashMap::new(), capacity, clock: 0, computed: 0, queue: Vec::new() }
+        GoalTables {
+            grid,
+            free,
+            width,
+            tables: HashMap::new(),
+            capacity,
+            idle_capacity: capacity / IDLE_SHARE,
+            inserted_since_sweep: 0,
+            clock: 0,
+            computed: 0,
+            queue: Vec::new(),
+        }
     }
 
     pub fn free_cells(&self) -> &FreeCells {
@@ -216,18 +242,31 @@ impl GoalTables {
 
     /// The table of `goal`: cached, or computed (a breadth-first search over
     /// the map) when the bound has room for it, evicting tables no one holds
-    /// if it must. None when every table alive is held and the bound is
-    /// full: the asker waits until a holder lets go.
+    /// if it must, or when they pass their share. None when every table
+    /// alive is held and the bound is full: the asker waits until a holder
+    /// lets go.
     pub fn get(&mut self, goal: Cell) -> Option<GoalTable> {
         if let Some(t) = self.cached(goal) {
             return Some(t);
         }
-        if self.tables.len() >= self.capacity && !self.evict() {
-            return None;
+        let full = self.tables.len() >= self.capacity;
+        if full || self.inserted_since_sweep >= self.sweep_every() {
+            self.sweep();
+            if self.tables.len() >= self.capacity {
+                return None;
+            }
         }
         let table = self.compute(goal);
         self.tables.insert(goal, Entry { table: table.clone(), last_asked: self.clock });
+        self.inserted_since_sweep += 1;
         Some(table)
+    }
+
+    /// Insertions between two sweeps: an eighth of the idle share, so that
+    /// the scan over every table is paid once per many insertions and the
+    /// share is passed by at most that many.
+    fn sweep_every(&self) -> usize {
+        (self.idle_capacity / 8).max(1)
     }
 
     fn compute(&mut self, goal: Cell) -> GoalTable {
@@ -277,21 +316,25 @@ impl GoalTables {
         self.queue = cells;
     }
 
-    /// Drops the least recently asked-for eighth of the tables no one holds
-    /// (at least one), so that eviction's scan is paid once per many
-    /// insertions. False when every table is held.
-    fn evict(&mut self) -> bool {
+    /// Drops the least recently asked-for of the tables no one holds: down
+    /// to seven eighths of their share, and when the bound is full at least
+    /// an eighth of them (one at the least), so that the scan is paid once
+    /// per many insertions.
+    fn sweep(&mut self) {
+        self.inserted_since_sweep = 0;
         let mut ages: Vec<(u64, Cell)> =
             self.tables.iter().filter(|(_, e)| !is_held(&e.table)).map(|(&c, e)| (e.last_asked, c)).collect();
-        if ages.is_empty() {
-            return false;
+        let mut drop = ages.len().saturating_sub(self.idle_capacity - self.idle_capacity / 8);
+        if self.tables.len() >= self.capacity {
+            drop = drop.max((ages.len() / 8).max(1)).min(ages.len());
         }
-        let drop = (ages.len() / 8).max(1);
+        if drop == 0 {
+            return;
+        }
         ages.select_nth_unstable(drop - 1);
         for &(_, c) in &ages[..drop] {
             self.tables.remove(&c);
         }
-        true
     }
 }
 
@@ -402,18 +445,20 @@ mod tests {
 
     #[test]
     fn the_cache_is_bounded_and_keeps_the_recently_asked() {
-        let g = grid();
-        // Room for two tables of 7 free cells.
-        let mut cache = GoalTables::new(g, 2 * 2 * 7);
-        assert_eq!(cache.capacity(), 2);
+        // A 9-cell floor with room for sixteen tables, two of them idle.
+        let g = Arc::new(Grid::new(3, 3, vec![true; 9]).unwrap());
+        let mut cache = GoalTables::new(g, 16 * 2 * 9);
+        assert_eq!((cache.capacity(), cache.idle_capacity), (16, 2));
         drop(cache.get(Cell(0)));
         drop(cache.get(Cell(2)));
         drop(cache.get(Cell(0))); // 0 is now the most recent
-        drop(cache.get(Cell(8))); // evicts 2
-        assert_eq!(cache.len(), 2);
-        assert!(cache.cached(Cell(0)).is_some() && cache.cached(Cell(8)).is_some());
+        drop(cache.get(Cell(8))); // the share is checked before an insertion
+        assert_eq!(cache.len(), 3);
+        drop(cache.get(Cell(5))); // three idle, past the share: evicts 2
+        assert_eq!(cache.len(), 3);
+        assert!([0, 8, 5].iter().all(|&c| cache.cached(Cell(c)).is_some()));
         assert!(cache.cached(Cell(2)).is_none());
-        assert_eq!(cache.computed(), 3);
+        assert_eq!(cache.computed(), 4);
     }
 
     #[test]
@@ -433,6 +478,25 @@ mod tests {
         assert_eq!((cache.len(), cache.bytes()), (2, 2 * 2 * 7));
         drop((b, c));
         assert_eq!(cache.held(), 0);
+    }
+
+    #[test]
+    fn tables_no_one_holds_are_kept_up_to_their_share() {
+        // 60 × 1 corridor; room for 32 tables, 4 of them idle.
+        let g = Arc::new(Grid::new(60, 1, vec![true; 60]).unwrap());
+        let mut cache = GoalTables::new(g, 32 * 2 * 60);
+        assert_eq!((cache.capacity(), cache.idle_capacity, cache.sweep_every()), (32, 4, 1));
+        // Twelve tables held throughout, and forty more asked once and let go.
+        let held: Vec<GoalTable> = (0..12).map(|c| cache.get(Cell(c)).unwrap()).collect();
+        for c in 12..52 {
+            drop(cache.get(Cell(c)).unwrap());
+            let idle = cache.len() - cache.held();
+            assert!(idle <= 4 + cache.sweep_every(), "{idle} idle tables after asking for {c}");
+        }
+        assert_eq!(cache.held(), 12);
+        // The idle ones kept are the most recent.
+        assert!(cache.cached(Cell(51)).is_some() && cache.cached(Cell(12)).is_none());
+        drop(held);
     }
 
     #[test]

@@ -110,6 +110,58 @@ async fn a_retried_command_is_applied_once_and_answered_as_the_first() {
 }
 
 #[tokio::test]
+async fn a_retry_after_the_session_ended_gets_the_first_answer() {
+    let app = spawn_greedy(|_| {}, Duration::ZERO).await;
+    let id = create(&app, &paused_session()).await;
+    let path = format!("/sessions/{id}/tasks");
+    let first: Value = post(&app, &path, &tasks_body(1, 1), Some("k-end")).await.json().await.unwrap();
+    assert_eq!(first, json!({"task_ids": [0]}));
+    assert_eq!(app.send_raw("DELETE", &format!("/sessions/{id}"), &[], "").await.status(), 200);
+    // Its answer was lost on the way: the retry comes after the end.
+    let retried = post(&app, &path, &tasks_body(1, 1), Some("k-end")).await;
+    assert_eq!(retried.status(), 200);
+    assert_eq!(retried.json::<Value>().await.unwrap(), first);
+    // A new command, keyed or not, is refused.
+    for key in [Some("k-new"), None] {
+        let (status, body) = contract_error(post(&app, &path, &tasks_body(1, 1), key).await).await.unwrap();
+        assert_eq!((status, body["code"].as_str()), (409, Some("session_ended")), "key {key:?}");
+    }
+}
+
+#[tokio::test]
+async fn queued_commands_are_bounded_in_bytes() {
+    // Room for hundreds of commands by number, for one post of ten
+    // 60-errand tasks (2.6 KB parsed) by bytes.
+    let app = spawn_greedy(
+        |s| {
+            s.sessions.command_queue = 256;
+            s.sessions.command_queue_kb = 1;
+        },
+        Duration::ZERO,
+    )
+    .await;
+    let robots: Vec<Value> = (0..40).map(|i| json!({"id": format!("r{i}"), "at": xy(i % 10, i / 10)})).collect();
+    let id = create(&app, &json!({"map": {"rows": rows_10()}, "robots": robots, "options": {"clock": "fast"}})).await;
+    let path = format!("/sessions/{id}/tasks");
+    let tries = (0..64).map(|i| {
+        let (app, path) = (&app, path.clone());
+        async move { post(app, &path, &tasks_body(10, 60), Some(&format!("b-{i}"))).await }
+    });
+    let (mut accepted, mut busy) = (0, 0);
+    for r in futures_util::future::join_all(tries).await {
+        if r.status() == 200 {
+            accepted += 1;
+            continue;
+        }
+        let (status, body) = contract_error(r).await.unwrap();
+        assert_eq!((status, body["code"].as_str()), (503, Some("overloaded")), "{body}");
+        busy += 1;
+    }
+    assert!(accepted > 0 && busy > 0, "{accepted} accepted, {busy} busy: one post fits the bytes at a time");
+    assert_eq!(state(&app, &id).await["tasks"]["known"], 10 * accepted, "exactly the accepted posts were applied");
+}
+
+#[tokio::test]
 async fn a_full_command_queue_answers_503_and_what_it_accepted_is_applied() {
     let app = spawn_greedy(|s| s.sessions.command_queue = 1, Duration::ZERO).await;
     // Many robots stepping as fast as they can: the thread is mostly mid-step.

@@ -118,7 +118,8 @@ async fn a_sessions_bodies_answers_and_events_decode_into_the_schema() {
     let tasks = json!({"tasks": [{"errands": [xy(1, 1)]}]});
     decode(&pool, "TasksRequest", &tasks);
     decode(&pool, "TasksReply", &post(path("/tasks"), tasks).await);
-    let reports = json!({"positions": [{"robot": "a", "at": xy(0, 0), "moved_by_hand": false}]});
+    // Carried by hand to a cell of the map's far half no robot is near.
+    let reports = json!({"positions": [{"robot": "a", "at": xy(4, 8), "moved_by_hand": true}]});
     decode(&pool, "PositionsRequest", &reports);
     decode(&pool, "PositionsReply", &post(path("/positions"), reports).await);
     decode(&pool, "SessionState", &post(path("/pause"), json!({})).await);
@@ -135,6 +136,7 @@ async fn a_sessions_bodies_answers_and_events_decode_into_the_schema() {
             let message = match e.event.as_str() {
                 "snapshot" => "SessionState",
                 "step" => "SessionStep",
+                "reported" => "PositionsReported",
                 "task_assigned" | "task_done" => "TaskEvent",
                 "goal_reached" => "GoalReached",
                 "overrun" => "Overrun",
@@ -150,7 +152,7 @@ async fn a_sessions_bodies_answers_and_events_decode_into_the_schema() {
             }
         }
     }
-    for expected in ["snapshot", "step", "task_assigned", "paused", "resumed", "ended"] {
+    for expected in ["snapshot", "step", "reported", "task_assigned", "paused", "resumed", "ended"] {
         assert!(names.contains(expected), "no `{expected}` event among {names:?}");
     }
 }

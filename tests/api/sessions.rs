@@ -108,6 +108,8 @@ impl Fleet {
 /// A whole run as a client streams it from its first event.
 struct Streamed {
     steps: usize,
+    /// `reported` events: robots a position report carried between steps.
+    reported: usize,
     tasks_done: u64,
     ended: Value,
     fleet: Fleet,
@@ -116,13 +118,14 @@ struct Streamed {
 
 /// Streams session `id` from its first event to `ended` (the window must
 /// hold the whole run), rebuilding every step from its deltas and checking
-/// it with the core validator.
+/// it with the core validator; a position report's moves (`reported`) are
+/// placed unchecked.
 async fn stream_whole_run(app: &TestApp, id: &str, created: &Value) -> Streamed {
     let mut fleet = Fleet::from_state(grid_10(), created);
     let mut events = app.get_sse(&format!("/sessions/{id}/events"), Some("0")).await;
     let events = read_events(&mut events, |_| false).await;
     let mut checker = StepChecker::new(&fleet.grid);
-    let (mut steps, mut tasks_done, mut last_id) = (0, 0, 0u64);
+    let (mut steps, mut reported, mut tasks_done, mut last_id) = (0, 0, 0, 0u64);
     for e in &events {
         let seq: u64 = e.id.parse().expect("every event has a numeric id");
         assert_eq!(seq, last_id + 1, "ids count up by one");
@@ -136,6 +139,10 @@ async fn stream_whole_run(app: &TestApp, id: &str, created: &Value) -> Streamed 
                 checker.check(&fleet.grid, steps, &before, &after).unwrap_or_else(|v| panic!("step {steps}: {v}"));
                 assert_eq!(d["t"].as_u64(), Some(steps as u64));
             }
+            "reported" => {
+                reported += 1;
+                fleet.apply(&d);
+            }
             "task_done" => tasks_done += 1,
             "task_assigned" | "ended" => {}
             other => panic!("unexpected event {other}"),
@@ -143,7 +150,7 @@ async fn stream_whole_run(app: &TestApp, id: &str, created: &Value) -> Streamed 
     }
     let ended = data(events.last().expect("events"));
     assert_eq!(ended["reason"], "horizon", "{ended}");
-    Streamed { steps, tasks_done, ended, fleet, last_id }
+    Streamed { steps, reported, tasks_done, ended, fleet, last_id }
 }
 
 /// Six robots and thirty tasks of two errands each, spread over both halves
@@ -338,6 +345,37 @@ async fn goals_reports_pause_resume_and_end_drive_a_realtime_session() {
     }
     assert_eq!(app.send_raw("DELETE", &path(""), &[], "").await.status(), 200);
     assert_eq!(state(&app, &id).await["status"], "ended");
+}
+
+/// A robot carried by hand goes out as `reported`, apart from the steps, so
+/// a follower that checks each step's moves never sees a jump.
+#[tokio::test]
+async fn a_followed_session_reports_hand_carried_robots_apart_from_its_steps() {
+    let app = spawn_greedy(|_| {}, Duration::ZERO).await;
+    let body = json!({"map": {"rows": rows_10()}, "robots": [robot("a", 0, 0), robot("b", 9, 0), robot("c", 0, 9)],
+        "tasks": [task(&[(9, 9), (0, 0)]), task(&[(0, 4), (9, 4)])],
+        "options": {"clock": "realtime", "step_seconds": 0.02, "horizon": 100}});
+    let created = create(&app, &body).await;
+    let id = created["id"].as_str().unwrap().to_owned();
+    // Carry `c` back and forth along the bottom row, three cells a time.
+    let mut carried = 0;
+    for k in 0..6 {
+        let to = if k % 2 == 0 { xy(3, 9) } else { xy(0, 9) };
+        let report = json!({"positions": [{"robot": "c", "at": to, "moved_by_hand": true}]});
+        let r = post(&app, &format!("/sessions/{id}/positions"), &report).await;
+        match r.status().as_u16() {
+            200 => carried += 1,
+            // Another robot stood there, or the run reached its horizon.
+            409 | 422 => {}
+            other => panic!("a report answered {other}"),
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert!(carried > 0, "no report was applied");
+    wait_state(&app, &id, |s| s["status"] == "ended").await;
+    let run = stream_whole_run(&app, &id, &created).await;
+    assert_eq!(run.steps, 100);
+    assert!(run.reported > 0, "{carried} reports applied, none streamed");
 }
 
 #[tokio::test]

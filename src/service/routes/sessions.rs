@@ -8,7 +8,7 @@
 //! | `GET /sessions/{id}` | the state: status, step, counts, every robot |
 //! | `GET /sessions/{id}/map` | its map: `{width, height, rows}` (for the viewer) |
 //! | `GET /sessions/{id}/run` | its last `run_window_steps` steps in the LoRR 2024 result layout (PlanViz) |
-//! | `GET /sessions/{id}/events` | SSE: `snapshot`, then `step`, `task_assigned`, `task_done`, `goal_reached`, `overrun`, `paused`, `resumed`, `ended` |
+//! | `GET /sessions/{id}/events` | SSE: `snapshot`, then `step`, `reported`, `task_assigned`, `task_done`, `goal_reached`, `overrun`, `paused`, `resumed`, `ended` |
 //! | `POST /sessions/{id}/goals` | `{released_tasks}` |
 //! | `POST /sessions/{id}/tasks` | `{task_ids}` |
 //! | `POST /sessions/{id}/positions` | `{accepted, dropped_work}` |
@@ -103,7 +103,8 @@ pub async fn events(
 }
 
 /// The session a command names, the command's body, read against the
-/// session limits, and its idempotency key; 409 once the session has ended.
+/// session limits, and its idempotency key; 409 once the session has ended,
+/// before the body is read, unless a key may find its first answer.
 async fn command_request(
     state: &AppState,
     id: Result<Path<String>, PathRejection>,
@@ -111,8 +112,10 @@ async fn command_request(
     body: Body,
 ) -> Result<(Arc<SessionHandle>, Option<String>, axum::body::Bytes), ApiError> {
     let handle = find(state, id)?;
-    api::refuse_if_ended(&handle)?;
     let key = idempotency_key(headers)?;
+    if key.is_none() {
+        api::refuse_if_ended(&handle)?;
+    }
     let bytes = read_body(headers, body, state.settings.sessions.body_limit_bytes).await.map_err(|(_, e)| e)?;
     Ok((handle, key, bytes))
 }

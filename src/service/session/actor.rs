@@ -44,6 +44,19 @@ pub enum Command {
     Run(Reply<Box<RunRecorder>>),
 }
 
+impl Command {
+    /// Bytes the command holds beside itself while it waits in the queue.
+    pub fn bytes(&self) -> usize {
+        use std::mem::size_of_val;
+        match self {
+            Command::Goals(goals, _) => size_of_val(goals.as_slice()),
+            Command::Tasks(tasks, _) => tasks.iter().map(|t| size_of_val(t) + size_of_val(t.as_slice())).sum(),
+            Command::Positions(reports, _) => size_of_val(reports.as_slice()),
+            Command::Pause(_) | Command::Resume(_) | Command::End(_) | Command::Run(_) => 0,
+        }
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum CommandError {
     #[error(transparent)]
@@ -61,7 +74,7 @@ pub struct Actor {
     /// The model's policy (`shielded`); None in `pibt`.
     pub policy: Option<SessionPolicy>,
     pub commands: Receiver<Command>,
-    /// Positions as the last step event left them, to send only moves.
+    /// Positions as the last event that moved robots left them, to send only moves.
     pub published: Vec<Cell>,
     /// The headings as last published (the rotation model; else empty).
     pub published_headings: Vec<Heading>,
@@ -137,6 +150,7 @@ impl Actor {
 
     /// Applies a command between steps; Some when it ends the session.
     fn apply(&mut self, command: Command) -> Option<EndReason> {
+        self.handle.queued.give_back(command.bytes());
         self.log().touch();
         let t = self.session.t();
         match command {
@@ -165,7 +179,9 @@ impl Actor {
             }
             Command::Positions(reports, reply) => {
                 let result = self.session.report_positions(&reports).map_err(CommandError::from);
-                self.publish(Vec::new());
+                let (moved, headings) = self.moves_since_published();
+                let reported = (!moved.is_empty()).then_some(SessionEvent::Reported { t, moved, headings });
+                self.publish(reported.into_iter().collect());
                 let _ = reply.send(result);
             }
             Command::Pause(reply) => {
@@ -228,8 +244,10 @@ impl Actor {
         (horizon.is_some_and(|h| t as u64 >= h)).then_some(EndReason::Horizon)
     }
 
-    fn events_of(&mut self, report: &StepReport) -> Vec<SessionEvent> {
-        let t = report.t;
+    /// The robots that moved (or turned) since the last event that moved
+    /// robots, with their headings in the rotation model; from now on the
+    /// published positions.
+    fn moves_since_published(&mut self) -> (Vec<(usize, Cell)>, Option<Vec<Heading>>) {
         let positions = self.session.positions();
         let headings = self.session.headings();
         // A robot that turned has moved too, in the rotation model.
@@ -243,7 +261,14 @@ impl Actor {
         if let Some(h) = headings {
             self.published_headings.copy_from_slice(h);
         }
-        let mut events = vec![SessionEvent::Step { t, seconds: report.seconds, moved, headings: moved_headings }];
+        (moved, moved_headings)
+    }
+
+    fn events_of(&mut self, report: &StepReport) -> Vec<SessionEvent> {
+        let t = report.t;
+        let (moved, headings) = self.moves_since_published();
+        let positions = self.session.positions();
+        let mut events = vec![SessionEvent::Step { t, seconds: report.seconds, moved, headings }];
         events.extend(report.reached.iter().map(|&robot| SessionEvent::GoalReached { t, robot, at: positions[robot] }));
         events.extend(report.finished.iter().map(|&(robot, task)| SessionEvent::TaskDone { t, robot, task }));
         events.extend(report.assigned.iter().map(|&(robot, task)| SessionEvent::TaskAssigned { t, robot, task }));

@@ -183,9 +183,10 @@ fn not_asked(state: &AppState, e: AskError) -> ApiError {
         AskError::Ended => ended(),
         AskError::QueueFull => {
             let mut e = ApiError::overloaded(state.settings.limits.retry_after_seconds);
+            let limits = &state.settings.sessions;
             e.body.message = format!(
-                "the session has {} commands waiting, as many as it queues; retry later",
-                state.settings.sessions.command_queue
+                "the session's queue is full (it holds {} commands, {} KiB of them); retry later",
+                limits.command_queue, limits.command_queue_kb
             );
             e
         }
@@ -206,11 +207,13 @@ pub fn idempotency_key(text: &str, field: &str) -> Result<String, ApiError> {
     Ok(text.to_owned())
 }
 
-/// Runs a command from its body: refused once the session has ended, then
-/// `apply` (parse, ask the session, answer) at most once per `key` (none:
-/// every time). `what` names the command, so one key cannot answer two
-/// kinds. The first try's answer is recorded by a task of its own, so that
-/// it is kept even when this request is dropped before the session answers.
+/// Runs a command from its body: `apply` (parse, ask the session, answer)
+/// at most once per `key` (none: every time), refused once the session has
+/// ended unless the key was answered before (a retry of a command applied
+/// just before the end gets its answer, not 409). `what` names the command,
+/// so one key cannot answer two kinds. The first try's answer is recorded
+/// by a task of its own, so that it is kept even when this request is
+/// dropped before the session answers.
 async fn command<F, Fut>(
     state: &Arc<AppState>,
     handle: &Arc<SessionHandle>,
@@ -223,8 +226,10 @@ where
     F: FnOnce(Arc<AppState>, Arc<SessionHandle>, Bytes) -> Fut,
     Fut: std::future::Future<Output = Answer> + Send + 'static,
 {
-    refuse_if_ended(handle)?;
-    let Some(key) = key else { return apply(state.clone(), handle.clone(), body).await };
+    let Some(key) = key else {
+        refuse_if_ended(handle)?;
+        return apply(state.clone(), handle.clone(), body).await;
+    };
     match handle.answers.claim(&key, what, &body) {
         Claim::Reused => Err(ApiError::unprocessable(
             "idempotency_key_reused",
@@ -233,6 +238,10 @@ where
         )),
         Claim::Replay(answer) => once::answer_of(answer).await,
         Claim::First(sender) => {
+            if let Err(e) = refuse_if_ended(handle) {
+                handle.answers.settle(&key, &sender, Err(e.clone()));
+                return Err(e);
+            }
             let answer = sender.subscribe();
             let applying = apply(state.clone(), handle.clone(), body);
             let handle = handle.clone();
@@ -249,6 +258,7 @@ where
 pub async fn goals(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
     command(state, handle, key, "goals", body, |state, handle, bytes| async move {
         let goals = parse::parse_goals(&bytes, &handle.grid, &handle.robots)?;
+        drop(bytes); // The parsed command waits in the queue, not its body.
         let robots: Vec<usize> = goals.iter().map(|&(r, _)| r).collect();
         let released = handle.ask(|r| Command::Goals(goals, r)).await.map_err(|e| not_asked(&state, e))?;
         let released = released.map_err(|e| command_error(&handle, e, "goals", &robots))?;
@@ -261,6 +271,7 @@ pub async fn goals(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Opti
 pub async fn tasks(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
     command(state, handle, key, "tasks", body, |state, handle, bytes| async move {
         let tasks = parse::parse_tasks(&bytes, &handle.grid, &state.settings.sessions)?;
+        drop(bytes);
         let ids = handle.ask(|r| Command::Tasks(tasks, r)).await.map_err(|e| not_asked(&state, e))?;
         let ids = ids.map_err(|e| command_error(&handle, e, "tasks", &[]))?;
         Ok(json!({"task_ids": ids.collect::<Vec<_>>()}))
@@ -272,6 +283,7 @@ pub async fn tasks(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Opti
 pub async fn positions(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
     command(state, handle, key, "positions", body, |state, handle, bytes| async move {
         let reports = parse::parse_positions(&bytes, &handle.grid, &handle.robots)?;
+        drop(bytes);
         let robots: Vec<usize> = reports.iter().map(|r| r.robot).collect();
         let accepted = reports.len();
         let result = handle.ask(|r| Command::Positions(reports, r)).await.map_err(|e| not_asked(&state, e))?;

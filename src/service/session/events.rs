@@ -3,9 +3,11 @@
 //! snapshot of the whole fleet that a client gets on connect and whenever it
 //! has fallen out of the event window.
 //!
-//! Steps carry only the robots that moved since the last step event (a
-//! position report's move included), as columns, so a 10 000-robot fleet
-//! where a few hundred robots move costs a few kilobytes a step.
+//! Steps carry only the robots that moved since the last event that moved
+//! robots, as columns, so a 10 000-robot fleet where a few hundred robots
+//! move costs a few kilobytes a step. A position report's moves go out on
+//! their own (`reported`), so that a follower checking each step's moves
+//! with the validator never sees a robot carried by hand as a jump.
 
 use crate::core::grid::{Cell, Grid};
 use crate::core::motion::Heading;
@@ -68,6 +70,13 @@ pub enum SessionEvent {
         moved: Vec<(usize, Cell)>,
         headings: Option<Vec<Heading>>,
     },
+    /// Robots a position report put elsewhere than the plan had them,
+    /// between steps (`t` is the step they follow), as `Step` carries them.
+    Reported {
+        t: usize,
+        moved: Vec<(usize, Cell)>,
+        headings: Option<Vec<Heading>>,
+    },
     TaskAssigned {
         t: usize,
         robot: usize,
@@ -107,6 +116,7 @@ impl SessionEvent {
     pub fn name(&self) -> &'static str {
         match self {
             SessionEvent::Step { .. } => "step",
+            SessionEvent::Reported { .. } => "reported",
             SessionEvent::TaskAssigned { .. } => "task_assigned",
             SessionEvent::TaskDone { .. } => "task_done",
             SessionEvent::GoalReached { .. } => "goal_reached",
@@ -120,6 +130,7 @@ impl SessionEvent {
     pub fn t(&self) -> usize {
         match *self {
             SessionEvent::Step { t, .. }
+            | SessionEvent::Reported { t, .. }
             | SessionEvent::TaskAssigned { t, .. }
             | SessionEvent::TaskDone { t, .. }
             | SessionEvent::GoalReached { t, .. }
@@ -135,18 +146,10 @@ impl SessionEvent {
         let id = |r: usize| robots.id(r);
         match self {
             SessionEvent::Step { t, seconds, moved, headings } => {
-                let (mut ids, mut xs, mut ys) = (Vec::new(), Vec::new(), Vec::new());
-                for &(r, cell) in moved {
-                    let c = grid.coord(cell);
-                    ids.push(id(r));
-                    xs.push(c.x);
-                    ys.push(c.y);
-                }
-                let mut columns = json!({"robots": ids, "x": xs, "y": ys});
-                if let Some(h) = headings {
-                    columns["heading"] = h.iter().map(|h| h.letter().to_string()).collect();
-                }
-                json!({"t": t, "seconds": seconds, "moved": columns})
+                json!({"t": t, "seconds": seconds, "moved": columns(grid, robots, moved, headings.as_deref())})
+            }
+            SessionEvent::Reported { t, moved, headings } => {
+                json!({"t": t, "moved": columns(grid, robots, moved, headings.as_deref())})
             }
             SessionEvent::TaskAssigned { t, robot, task } | SessionEvent::TaskDone { t, robot, task } => {
                 json!({"t": t, "robot": id(*robot), "task": task})
@@ -159,6 +162,22 @@ impl SessionEvent {
             }
         }
     }
+}
+
+/// Moved robots as columns: ids, x, y and (the rotation model) headings.
+fn columns(grid: &Grid, robots: &RobotIndex, moved: &[(usize, Cell)], headings: Option<&[Heading]>) -> Value {
+    let (mut ids, mut xs, mut ys) = (Vec::new(), Vec::new(), Vec::new());
+    for &(r, cell) in moved {
+        let c = grid.coord(cell);
+        ids.push(robots.id(r));
+        xs.push(c.x);
+        ys.push(c.y);
+    }
+    let mut columns = json!({"robots": ids, "x": xs, "y": ys});
+    if let Some(h) = headings {
+        columns["heading"] = h.iter().map(|h| h.letter().to_string()).collect();
+    }
+    columns
 }
 
 /// An event as it is kept and sent: its sequence number (the SSE id), name

@@ -35,6 +35,7 @@ use events::{SessionEvent, Snapshot, Status};
 use log::EventLog;
 use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{self, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -54,8 +55,44 @@ pub struct SessionHandle {
     /// The run's record once the session has ended (while it runs, its
     /// thread hands out a copy: [`actor::Command::Run`]).
     pub final_run: Mutex<Option<Arc<RunRecorder>>>,
-    /// The session thread's queue, bounded (`sessions.command_queue`).
+    /// The session thread's queue, bounded in number (`sessions.command_queue`)
+    /// and in bytes (`queued`).
     commands: SyncSender<Command>,
+    pub queued: QueuedBytes,
+}
+
+/// Bytes of the commands waiting in a session's queue, against
+/// `sessions.command_queue_kb`: 256 posts of a few MiB each would otherwise
+/// wait in memory no bound counts. A command is counted by what it holds
+/// once parsed ([`Command::bytes`]; its body is dropped before it is queued).
+pub struct QueuedBytes {
+    now: AtomicUsize,
+    max: usize,
+}
+
+impl QueuedBytes {
+    pub fn new(max: usize) -> QueuedBytes {
+        QueuedBytes { now: AtomicUsize::new(0), max }
+    }
+
+    /// Counts `bytes` in, if they fit; a command alone in the queue always
+    /// fits, so no command the body limit admits waits forever.
+    fn take(&self, bytes: usize) -> bool {
+        self.now
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |now| {
+                (now == 0 || now + bytes <= self.max).then_some(now + bytes)
+            })
+            .is_ok()
+    }
+
+    /// Counts `bytes` out: the command left the queue.
+    pub fn give_back(&self, bytes: usize) {
+        self.now.fetch_sub(bytes, Ordering::AcqRel);
+    }
+
+    pub fn bytes(&self) -> usize {
+        self.now.load(Ordering::Acquire)
+    }
 }
 
 /// Why a command got no answer from the session.
@@ -63,7 +100,8 @@ pub struct SessionHandle {
 pub enum AskError {
     #[error("the session has ended")]
     Ended,
-    /// As many commands wait as the queue holds: the session is busy.
+    /// As many commands wait as the queue holds, or as many bytes of
+    /// them: the session is busy.
     #[error("the session's command queue is full")]
     QueueFull,
 }
@@ -74,9 +112,17 @@ impl SessionHandle {
     /// room in the queue: a full queue answers at once.
     pub async fn ask<T>(&self, command: impl FnOnce(oneshot::Sender<T>) -> Command) -> Result<T, AskError> {
         let (tx, rx) = oneshot::channel();
-        self.commands.try_send(command(tx)).map_err(|e| match e {
-            TrySendError::Full(_) => AskError::QueueFull,
-            TrySendError::Disconnected(_) => AskError::Ended,
+        let command = command(tx);
+        let bytes = command.bytes();
+        if !self.queued.take(bytes) {
+            return Err(AskError::QueueFull);
+        }
+        self.commands.try_send(command).map_err(|e| {
+            self.queued.give_back(bytes);
+            match e {
+                TrySendError::Full(_) => AskError::QueueFull,
+                TrySendError::Disconnected(_) => AskError::Ended,
+            }
         })?;
         rx.await.map_err(|_| AskError::Ended)
     }
@@ -193,14 +239,16 @@ pub fn session_options(
 }
 
 /// What a session may hold beside its planner, at its bounds: its event
-/// window, its kept answers, its run record (one byte a robot a step) and
-/// its snapshots (the log's and the actor's). Commands waiting in its queue
-/// are not counted: each is bounded by the body limit, the queue by count.
+/// window, its kept answers, its queued commands (their bound, and one
+/// command of a whole body beyond it: one alone always fits), its run
+/// record (one byte a robot a step) and its snapshots (the log's and the
+/// actor's).
 pub fn service_bytes(limits: &SessionSettings, robots: usize) -> u64 {
     use crate::planner::lifelong::Work;
     let snapshot = size_of::<Cell>() + size_of::<Heading>() + size_of::<Work>();
     let recorder = robots as u64 * limits.run_window_steps as u64;
-    (limits.event_window_kb as u64 + limits.idempotency_kb as u64) * 1024 + recorder + (2 * robots * snapshot) as u64
+    let kept = (limits.event_window_kb + limits.idempotency_kb + limits.command_queue_kb) as u64 * 1024;
+    kept + limits.body_limit_bytes as u64 + recorder + (2 * robots * snapshot) as u64
 }
 
 /// The session thread: builds, reports back, runs, and holds the live
@@ -278,7 +326,8 @@ fn build(
     let log = Arc::new(EventLog::new(first, limits.event_window_steps, limits.event_window_kb << 10));
     let answers = once::Answers::new(limits.idempotency_keys, limits.idempotency_kb << 10);
     let final_run = Mutex::new(None);
-    let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, final_run, commands });
+    let queued = QueuedBytes::new(limits.command_queue_kb << 10);
+    let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, final_run, commands, queued });
     let recorder = RunRecorder::new(&session, limits.run_window_steps);
     let actor = Actor {
         state: state.clone(),

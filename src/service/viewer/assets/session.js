@@ -1,9 +1,9 @@
 // The viewer of a live fleet session (`/sessions/{id}/view`): the map from
 // GET /sessions/{id}/map, then the session's event stream. A `snapshot`
-// sets every robot; each `step` moves the robots it lists. On a dropped
-// connection it reconnects with `Last-Event-ID`, so the server sends the
-// events it missed (or a fresh snapshot when it has fallen out of the
-// window). In the rotation model both carry headings, drawn as notches.
+// sets every robot; each `step` (and `reported`, a position report's moves)
+// moves the robots it lists. On a dropped connection it reconnects with
+// `Last-Event-ID`, so the server sends the events it missed (or a fresh
+// snapshot when it has fallen out of the window). In the rotation model both carry headings, drawn as notches.
 // `window.__session` exposes what was drawn, for the browser test.
 import { api, describe } from './api.js';
 import { follow } from './sse.js';
@@ -54,6 +54,7 @@ class SessionView {
     const d = JSON.parse(ev.data);
     if (ev.event === 'snapshot') this.onSnapshot(d);
     else if (ev.event === 'step') this.onStep(d);
+    else if (ev.event === 'reported') this.place(d.moved);
     else if (ev.event === 'task_done') this.tasksDone += 1;
     else if (ev.event === 'paused') this.setState('paused');
     else if (ev.event === 'resumed') this.setState('running');
@@ -80,16 +81,20 @@ class SessionView {
   }
 
   onStep(d) {
+    this.place(d.moved);
+    this.t = d.t;
+    this.steps += 1;
+  }
+
+  // Puts the robots an event lists where it says (a step's or a report's).
+  place(m) {
     const p = this.frame.positions[0];
-    const m = d.moved;
     for (let k = 0; k < m.robots.length; k += 1) {
       const i = this.index.get(m.robots[k]);
       p[2 * i] = m.x[k];
       p[2 * i + 1] = m.y[k];
       if (m.heading && this.frame.headings) this.frame.headings[0][i] = HEADING_LETTERS.indexOf(m.heading[k]);
     }
-    this.t = d.t;
-    this.steps += 1;
   }
 
   onEnded(reason) {
