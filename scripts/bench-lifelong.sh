@@ -32,7 +32,7 @@ for p in "${problems[@]}"; do
       echo "| $p | $mode | $guide | refused: $(tail -1 "$run.err") |"
       continue
     fi
-    replay=$("$bin" validate --lifelong "$run.json" --problem "$lorr/$p.json" | head -1 | cut -d: -f1)
+    replay=$("$bin" validate --lifelong "$run.json" --problem "$lorr/$p.json" | sed -n 1p | cut -d: -f1)  # sed reads it all: no SIGPIPE under pipefail
     python3 - "$run.txt" "$p" "$mode" "$guide" "$replay" <<'PY'
 import re, sys
 text = open(sys.argv[1]).read()
