@@ -33,7 +33,7 @@ use futures_util::StreamExt;
 use himap::core::formats::lorr::LorrProblem;
 use himap::core::validator::StepChecker;
 use himap::core::{Cell, Grid};
-use himap::service::plan_view::MapRows;
+use himap::service::plan::plan_view::MapRows;
 use serde_json::{json, Value};
 use server::Server;
 use std::path::PathBuf;

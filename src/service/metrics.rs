@@ -365,3 +365,20 @@ impl Collector for ScrapeGauges {
         out
     }
 }
+
+/// Holds a gauge up by one while it lives, so that a run that unwinds
+/// still brings it down.
+pub struct GaugeHeld(prometheus::IntGauge);
+
+impl GaugeHeld {
+    pub fn new(gauge: &prometheus::IntGauge) -> GaugeHeld {
+        gauge.inc();
+        GaugeHeld(gauge.clone())
+    }
+}
+
+impl Drop for GaugeHeld {
+    fn drop(&mut self) {
+        self.0.dec();
+    }
+}

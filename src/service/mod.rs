@@ -1,41 +1,32 @@
 //! The fleet-planning service: HTTP + SSE over the planner.
 //!
-//! Data flows through these files in this order:
-//! `config` (layered settings) → `startup` (listeners, shared state; the
-//! models a source holds are a `models::ModelSet`) →
-//! `routes/*` (one file per endpoint; `telemetry` gives each request an id and
-//! a span) → `request` (validated newtypes; errors through `error`, the one
-//! `{code, message, field}` body) → `routes/plan` picks the plan's model
-//! (`models::ModelSet::select`) and takes a live-plan permit
-//! (the `Semaphore` in `startup`) → `run` drives the plan through a
-//! `source::PlanSource`, checking every step with the core validator, into
-//! `store` (events by plan id, followers, retention) → `sse` writes events to
-//! clients. `metrics` holds every Prometheus series; `shutdown` the two-phase
-//! drain. Fleet sessions (`routes/sessions`) parse through `request::session`
-//! and run in `session` (a thread per session, its event log, its stream;
-//! `session::api` is what both transports call). `grpc` serves the same API
-//! over gRPC from the one proto file, converting and calling what the
-//! routes call.
+//! The root holds the server's own infrastructure: `config` (layered
+//! settings), `startup` (listeners, shared `state`), `auth`, `layers` (the
+//! tower stack), `telemetry`, `metrics` (every Prometheus series), `shutdown`
+//! (the two-phase drain), `error` (the one `{code, message, field}` body),
+//! `body` (decoding request bodies against their schema), `models` (the
+//! models the server holds) and `source` (what the service needs of a
+//! planner). `routes/*` (one file per endpoint) and `grpc` (the same API
+//! from the one proto file) are thin shells over the two jobs:
+//! - `plan`: one-shot plans, from the request through the run and the store
+//!   to the stream;
+//! - `session`: fleet sessions, a thread each, their event log and stream;
+//!   `session::api` is what both transports call.
 pub mod auth;
+pub mod body;
 pub mod config;
-pub mod engine;
 pub mod error;
-pub mod events;
 pub mod grpc;
 pub mod layers;
 pub mod metrics;
 pub mod models;
-pub mod plan_view;
-pub mod request;
+pub mod plan;
 pub mod routes;
-pub mod run;
 pub mod session;
 pub mod shutdown;
 pub mod source;
-pub mod sse;
 pub mod startup;
 pub mod state;
-pub mod store;
 pub mod telemetry;
 pub mod viewer;
 

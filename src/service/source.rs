@@ -1,14 +1,14 @@
 //! What the service needs from a planner, as a small trait: start a plan on a
 //! validated request, then pull one time step at a time. The service's runner
-//! (`run.rs`) checks every step with the core validator before anything is
+//! (`plan/run.rs`) checks every step with the core validator before anything is
 //! sent, so a source cannot put an invalid transition on the wire.
 //!
-//! The production implementation is `engine.rs` (the planner's batched
+//! The production implementation is `plan/engine_source.rs` (the planner's batched
 //! inference engine). Tests may plug in their own source through
 //! [`crate::service::startup::Application::build_with_source`].
 
 use crate::core::grid::Cell;
-use crate::service::request::PlanRequest;
+use crate::service::plan::plan_request::PlanRequest;
 use std::future::Future;
 use std::pin::Pin;
 use thiserror::Error;

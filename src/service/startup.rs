@@ -2,13 +2,13 @@
 //! bound addresses; `run_until_stopped` serves until a stop signal, then drains.
 
 use crate::service::config::Settings;
-use crate::service::engine::EngineSource;
 use crate::service::metrics::Metrics;
+use crate::service::plan::engine_source::EngineSource;
+use crate::service::plan::store::PlanStore;
 use crate::service::routes;
 use crate::service::shutdown::Shutdown;
 use crate::service::source::PlanSource;
 use crate::service::state::AppState;
-use crate::service::store::PlanStore;
 use std::future::Future;
 use std::net::SocketAddr;
 use std::sync::Arc;

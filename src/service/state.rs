@@ -3,10 +3,10 @@
 
 use crate::service::config::Settings;
 use crate::service::metrics::Metrics;
+use crate::service::plan::store::PlanStore;
 use crate::service::session::SessionHub;
 use crate::service::shutdown::Shutdown;
 use crate::service::source::PlanSource;
-use crate::service::store::PlanStore;
 use std::sync::Arc;
 use tokio::sync::Semaphore;
 

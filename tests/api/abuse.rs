@@ -12,7 +12,7 @@ use himap::core::grid::Cell;
 use himap::policy::observation::{ObservationBatch, ObservationSpec};
 use himap::policy::{BatchPolicy, PolicyError};
 use himap::service::grpc::pb::session_command;
-use himap::service::request::PlanRequest;
+use himap::service::plan::plan_request::PlanRequest;
 use himap::service::source::{BoxFuture, ModelInfo, ModelSet, PlanRun, PlanSource, SessionPolicy, SourceError};
 use serde_json::{json, Value};
 use std::sync::Arc;

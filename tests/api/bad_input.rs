@@ -254,7 +254,7 @@ impl himap::service::source::PlanSource for Unstartable {
 
     fn start(
         &self,
-        _: &himap::service::request::PlanRequest,
+        _: &himap::service::plan::plan_request::PlanRequest,
         _: &himap::service::source::ModelInfo,
     ) -> Result<Box<dyn himap::service::source::PlanRun>, himap::service::source::SourceError> {
         Err(himap::service::source::SourceError::Unavailable("test: no workers".into()))

@@ -7,7 +7,7 @@
 use eventsource_stream::{Event, Eventsource};
 use futures_util::{Stream, StreamExt};
 use himap::core::grid::{Cell, Coord};
-use himap::service::request::PlanRequest;
+use himap::service::plan::plan_request::PlanRequest;
 use himap::service::source::{BoxFuture, ModelInfo, ModelSet, PlanRun, PlanSource, SourceError};
 use himap::service::{Application, Settings};
 use serde_json::{json, Value};

@@ -4,7 +4,7 @@
 //! the server's log (the log half is `engine::request_ids_reach_the_log`).
 
 use crate::helpers::*;
-use himap::service::request::PlanRequest;
+use himap::service::plan::plan_request::PlanRequest;
 use himap::service::source::{ModelInfo, ModelSet, PlanRun, PlanSource, SourceError};
 use serde_json::{json, Value};
 use std::io::Read;

@@ -8,7 +8,7 @@
 //! the mapping by a test.
 
 use super::pb;
-use crate::service::events::PlanEvent;
+use crate::service::plan::plan_events::PlanEvent;
 use prost_reflect::{DescriptorPool, DynamicMessage};
 use serde_json::{json, Map, Value};
 use std::sync::LazyLock;
@@ -37,7 +37,7 @@ pub fn plan_event(event: &PlanEvent) -> Result<pb::PlanEvent, Status> {
     }
 }
 
-fn plan_step(step: &crate::service::events::Step) -> pb::Step {
+fn plan_step(step: &crate::service::plan::plan_events::Step) -> pb::Step {
     pb::Step {
         step: step.step,
         positions: step.positions.iter().map(|c| pb::Coord { x: c.x, y: c.y }).collect(),
@@ -186,7 +186,7 @@ pub fn body_bytes(body: &Value) -> Vec<u8> {
 mod tests {
     use super::*;
     use crate::core::grid::Coord;
-    use crate::service::events::Step;
+    use crate::service::plan::plan_events::Step;
 
     #[test]
     fn a_step_converted_by_hand_is_the_step_the_mapping_gives() {

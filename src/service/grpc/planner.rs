@@ -9,8 +9,8 @@ use super::{deadline, pb, session_stream, status};
 use crate::service::error::{ApiError, Refusal};
 use crate::service::layers;
 use crate::service::metrics::Transport;
+use crate::service::plan::plan_sse::{self, Resume};
 use crate::service::session::api;
-use crate::service::sse::{self, Resume};
 use crate::service::state::AppState;
 use futures_util::stream::{BoxStream, StreamExt};
 use prost::Message;
@@ -61,17 +61,17 @@ impl Planner for PlannerService {
     async fn plan(&self, request: Request<pb::PlanRequest>) -> Result<Response<Self::PlanStream>, Status> {
         let call = Call::of(&request);
         let state = &self.state;
-        crate::service::run::refuse_if_draining(state).map_err(|r| call.refuse(state, r))?;
+        crate::service::plan::run::refuse_if_draining(state).map_err(|r| call.refuse(state, r))?;
         let limit = state.settings.server.body_limit_bytes;
         if request.get_ref().encoded_len() > limit {
             return Err(call.refuse(state, ("too_large", ApiError::body_too_large(limit))));
         }
         let body = convert::body_bytes(&convert::plan_request(request.get_ref()));
-        let watcher = crate::service::run::admit(state, body.into(), Transport::Grpc, call.request_id.clone())
+        let watcher = crate::service::plan::run::admit(state, body.into(), Transport::Grpc, call.request_id.clone())
             .await
             .map_err(|r| call.refuse(state, r))?;
         let plan_id = watcher.entry.id.to_string();
-        let events = sse::events(watcher, Resume::FromStart).map(|e| convert::plan_event(&e));
+        let events = plan_sse::events(watcher, Resume::FromStart).map(|e| convert::plan_event(&e));
         let mut response = Response::new(deadline::bounded(events, call.deadline));
         if let Ok(v) = MetadataValue::try_from(plan_id.as_str()) {
             response.metadata_mut().insert("x-plan-id", v);

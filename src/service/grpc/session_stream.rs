@@ -100,7 +100,7 @@ fn tokio_stream_of(
 }
 
 async fn relay_events(handle: Arc<SessionHandle>, after: Option<u64>, replies: Replies, ended: watch::Sender<bool>) {
-    let mut events = std::pin::pin!(crate::service::session::sse::events(handle, after));
+    let mut events = std::pin::pin!(crate::service::session::session_sse::events(handle, after));
     loop {
         let next = tokio::select! {
             _ = replies.closed() => break,

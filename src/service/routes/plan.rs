@@ -5,8 +5,8 @@
 use crate::service::error::{ApiError, Refusal};
 use crate::service::layers;
 use crate::service::metrics::Transport;
-use crate::service::run;
-use crate::service::sse::{self, Resume};
+use crate::service::plan::plan_sse::{self, Resume};
+use crate::service::plan::run;
 use crate::service::state::AppState;
 use axum::body::Body;
 use axum::extract::{Extension, State};
@@ -46,7 +46,7 @@ async fn admit(
     let location = HeaderValue::from_str(&format!("/plans/{id}")).ok();
     let plan_id = HeaderValue::from_str(&id.to_string()).ok();
     let mut response = if super::wants_sse(headers) {
-        sse::response(watcher, Resume::FromStart, state.settings.keepalive()).into_response()
+        plan_sse::response(watcher, Resume::FromStart, state.settings.keepalive()).into_response()
     } else {
         // JSON: the whole plan once it has ended. Dropping this future (the
         // client went away) drops the watcher, which cancels the plan.

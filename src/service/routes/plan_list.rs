@@ -1,7 +1,7 @@
 //! `GET /plans`: every plan the server holds (running, or finished within
 //! `plans.retention_seconds`), newest first, one line each; the start page's list.
 
-use crate::service::plan_view::PlanList;
+use crate::service::plan::plan_view::PlanList;
 use crate::service::state::AppState;
 use axum::extract::State;
 use axum::Json;

@@ -4,7 +4,7 @@
 //! stream follows a running plan live (and keeps it alive while connected).
 
 use crate::service::error::ApiError;
-use crate::service::sse::{self, Resume};
+use crate::service::plan::plan_sse::{self, Resume};
 use crate::service::state::AppState;
 use axum::extract::rejection::PathRejection;
 use axum::extract::{Path, State};
@@ -31,7 +31,7 @@ pub async fn get_plan(
         return ApiError::not_found(format!("no plan {id} (unknown, or past its retention time)")).into_response();
     };
     if let Some(resume) = resume {
-        return sse::response(entry.watch(), resume, state.settings.keepalive()).into_response();
+        return plan_sse::response(entry.watch(), resume, state.settings.keepalive()).into_response();
     }
     match entry.document() {
         Some(doc) => Json(doc).into_response(),
@@ -42,5 +42,5 @@ pub async fn get_plan(
 /// Where an SSE client resumes, from its `Last-Event-ID` (400 if it is not one of ours).
 fn resume(headers: &HeaderMap) -> Result<Resume, ApiError> {
     let text = super::last_event_id(headers)?;
-    Resume::from_last_event_id(text).map_err(sse::BadLastEventId::into_api_error)
+    Resume::from_last_event_id(text).map_err(plan_sse::BadLastEventId::into_api_error)
 }

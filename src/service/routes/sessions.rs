@@ -1,5 +1,5 @@
 //! Fleet sessions over HTTP: create, read, follow (SSE), command, end. Each
-//! handler parses (`request::session`), asks the session's thread or reads
+//! handler parses (`session::session_request`), asks the session's thread or reads
 //! its log, and answers; no planning happens here.
 //!
 //! | route | answer |
@@ -53,7 +53,7 @@ pub async fn create(State(state): State<Arc<AppState>>, headers: HeaderMap, body
 }
 
 async fn admit(state: &Arc<AppState>, headers: &HeaderMap, body: Body) -> Result<Response, Refusal> {
-    crate::service::run::refuse_if_draining(state)?;
+    crate::service::plan::run::refuse_if_draining(state)?;
     let bytes = read_body(headers, body, state.settings.sessions.body_limit_bytes).await?;
     let (handle, document) = api::create(state, bytes).await?;
     let mut response = (StatusCode::CREATED, Json(document)).into_response();
@@ -84,7 +84,7 @@ pub async fn run(State(state): State<Arc<AppState>>, id: Result<Path<String>, Pa
 }
 
 pub async fn map(State(state): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
-    answer(find(&state, id).map(|h| Json(crate::service::plan_view::MapRows::of(&h.grid)).into_response()))
+    answer(find(&state, id).map(|h| Json(crate::service::plan::plan_view::MapRows::of(&h.grid)).into_response()))
 }
 
 pub async fn events(
@@ -94,11 +94,11 @@ pub async fn events(
 ) -> Response {
     answer((|| {
         let text = super::last_event_id(&headers)?.unwrap_or_default();
-        let after =
-            crate::service::sse::event_number(text).map_err(crate::service::sse::BadLastEventId::into_api_error)?;
+        let after = crate::service::plan::plan_sse::event_number(text)
+            .map_err(crate::service::plan::plan_sse::BadLastEventId::into_api_error)?;
         let handle = find(&state, id)?;
         let keepalive = state.settings.keepalive();
-        Ok(crate::service::session::sse::response(handle, after, keepalive).into_response())
+        Ok(crate::service::session::session_sse::response(handle, after, keepalive).into_response())
     })())
 }
 

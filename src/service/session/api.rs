@@ -1,6 +1,6 @@
 //! What a session's clients may ask, the same under every transport (the
 //! HTTP routes in `routes/sessions`, gRPC's `OpenSession` and `GetSession`):
-//! each call parses a JSON body with `request::session`, asks the session's
+//! each call parses a JSON body with `session_request`, asks the session's
 //! thread or reads its log, and answers with the JSON document HTTP sends
 //! (gRPC turns it into the proto message of the same schema). No planning
 //! happens here.
@@ -9,10 +9,10 @@ use crate::planner::lifelong::record::RunRecorder;
 use crate::planner::lifelong::{SessionError, SessionFootprint};
 use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
 use crate::service::error::{ApiError, Refusal};
-use crate::service::request::session::{self as parse, describe};
 use crate::service::session::actor::{Command, CommandError};
-use crate::service::session::events::Snapshot;
 use crate::service::session::once::{self, Answer, Claim};
+use crate::service::session::session_events::Snapshot;
+use crate::service::session::session_request::{self as parse, describe};
 use crate::service::session::{AskError, SessionHandle, StartError};
 use crate::service::state::AppState;
 use axum::body::Bytes;
@@ -27,7 +27,7 @@ use uuid::Uuid;
 /// memory estimated against the server's bound, and only then is anything
 /// built.
 pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHandle>, Value), Refusal> {
-    crate::service::run::refuse_if_draining(state)?;
+    crate::service::plan::run::refuse_if_draining(state)?;
     let overloaded = || {
         let mut e = ApiError::overloaded(state.settings.limits.retry_after_seconds);
         e.body.message = "the server runs as many sessions as it is configured for; retry later".into();

@@ -8,7 +8,7 @@
 //! exactly the last event it includes.
 
 use crate::service::lock;
-use crate::service::session::events::{Logged, Snapshot, Status};
+use crate::service::session::session_events::{Logged, Snapshot, Status};
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;

@@ -1,7 +1,7 @@
 //! Fleet sessions: robots that run all shift under one planner session each.
 //!
 //! `api` (called by `routes/sessions` and gRPC) parses a request
-//! (`request::session`) and calls the
+//! (`session::session_request`) and calls the
 //! [`SessionHub`]: [`SessionHub::start`] builds the planner's session on a
 //! thread of its own (`actor`), which from then on owns it, steps it and
 //! writes what happened to the session's `log`; handlers send it
@@ -11,10 +11,11 @@
 
 pub mod actor;
 pub mod api;
-pub mod events;
 pub mod log;
 pub mod once;
-pub mod sse;
+pub mod session_events;
+pub mod session_request;
+pub mod session_sse;
 
 use crate::core::grid::{Cell, Grid};
 use crate::core::motion::Heading;
@@ -25,14 +26,14 @@ use crate::planner::PlanSettings;
 use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
 use crate::service::config::SessionSettings;
 use crate::service::lock;
-use crate::service::request::session::{CreateSession, Guides, RobotIndex, SessionSpec};
-use crate::service::run::GaugeHeld;
+use crate::service::metrics::GaugeHeld;
+use crate::service::session::session_request::{CreateSession, Guides, RobotIndex, SessionSpec};
 use crate::service::source::SessionPolicy;
 use crate::service::state::AppState;
 use crate::solvers::flow::FlowWeights;
 use actor::{Actor, Command};
-use events::{SessionEvent, Snapshot, Status};
 use log::EventLog;
+use session_events::{SessionEvent, Snapshot, Status};
 use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -7,9 +7,9 @@
 //! client that posted it, or any client following it): that is how a
 //! disconnect stops a plan within one step.
 
-use crate::service::events::{PlanDocument, PlanEvent};
 use crate::service::lock;
-use crate::service::plan_view::{PlanInstance, PlanListing};
+use crate::service::plan::plan_events::{PlanDocument, PlanEvent};
+use crate::service::plan::plan_view::{PlanInstance, PlanListing};
 use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -266,8 +266,8 @@ struct Retained {
 mod tests {
     use super::*;
     use crate::service::error::ErrorBody;
-    use crate::service::events::Step;
-    use crate::service::request::PlanRequest;
+    use crate::service::plan::plan_events::Step;
+    use crate::service::plan::plan_request::PlanRequest;
     use crate::service::Settings;
 
     fn instance() -> PlanInstance {

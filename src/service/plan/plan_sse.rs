@@ -4,8 +4,8 @@
 //! keep-alive comments. The stream holds a [`Watcher`], so a client that goes
 //! away (the stream is dropped) lets the plan be cancelled.
 
-use crate::service::events::PlanEvent;
-use crate::service::store::Watcher;
+use crate::service::plan::plan_events::PlanEvent;
+use crate::service::plan::store::Watcher;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures_util::stream::{self, Stream, StreamExt};
 use std::convert::Infallible;

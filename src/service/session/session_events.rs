@@ -12,7 +12,7 @@
 use crate::core::grid::{Cell, Grid};
 use crate::core::motion::Heading;
 use crate::planner::lifelong::{TableUse, Work};
-use crate::service::request::session::RobotIndex;
+use crate::service::session::session_request::RobotIndex;
 use serde_json::{json, Value};
 use std::sync::Arc;
 

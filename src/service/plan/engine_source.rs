@@ -10,7 +10,7 @@ use crate::policy::observation::{ObservationBatch, ObservationSpec};
 use crate::policy::{ModelFile, Precision, TorchPolicy};
 use crate::service::config::Settings;
 use crate::service::models::ModelSetError;
-use crate::service::request::PlanRequest;
+use crate::service::plan::plan_request::PlanRequest;
 use crate::service::source::{
     BatchStats, BoxFuture, ModelInfo, ModelSet, PlanRun, PlanSource, SearchReport, SessionPolicy, SourceError,
 };

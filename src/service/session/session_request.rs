@@ -4,13 +4,13 @@
 //! session itself only ever sees cells on its map's free cells and robots
 //! it has.
 
-use super::json::{self, At, Json};
-use super::{check_id, coord_body, map_body, parse_grid, CoordBody};
 use crate::core::grid::{Cell, Coord, Grid};
 use crate::core::motion::ActionModel;
 use crate::planner::lifelong::tasks::Errands;
 use crate::planner::lifelong::{PositionReport, SESSION_MODES};
 use crate::planner::Mode;
+use crate::service::body::json::{self, At, Json};
+use crate::service::body::shared::{check_id, coord_body, map_body, parse_grid, CoordBody};
 use crate::service::config::SessionSettings;
 use crate::service::error::ApiError;
 use std::collections::HashMap;

@@ -5,7 +5,7 @@
 //! /plans`), outside the proto schema of the plan messages.
 
 use crate::core::grid::{Cell, Coord, Grid};
-use crate::service::request::PlanRequest;
+use crate::service::plan::plan_request::PlanRequest;
 use serde::Serialize;
 use std::sync::Arc;
 use uuid::Uuid;

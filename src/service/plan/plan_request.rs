@@ -7,18 +7,15 @@
 //! walk of that tree against the schema (objects where it has objects, only
 //! its keys, each once), so every error speaks the schema's terms.
 
-mod json;
-pub mod session;
-
-use crate::core::formats::map::{parse_map, passable_char};
 use crate::core::grid::{Coord, Grid};
 use crate::core::instance::{Endpoint, Instance, InstanceError};
 use crate::core::motion::ActionModel;
 use crate::planner::options::{MAX_HISTORY, TAU_RANGE};
 use crate::planner::{Mode, PlanSettings, ShieldOptions};
+use crate::service::body::json::{self, At, Json};
+use crate::service::body::shared::{check_id, coord_body, map_body, parse_grid, CoordBody, MapBody};
 use crate::service::config::{Limits, PlanDefaults};
 use crate::service::error::ApiError;
-use json::{At, Json};
 use std::sync::Arc;
 
 #[derive(Debug)]
@@ -28,27 +25,11 @@ pub struct PlanBody {
     pub options: OptionsBody,
 }
 
-/// Exactly one of the two forms.
-#[derive(Debug)]
-pub struct MapBody {
-    /// A whole MovingAI `.map` file.
-    pub movingai: Option<String>,
-    /// Rows of `.` (free) and `@` (obstacle), top row first.
-    pub rows: Option<Vec<String>>,
-}
-
 #[derive(Debug)]
 pub struct AgentBody {
     pub id: Option<String>,
     pub start: CoordBody,
     pub goal: CoordBody,
-}
-
-/// MovingAI coordinates: x is the column, y the row.
-#[derive(Clone, Copy, Debug)]
-pub struct CoordBody {
-    pub x: i64,
-    pub y: i64,
 }
 
 #[derive(Debug, Default)]
@@ -106,9 +87,6 @@ pub struct PlanRequest {
     pub agent_ids: Vec<String>,
     pub options: PlanOptions,
 }
-
-/// Longest accepted agent id.
-const MAX_ID_LEN: usize = 128;
 
 impl PlanRequest {
     /// Decodes and validates a body. `seed` is used when the request gives none.
@@ -190,11 +168,8 @@ pub fn decode(bytes: &[u8]) -> Result<PlanBody, ApiError> {
 
 // What each object is, in the schema's words, for the errors about it.
 const BODY: &str = "a plan request, an object with `map`, `agents` and optionally `options`";
-const MAP: &str = "a map, an object with `movingai` (a .map file's text) or `rows`";
-const ROWS: &str = "an array of strings";
 const AGENTS: &str = "an array of agents";
 const AGENT: &str = "an agent, an object with `start`, `goal` and optionally `id`";
-const POSITION: &str = "a position, an object with integers `x` and `y`";
 const OPTIONS: &str = "planner options, an object";
 const OPTION_KEYS: [&str; 9] = [
     "step_limit",
@@ -225,35 +200,12 @@ fn body(value: &Json) -> Result<PlanBody, ApiError> {
     Ok(PlanBody { map, agents, options })
 }
 
-fn map_body(value: &Json, at: &At) -> Result<MapBody, ApiError> {
-    let o = json::object(value, at, MAP, &["movingai", "rows"])?;
-    let movingai = o.optional("movingai").map(|(v, at)| json::string(v, &at).map(str::to_owned)).transpose()?;
-    let rows = match o.optional("rows") {
-        None => None,
-        Some((v, at)) => Some(
-            json::array(v, &at, ROWS)?
-                .iter()
-                .enumerate()
-                .map(|(i, r)| json::string(r, &at.index(i)).map(str::to_owned))
-                .collect::<Result<_, _>>()?,
-        ),
-    };
-    Ok(MapBody { movingai, rows })
-}
-
 fn agent_body(value: &Json, at: &At) -> Result<AgentBody, ApiError> {
     let o = json::object(value, at, AGENT, &["id", "start", "goal"])?;
     let id = o.optional("id").map(|(v, at)| json::string(v, &at).map(str::to_owned)).transpose()?;
     let (start, start_at) = o.required("start")?;
     let (goal, goal_at) = o.required("goal")?;
     Ok(AgentBody { id, start: coord_body(start, &start_at)?, goal: coord_body(goal, &goal_at)? })
-}
-
-fn coord_body(value: &Json, at: &At) -> Result<CoordBody, ApiError> {
-    let o = json::object(value, at, POSITION, &["x", "y"])?;
-    let (x, x_at) = o.required("x")?;
-    let (y, y_at) = o.required("y")?;
-    Ok(CoordBody { x: json::integer(x, &x_at)?, y: json::integer(y, &y_at)? })
 }
 
 fn options_body(value: &Json, at: &At) -> Result<OptionsBody, ApiError> {
@@ -295,21 +247,6 @@ fn check_plan_action_model(text: &str, at: &At) -> Result<(), ApiError> {
 /// breaks, nor the Unicode line and paragraph separators).
 fn check_agent_id(id: &str, agent: usize) -> Result<&str, ApiError> {
     check_id(id, || format!("agents[{agent}].id"), "invalid_agent_id", "agent")
-}
-
-/// The rule of [`check_agent_id`], for any id named by `field`.
-fn check_id<'a>(id: &'a str, field: impl Fn() -> String, code: &str, what: &str) -> Result<&'a str, ApiError> {
-    if id.is_empty() || id.len() > MAX_ID_LEN {
-        return Err(ApiError::unprocessable(code, field(), format!("{what} ids must be 1 to {MAX_ID_LEN} bytes long")));
-    }
-    if let Some(c) = id.chars().find(|&c| c.is_control() || matches!(c, '\u{2028}' | '\u{2029}')) {
-        return Err(ApiError::unprocessable(
-            code,
-            field(),
-            format!("{what} ids must be printable; this one holds U+{:04X}", c as u32),
-        ));
-    }
-    Ok(id)
 }
 
 fn parse_options(
@@ -376,67 +313,6 @@ fn parse_options(
         finished_as_obstacles: o.finished_as_obstacles.unwrap_or(d.finished_as_obstacles),
         model: o.model,
     })
-}
-
-/// The map of a plan or a session, of side at most `max_side`.
-fn parse_grid(map: MapBody, max_side: u32) -> Result<Grid, ApiError> {
-    let too_large = |w: u64, h: u64, field: &str| {
-        ApiError::unprocessable(
-            "map_too_large",
-            field,
-            format!("the map is {w}x{h}; this server plans on maps of side at most {max_side}"),
-        )
-    };
-    let max = max_side as u64;
-    match (map.movingai, map.rows) {
-        (Some(_), Some(_)) | (None, None) => Err(ApiError::unprocessable(
-            "invalid_map",
-            "map",
-            "give the map as exactly one of `movingai` (a .map file's text) or `rows`",
-        )),
-        (Some(text), None) => {
-            let grid = parse_map(&text).map_err(|e| {
-                ApiError::unprocessable("invalid_map", "map.movingai", format!("the map does not parse: {e}"))
-            })?;
-            if grid.width() as u64 > max || grid.height() as u64 > max {
-                return Err(too_large(grid.width() as u64, grid.height() as u64, "map.movingai"));
-            }
-            Ok(grid)
-        }
-        (None, Some(rows)) => {
-            let height = rows.len() as u64;
-            let width = rows.first().map_or(0, |r| r.chars().count()) as u64;
-            if height == 0 || width == 0 {
-                return Err(ApiError::unprocessable("invalid_map", "map.rows", "the map has no cells"));
-            }
-            if width > max || height > max {
-                return Err(too_large(width, height, "map.rows"));
-            }
-            let mut passable = Vec::with_capacity((width * height) as usize);
-            for (r, row) in rows.iter().enumerate() {
-                let field = format!("map.rows[{r}]");
-                if row.chars().count() as u64 != width {
-                    return Err(ApiError::unprocessable(
-                        "invalid_map",
-                        field,
-                        format!("row {r} has {} cells, row 0 has {width}", row.chars().count()),
-                    ));
-                }
-                for (c, ch) in row.chars().enumerate() {
-                    let p = passable_char(ch).ok_or_else(|| {
-                        ApiError::unprocessable(
-                            "invalid_map",
-                            format!("map.rows[{r}]"),
-                            format!("column {c}: `{ch}` is not a map character (free: . G S; blocked: @ O T W)"),
-                        )
-                    })?;
-                    passable.push(p);
-                }
-            }
-            Grid::new(width as u32, height as u32, passable)
-                .map_err(|e| ApiError::unprocessable("invalid_map", "map.rows", e.to_string()))
-        }
-    }
 }
 
 fn endpoint_field(agent: usize, endpoint: Endpoint) -> String {

@@ -91,7 +91,7 @@ impl Follow {
         let data: Arc<str> = snapshot.to_json(&self.handle.grid, &self.handle.robots).to_string().into();
         self.after = snapshot.seq;
         // An ended session's snapshot includes its `ended` event: nothing follows.
-        self.done = matches!(snapshot.status, crate::service::session::events::Status::Ended(_));
+        self.done = matches!(snapshot.status, crate::service::session::session_events::Status::Ended(_));
         self.pending.push_back(Followed { seq: snapshot.seq, name: "snapshot", data });
     }
 }

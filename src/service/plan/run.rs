@@ -7,13 +7,13 @@ use crate::core::grid::{Cell, Coord};
 use crate::core::validator::StepChecker;
 use crate::core::{PlanMetrics, Solution};
 use crate::service::error::{ApiError, ErrorBody, Refusal};
-use crate::service::events::{Accepted, AgentSummary, PlanEvent, Step, Summary};
-use crate::service::metrics::Transport;
-use crate::service::plan_view::PlanInstance;
-use crate::service::request::PlanRequest;
+use crate::service::metrics::{GaugeHeld, Transport};
+use crate::service::plan::plan_events::{Accepted, AgentSummary, PlanEvent, Step, Summary};
+use crate::service::plan::plan_request::PlanRequest;
+use crate::service::plan::plan_view::PlanInstance;
+use crate::service::plan::store::{PlanEntry, Watcher};
 use crate::service::source::{PlanRun, SearchReport, SourceError};
 use crate::service::state::AppState;
-use crate::service::store::{PlanEntry, Watcher};
 use axum::http::StatusCode;
 use futures_util::FutureExt;
 use std::panic::AssertUnwindSafe;
@@ -135,23 +135,6 @@ pub fn spawn(state: Arc<AppState>, job: PlanJob, request_id: String) {
         state.store.finished(entry.id);
     };
     tokio::spawn(guarded.instrument(span));
-}
-
-/// Holds a gauge up by one while it lives, so that a run that unwinds
-/// still brings it down.
-pub struct GaugeHeld(prometheus::IntGauge);
-
-impl GaugeHeld {
-    pub fn new(gauge: &prometheus::IntGauge) -> GaugeHeld {
-        gauge.inc();
-        GaugeHeld(gauge.clone())
-    }
-}
-
-impl Drop for GaugeHeld {
-    fn drop(&mut self) {
-        self.0.dec();
-    }
 }
 
 async fn run(state: Arc<AppState>, job: PlanJob) {
