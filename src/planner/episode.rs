@@ -19,8 +19,9 @@ use crate::policy::observation::{Encoder, ObservationBatch, ObservationError, Ob
 use crate::policy::BatchPolicy;
 use crate::solvers::flow::{FlowGuides, FlowWeights};
 use crate::solvers::guidance::Guidance;
+use crate::solvers::guides::Guides;
 use crate::solvers::lacam::LacamConfig;
-use crate::solvers::pibt::{Guides, Pibt};
+use crate::solvers::pibt::Pibt;
 use crate::solvers::{Budget, ConfiguredLacam, EecbsSolver, SolveError, Solver, StopFlag};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

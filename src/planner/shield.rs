@@ -19,7 +19,8 @@
 use crate::core::distance::Targets;
 use crate::core::{Action, Cell, Grid};
 use crate::planner::options::PolicyOrder;
-use crate::solvers::pibt::{Guides, Preference};
+use crate::solvers::guides::Guides;
+use crate::solvers::pibt::Preference;
 use rand::seq::SliceRandom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

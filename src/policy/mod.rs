@@ -9,6 +9,7 @@ pub mod model_file;
 pub mod network;
 pub mod observation;
 pub mod precision;
+pub mod precision_choice;
 pub mod torch;
 pub mod train;
 

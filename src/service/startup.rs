@@ -6,6 +6,7 @@ use crate::service::metrics::Metrics;
 use crate::service::plan::engine_source::EngineSource;
 use crate::service::plan::store::PlanStore;
 use crate::service::routes;
+use crate::service::session::SessionServer;
 use crate::service::shutdown::Shutdown;
 use crate::service::source::PlanSource;
 use crate::service::state::AppState;
@@ -83,7 +84,8 @@ impl Application {
         let grpc = bind(settings.grpc_addr()?).await?;
         let api_addr = api.local_addr().map_err(StartupError::Serve)?;
         let (ops_addr, grpc_addr) = (local(&ops)?, local(&grpc)?);
-        let metrics = Metrics::new(source.clone());
+        let metrics = Arc::new(Metrics::new(source.clone()));
+        let shutdown = Shutdown::new();
         let state = Arc::new(AppState {
             store: PlanStore::new(
                 settings.retention(),
@@ -91,14 +93,14 @@ impl Application {
                 settings.plans.max_retained_mb << 20,
             ),
             live: Arc::new(Semaphore::new(settings.limits.max_live_plans)),
-            sessions: crate::service::session::SessionHub::new(
-                settings.sessions.max_live,
-                std::time::Duration::from_secs_f64(settings.sessions.retention_seconds),
-                settings.sessions.max_retained,
-            ),
+            sessions: crate::service::session::SessionHub::new(SessionServer {
+                limits: settings.sessions.clone(),
+                metrics: metrics.clone(),
+                shutdown: shutdown.clone(),
+            }),
             metrics,
             source,
-            shutdown: Shutdown::new(),
+            shutdown,
             settings,
         });
         Ok(Application { state, api, ops, grpc, api_addr, ops_addr, grpc_addr })

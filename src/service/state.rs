@@ -17,7 +17,8 @@ pub struct AppState {
     pub store: PlanStore,
     /// Fleet sessions, live and recently ended.
     pub sessions: SessionHub,
-    pub metrics: Metrics,
+    /// Shared with the session threads ([`crate::service::session::SessionServer`]).
+    pub metrics: Arc<Metrics>,
     /// One permit per live plan: the bound on live plans.
     pub live: Arc<Semaphore>,
     pub shutdown: Shutdown,

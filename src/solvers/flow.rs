@@ -19,10 +19,10 @@
 use crate::core::distance::Targets;
 use crate::core::motion::Heading;
 use crate::core::{Cell, Grid};
-use crate::solvers::guidance::walk_back;
-use crate::solvers::pibt::{Follow, Guides};
+use crate::solvers::cell_search::CellSearch;
+use crate::solvers::guides::{Follow, Guides};
 use std::cmp::Reverse;
-use std::collections::{BinaryHeap, VecDeque};
+use std::collections::VecDeque;
 use std::time::Instant;
 
 /// How guides weigh traffic, in steps per guide met.
@@ -239,21 +239,15 @@ impl Traffic {
 /// deeper first; node).
 type OpenKey = (u32, Reverse<u32>, u32);
 
-/// Scratch space of the guide search (A* over cells, the robot's distance
-/// table as its heuristic: exact without traffic, and never above the cost
-/// with it, since every step costs at least one). Closed cells are those
-/// whose `stamp` equals the current epoch.
-struct Search {
-    stamp: Vec<u32>,
-    epoch: u32,
-    /// (cell, parent node, steps from the start, cost from the start).
-    nodes: Vec<(Cell, u32, u32, u32)>,
-    open: BinaryHeap<Reverse<OpenKey>>,
-}
+/// The guide search (A* over cells, the robot's distance table as its
+/// heuristic: exact without traffic, and never above the cost with it,
+/// since every step costs at least one), each node's payload its steps and
+/// its cost from the start.
+struct Search(CellSearch<(u32, u32), OpenKey>);
 
 impl Search {
     fn new(cells: usize) -> Search {
-        Search { stamp: vec![0; cells], epoch: 0, nodes: Vec::new(), open: BinaryHeap::new() }
+        Search(CellSearch::new(cells))
     }
 
     /// The cheapest path from `start` to `robot`'s goal at most `margin`
@@ -263,23 +257,20 @@ impl Search {
         let h = |c: Cell| targets.cost_to_go(robot, c);
         let scaled = |d: u32| (d as f32 * SCALE) as u32;
         let bound = h(start).saturating_add(traffic.weights.margin);
-        self.epoch += 1;
-        self.nodes.clear();
-        self.open.clear();
-        self.nodes.push((start, u32::MAX, 0, 0));
-        self.open.push(Reverse((scaled(h(start)), Reverse(0), 0)));
+        let search = &mut self.0;
+        search.begin(start, (0, 0), |id| (scaled(h(start)), Reverse(0), id));
         let mut expansions = 0;
         // The expanded node nearest the goal, for a search cut short.
         let mut nearest = (h(start), 0u32);
-        while let Some(Reverse((_, _, id))) = self.open.pop() {
-            let (v, parent, steps, g) = self.nodes[id as usize];
-            if self.stamp[v.index()] == self.epoch {
+        while let Some((_, _, id)) = search.pop() {
+            let node = search.node(id);
+            let (v, parent, (steps, g)) = (node.cell, node.parent, node.data);
+            if !search.close(v) {
                 continue;
             }
-            self.stamp[v.index()] = self.epoch;
             let left = h(v);
             if left == 0 {
-                return self.walk_back(id);
+                return search.walk_back(id);
             }
             if left < nearest.0 {
                 nearest = (left, id);
@@ -289,10 +280,10 @@ impl Search {
                 break;
             }
             // The start's parent is u32::MAX, past every node: no turn is charged there.
-            let before = self.nodes.get(parent as usize).map(|n| n.0);
+            let before = (parent != u32::MAX).then(|| search.node(parent).cell);
             for u in targets.grid().neighbors(v) {
                 let to_go = h(u);
-                if self.stamp[u.index()] == self.epoch || to_go == u32::MAX || steps + 1 + to_go > bound {
+                if search.is_closed(u) || to_go == u32::MAX || steps + 1 + to_go > bound {
                     continue;
                 }
                 // Turns are charged on the way a node was first reached:
@@ -300,17 +291,12 @@ impl Search {
                 // guides straight where a turn costs a step.
                 let turns = before.map_or(0, |b| traffic.turning(targets.grid(), b, v, u));
                 let g = g + traffic.cost(v, u) + turns;
-                self.nodes.push((u, id, steps + 1, g));
-                self.open.push(Reverse((g + scaled(to_go), Reverse(steps + 1), self.nodes.len() as u32 - 1)));
+                search.push(u, id, (steps + 1, g), |n| (g + scaled(to_go), Reverse(steps + 1), n));
             }
         }
-        let mut path = self.walk_back(nearest.1);
+        let mut path = search.walk_back(nearest.1);
         descend(targets, robot, &mut path);
         path
-    }
-
-    fn walk_back(&self, id: u32) -> Vec<Cell> {
-        walk_back(id, |k| (self.nodes[k].0, self.nodes[k].1))
     }
 }
 

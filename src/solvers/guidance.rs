@@ -16,12 +16,13 @@
 
 use crate::core::{Cell, Instance};
 use crate::solvers::budget::{Budget, Exhausted};
-use crate::solvers::pibt::{Follow, Guides};
+use crate::solvers::cell_search::CellSearch;
+use crate::solvers::guides::{Follow, Guides};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::cmp::Reverse;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::HashMap;
 
 /// A parked robot pushed off its goal pays for the whole time since it
 /// arrived, so passing its cell weighs more than meeting a moving robot
@@ -224,19 +225,12 @@ impl Table {
 /// deeper first, node).
 type OpenKey = (u32, u32, Reverse<u32>, u32);
 
-/// Scratch space of the best-first search over cells: closed cells are those
-/// whose `stamp` equals the current epoch (nothing is cleared between robots).
-struct Search {
-    stamp: Vec<u32>,
-    epoch: u32,
-    /// (cell, parent node, steps from the start).
-    nodes: Vec<(Cell, u32, u32)>,
-    open: BinaryHeap<Reverse<OpenKey>>,
-}
+/// The guide search: steps from the start as each node's payload.
+struct Search(CellSearch<u32, OpenKey>);
 
 impl Search {
     fn new(cells: usize) -> Search {
-        Search { stamp: vec![0; cells], epoch: 0, nodes: Vec::new(), open: BinaryHeap::new() }
+        Search(CellSearch::new(cells))
     }
 
     /// The path from `start` to `agent`'s goal, at most `margin` steps
@@ -251,49 +245,27 @@ impl Search {
             return vec![start];
         }
         let bound = dist[start.index()] + margin;
-        self.epoch += 1;
-        self.nodes.clear();
-        self.open.clear();
-        self.nodes.push((start, u32::MAX, 0));
-        self.open.push(Reverse((0, dist[start.index()], Reverse(0), 0)));
-        while let Some(Reverse((meetings, _, _, id))) = self.open.pop() {
-            let (v, _, g) = self.nodes[id as usize];
-            if self.stamp[v.index()] == self.epoch {
+        let search = &mut self.0;
+        search.begin(start, 0, |id| (0, dist[start.index()], Reverse(0), id));
+        while let Some((meetings, _, _, id)) = search.pop() {
+            let (v, g) = (search.node(id).cell, search.node(id).data);
+            if !search.close(v) {
                 continue;
             }
-            self.stamp[v.index()] = self.epoch;
             if v == goal {
-                return self.walk_back(id);
+                return search.walk_back(id);
             }
             for u in instance.grid().neighbors(v) {
                 let left = dist[u.index()];
-                if self.stamp[u.index()] == self.epoch || left == u32::MAX || g + 1 + left > bound {
+                if search.is_closed(u) || left == u32::MAX || g + 1 + left > bound {
                     continue;
                 }
                 let m = meetings + table.cost(v, u, g, u == goal);
-                self.nodes.push((u, id, g + 1));
-                self.open.push(Reverse((m, g + 1 + left, Reverse(g + 1), self.nodes.len() as u32 - 1)));
+                search.push(u, id, g + 1, |n| (m, g + 1 + left, Reverse(g + 1), n));
             }
         }
         unreachable!("a shortest path lies within the bound")
     }
-
-    fn walk_back(&self, id: u32) -> Vec<Cell> {
-        walk_back(id, |k| (self.nodes[k].0, self.nodes[k].1))
-    }
-}
-
-/// The path from a search's start to node `id`, by following each node's
-/// parent (`node(k)` is node `k`'s cell and parent, `u32::MAX` at the start).
-pub(crate) fn walk_back(mut id: u32, node: impl Fn(usize) -> (Cell, u32)) -> Vec<Cell> {
-    let mut path = Vec::new();
-    while id != u32::MAX {
-        let (cell, parent) = node(id as usize);
-        path.push(cell);
-        id = parent;
-    }
-    path.reverse();
-    path
 }
 
 #[cfg(test)]

@@ -8,10 +8,12 @@
 //! ([`eecbs::solve_within`], [`pibt::solve`], [`lacam::solve_from`]) stay
 //! available for their extra outputs (bounds, counters).
 pub mod budget;
+pub mod cell_search;
 pub mod corridor;
 pub mod eecbs;
 pub mod flow;
 pub mod guidance;
+pub mod guides;
 pub mod hash;
 pub mod lacam;
 pub mod pibt;

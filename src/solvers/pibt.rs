@@ -19,6 +19,7 @@ use crate::core::{Cell, Instance, Solution};
 use crate::solvers::budget::{Budget, Exhausted};
 use crate::solvers::corridor;
 use crate::solvers::guidance::Guidance;
+use crate::solvers::guides::{Follow, Guides};
 use crate::solvers::{configurations_to_solution, Configurations};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -36,28 +37,6 @@ const STAY_EXTRA: u32 = 1;
 
 /// How far along a corridor [`Pibt::swaps_with`] looks for its dead end.
 const DEAD_END_WALK: usize = 64;
-
-/// Guide paths PIBT follows (space-utilisation guides for fixed goals,
-/// flow guides for goals that change).
-pub trait Guides {
-    /// `agent`'s guide from `at`, if `at` lies on it: the guide's next cell,
-    /// and how strongly to prefer it. `elapsed` is the steps since the agent
-    /// last left a goal.
-    fn guide(&self, agent: usize, at: Cell, elapsed: f64) -> Option<(Cell, Follow)>;
-}
-
-/// How strongly an agent prefers its guide's next cell.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Follow {
-    /// First, even where it is a step longer or another agent stands on it.
-    First,
-    /// First where nobody stands on it now, else only among equally short
-    /// ways: a guide that insists on a taken cell makes its agent push into
-    /// the crowd the guide was meant to avoid.
-    FirstIfFree,
-    /// Only among equally short ways.
-    Ties,
-}
 
 /// Orders an agent's candidate cells (its neighbours and its own cell), most
 /// preferred first.

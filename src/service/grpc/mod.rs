@@ -11,6 +11,7 @@
 //! what it follows as an SSE disconnect does (`deadline`). Requests and
 //! answers are converted through the HTTP API's JSON (`convert`).
 
+mod call;
 mod convert;
 mod deadline;
 mod planner;

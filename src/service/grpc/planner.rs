@@ -3,11 +3,11 @@
 //! `session::api`, the store), and converts the answer back; it plans
 //! nothing itself.
 
+use super::call::{parse_id, Call};
 use super::convert::{self, from_json};
 use super::pb::planner_server::Planner;
 use super::{deadline, pb, session_stream, status};
-use crate::service::error::{ApiError, Refusal};
-use crate::service::layers;
+use crate::service::error::ApiError;
 use crate::service::metrics::Transport;
 use crate::service::plan::plan_sse::{self, Resume};
 use crate::service::session::api;
@@ -15,42 +15,11 @@ use crate::service::state::AppState;
 use futures_util::stream::{BoxStream, StreamExt};
 use prost::Message;
 use std::sync::Arc;
-use std::time::Duration;
 use tonic::metadata::MetadataValue;
 use tonic::{Request, Response, Status, Streaming};
-use tower_http::request_id::RequestId;
-use uuid::Uuid;
 
 pub struct PlannerService {
     pub(super) state: Arc<AppState>,
-}
-
-/// What every call carries: its request id (set by the request-id layer,
-/// which also puts it in the answer's metadata) and the client's deadline.
-pub(super) struct Call {
-    pub request_id: String,
-    pub deadline: Option<Duration>,
-}
-
-impl Call {
-    fn of<T>(request: &Request<T>) -> Call {
-        let request_id = request.extensions().get::<RequestId>().map(layers::request_id_of).unwrap_or_default();
-        Call { request_id, deadline: deadline::of(request.metadata()) }
-    }
-
-    /// A refusal as the call's status, counted as HTTP counts it.
-    pub(super) fn refuse(&self, state: &AppState, (reason, error): Refusal) -> Status {
-        state.metrics.reject(reason, Transport::Grpc);
-        tracing::info!(request_id = %self.request_id, code = %error.body.code, field = ?error.body.field, "grpc request refused");
-        status::to_status(&error)
-    }
-}
-
-/// A uuid given in a request field (404 naming the field otherwise, as a
-/// path that is not an id is over HTTP).
-pub(super) fn parse_id(text: &str, what: &str, field: &str) -> Result<Uuid, ApiError> {
-    Uuid::parse_str(text.trim())
-        .map_err(|_| ApiError::not_found(format!("`{text}` is not a {what} id")).with_field(field))
 }
 
 #[tonic::async_trait]

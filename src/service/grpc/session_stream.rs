@@ -12,11 +12,11 @@
 //! cancels (or whose deadline passes) drops the reply stream, and both tasks
 //! stop: the session runs on, as when an SSE client disconnects.
 
+use super::call::{parse_id, Call};
 use super::convert::{self, from_json};
 use super::pb::session_command::Command;
 use super::pb::session_reply::Reply;
 use super::pb::{self, SessionReply};
-use super::planner::{parse_id, Call};
 use super::status;
 use crate::service::error::ApiError;
 use crate::service::session::api::{self, Control};

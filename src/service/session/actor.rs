@@ -15,8 +15,8 @@ use crate::service::session::log::EventLog;
 use crate::service::session::session_events::{EndReason, SessionEvent, Snapshot, Status};
 use crate::service::session::session_request::{Clock, SessionSpec};
 use crate::service::session::SessionHandle;
+use crate::service::session::SessionServer;
 use crate::service::source::SessionPolicy;
-use crate::service::state::AppState;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -68,7 +68,7 @@ pub enum CommandError {
 }
 
 pub struct Actor {
-    pub state: Arc<AppState>,
+    pub server: Arc<SessionServer>,
     pub handle: Arc<SessionHandle>,
     pub session: Session,
     /// The model's policy (`shielded`); None in `pibt`.
@@ -101,10 +101,10 @@ impl Actor {
             yield_to_the_rest();
         }
         let period = Duration::from_secs_f64(self.spec().step_seconds);
-        let idle_limit = self.state.settings.sessions.idle_timeout_seconds;
+        let idle_limit = self.server.limits.idle_timeout_seconds;
         let mut due = Instant::now() + period;
         let reason = 'run: loop {
-            if self.state.shutdown.is_begun() {
+            if self.server.shutdown.is_begun() {
                 break EndReason::ShuttingDown;
             }
             if idle_limit > 0.0 && self.log().idle_seconds() > idle_limit {
@@ -162,7 +162,7 @@ impl Actor {
                 let _ = reply.send(result);
             }
             Command::Tasks(tasks, reply) => {
-                let limits = &self.state.settings.sessions;
+                let limits = &self.server.limits;
                 let (max, max_errands) = (limits.max_open_tasks, limits.max_errands);
                 let total = self.session.open_tasks() + tasks.len();
                 let posted_errands: usize = tasks.iter().map(Vec::len).sum();
@@ -230,7 +230,7 @@ impl Actor {
         }
         self.recorder.record(&self.session, &report);
         let events = self.events_of(&report);
-        let metrics = &self.state.metrics;
+        let metrics = &self.server.metrics;
         metrics.session_step_duration.observe(report.seconds);
         metrics.session_tasks_done.inc_by(report.finished.len() as u64);
         metrics.session_goals_reached.inc_by(report.reached.len() as u64);
@@ -287,7 +287,7 @@ impl Actor {
         *crate::service::lock(&self.handle.final_run) = Some(Arc::new(self.recorder.clone()));
         let t = self.session.t();
         let tasks_done = self.session.tasks_finished();
-        self.state.metrics.sessions_ended.with_label_values(&[reason.as_str()]).inc();
+        self.server.metrics.sessions_ended.with_label_values(&[reason.as_str()]).inc();
         self.publish(vec![SessionEvent::Ended { t, reason, tasks_done, message }]);
         tracing::info!(session = %self.handle.id, reason = reason.as_str(), t, tasks_done, "session ended");
     }
@@ -325,7 +325,7 @@ pub fn snapshot_of(session: &Session, status: Status, goals_reached: u64, overru
 
 /// Ends a session whose thread panicked: its last snapshot, marked ended
 /// `failed`, and the `ended` event its followers wait for.
-pub fn fail_after_panic(state: &AppState, handle: &SessionHandle) {
+pub fn fail_after_panic(server: &SessionServer, handle: &SessionHandle) {
     let mut last = (*handle.log.snapshot()).clone();
     if matches!(last.status, Status::Ended(_)) {
         return;
@@ -335,7 +335,7 @@ pub fn fail_after_panic(state: &AppState, handle: &SessionHandle) {
     let message = Some(format!("the session's planner failed at step {} (an internal error, logged)", last.t + 1));
     let ended = SessionEvent::Ended { t: last.t, reason: EndReason::Failed, tasks_done: last.tasks_done, message };
     let data = Arc::<str>::from(ended.to_json(&handle.grid, &handle.robots).to_string());
-    state.metrics.sessions_ended.with_label_values(&[EndReason::Failed.as_str()]).inc();
+    server.metrics.sessions_ended.with_label_values(&[EndReason::Failed.as_str()]).inc();
     handle.log.publish(vec![(last.t, ended.name(), data)], last);
 }
 

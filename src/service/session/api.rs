@@ -53,7 +53,7 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
         }
         None => None,
     };
-    let (handle, first) = state.sessions.start(state.clone(), request, policy, permit).await.map_err(|e| match e {
+    let (handle, first) = state.sessions.start(request, policy, permit).await.map_err(|e| match e {
         StartError::Overloaded => overloaded(),
         // Tasks the parser cannot judge (which parts of the map join); the
         // rest it refuses before the session would, so those are bugs.

@@ -26,10 +26,10 @@ use crate::planner::PlanSettings;
 use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
 use crate::service::config::SessionSettings;
 use crate::service::lock;
-use crate::service::metrics::GaugeHeld;
+use crate::service::metrics::{GaugeHeld, Metrics};
 use crate::service::session::session_request::{CreateSession, Guides, RobotIndex, SessionSpec};
+use crate::service::shutdown::Shutdown;
 use crate::service::source::SessionPolicy;
-use crate::service::state::AppState;
 use crate::solvers::flow::FlowWeights;
 use actor::{Actor, Command};
 use log::EventLog;
@@ -142,22 +142,34 @@ pub enum StartError {
 /// A started session and its state before the first step, or why it did not start.
 pub type Started = Result<(Arc<SessionHandle>, Arc<Snapshot>), StartError>;
 
+/// What a session's thread needs of the server: the session limits, the
+/// metrics it counts in, and whether the server is shutting down (not the
+/// whole `AppState`, so sessions depend on the server's parts, not on what
+/// holds them).
+pub struct SessionServer {
+    pub limits: SessionSettings,
+    pub metrics: Arc<Metrics>,
+    pub shutdown: Shutdown,
+}
+
 pub struct SessionHub {
+    server: Arc<SessionServer>,
     sessions: Mutex<HashMap<Uuid, Arc<SessionHandle>>>,
     live: Arc<Semaphore>,
     retention: Duration,
-    max_retained: usize,
 }
 
 impl SessionHub {
-    /// Runs at most `max_live` sessions, and keeps ended ones readable for
-    /// `retention`, at most `max_retained` of them.
-    pub fn new(max_live: usize, retention: Duration, max_retained: usize) -> SessionHub {
+    /// Runs at most `sessions.max_live` sessions, and keeps ended ones
+    /// readable for `sessions.retention_seconds`, at most
+    /// `sessions.max_retained` of them.
+    pub fn new(server: SessionServer) -> SessionHub {
+        let limits = &server.limits;
         SessionHub {
             sessions: Mutex::new(HashMap::new()),
-            live: Arc::new(Semaphore::new(max_live)),
-            retention,
-            max_retained,
+            live: Arc::new(Semaphore::new(limits.max_live)),
+            retention: Duration::from_secs_f64(limits.retention_seconds),
+            server: Arc::new(server),
         }
     }
 
@@ -182,19 +194,19 @@ impl SessionHub {
 
     pub async fn start(
         &self,
-        state: Arc<AppState>,
         request: CreateSession,
         policy: Option<SessionPolicy>,
         permit: OwnedSemaphorePermit,
     ) -> Started {
-        let (commands, receiver) = mpsc::sync_channel(state.settings.sessions.command_queue);
+        let server = self.server.clone();
+        let (commands, receiver) = mpsc::sync_channel(server.limits.command_queue);
         let (built_tx, built_rx) = oneshot::channel();
         let id = Uuid::new_v4();
         std::thread::Builder::new()
             // Linux keeps 15 bytes of a thread's name: `session-` and the
             // id's first seven digits, so `top -H` tells sessions apart.
             .name(format!("session-{}", &id.simple().to_string()[..7]))
-            .spawn(move || run_thread(state, id, request, policy, (commands, receiver), permit, built_tx))
+            .spawn(move || run_thread(server, id, request, policy, (commands, receiver), permit, built_tx))
             .map_err(|e| StartError::Thread(e.to_string()))?;
         let (handle, first) = built_rx.await.map_err(|_| StartError::Thread("it stopped while building".into()))??;
         lock(&self.sessions).insert(id, handle.clone());
@@ -204,14 +216,14 @@ impl SessionHub {
     /// Drops ended sessions older than the retention, and past the
     /// `max_retained` most recently ended.
     fn purge(&self) {
-        let retention = self.retention;
+        let (retention, max_retained) = (self.retention, self.server.limits.max_retained);
         let mut sessions = lock(&self.sessions);
         sessions.retain(|_, h| h.log.ended_at().is_none_or(|at| at.elapsed() < retention));
         let mut ended: Vec<(Instant, Uuid)> =
             sessions.iter().filter_map(|(&id, h)| Some((h.log.ended_at()?, id))).collect();
-        if ended.len() > self.max_retained {
+        if ended.len() > max_retained {
             ended.sort_unstable();
-            for (_, id) in &ended[..ended.len() - self.max_retained] {
+            for (_, id) in &ended[..ended.len() - max_retained] {
                 sessions.remove(id);
             }
         }
@@ -258,7 +270,7 @@ pub fn service_bytes(limits: &SessionSettings, robots: usize) -> u64 {
 /// `failed` with an `ended` event, so followers and shutdown are not left
 /// waiting on a thread that is gone.
 fn run_thread(
-    state: Arc<AppState>,
+    server: Arc<SessionServer>,
     id: Uuid,
     request: CreateSession,
     policy: Option<SessionPolicy>,
@@ -267,29 +279,29 @@ fn run_thread(
     built: oneshot::Sender<Started>,
 ) {
     let (built_tx, built_rx) = std::sync::mpsc::channel::<Arc<SessionHandle>>();
-    let run_state = state.clone();
+    let run_server = server.clone();
     let ran = std::panic::catch_unwind(AssertUnwindSafe(move || {
-        let Some(actor) = build(&run_state, id, request, policy, channel, built) else { return };
+        let Some(actor) = build(&run_server, id, request, policy, channel, built) else { return };
         let _ = built_tx.send(actor.handle.clone());
-        let _live = GaugeHeld::new(&run_state.metrics.live_sessions);
+        let _live = GaugeHeld::new(&run_server.metrics.live_sessions);
         actor.run();
     }));
     drop(permit);
     let Err(panic) = ran else { return };
     let message = crate::service::layers::panic_message(panic.as_ref());
     tracing::error!(session = %id, panic = %message, "a session's thread panicked; the session ended failed");
-    state.metrics.panics.with_label_values(&["session"]).inc();
+    server.metrics.panics.with_label_values(&["session"]).inc();
     // Before it was built, the creation's reply channel was dropped in the
     // unwinding: the client gets a 500 from `start`.
     if let Ok(handle) = built_rx.try_recv() {
-        actor::fail_after_panic(&state, &handle);
+        actor::fail_after_panic(&server, &handle);
     }
 }
 
 /// Builds the planner's session and its actor, and answers `built`; None
 /// when it could not be built (the answer says why) or the client went away.
 fn build(
-    state: &Arc<AppState>,
+    server: &Arc<SessionServer>,
     id: Uuid,
     request: CreateSession,
     policy: Option<SessionPolicy>,
@@ -298,7 +310,8 @@ fn build(
 ) -> Option<Actor> {
     let CreateSession { grid, robots, starts, tasks, spec } = request;
     let observation = policy.as_ref().map_or(NO_OBSERVATION, |p| p.spec());
-    let Some(options) = session_options(&state.settings.sessions, &spec, observation) else {
+    let limits = &server.limits;
+    let Some(options) = session_options(limits, &spec, observation) else {
         // The request parser offers session modes only.
         let _ = built.send(Err(StartError::Thread(format!("{} does not plan sessions", spec.mode))));
         return None;
@@ -314,7 +327,7 @@ fn build(
     // The first tables within `prepare_seconds` (a pod's grace outlasts it);
     // robots still without theirs get them on the first steps, as any robot
     // given a new goal does.
-    session.prepare_by(Some(Instant::now() + Duration::from_secs_f64(state.settings.sessions.prepare_seconds)));
+    session.prepare_by(Some(Instant::now() + Duration::from_secs_f64(limits.prepare_seconds)));
     let mut checker = StepChecker::new(&grid);
     if let Err(v) = checker.check_initial(&grid, &starts) {
         // The request parser refuses shared and blocked starts: this is a bug.
@@ -323,7 +336,6 @@ fn build(
     }
     let status = if spec.start_paused { Status::Paused } else { Status::Running };
     let first = actor::snapshot_of(&session, status, 0, 0);
-    let limits = &state.settings.sessions;
     let log = Arc::new(EventLog::new(first, limits.event_window_steps, limits.event_window_kb << 10));
     let answers = once::Answers::new(limits.idempotency_keys, limits.idempotency_kb << 10);
     let final_run = Mutex::new(None);
@@ -331,7 +343,7 @@ fn build(
     let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, final_run, commands, queued });
     let recorder = RunRecorder::new(&session, limits.run_window_steps);
     let actor = Actor {
-        state: state.clone(),
+        server: server.clone(),
         handle: handle.clone(),
         published: session.positions().to_vec(),
         published_headings: session.headings().map(<[Heading]>::to_vec).unwrap_or_default(),
