@@ -728,10 +728,10 @@ impl StepBuffers {
 
 /// A plan from `from` to the goals, as configurations (the first is `from`):
 /// LaCAM's first plan (no anytime phase: the robots are waiting) within half
-/// the budget, then EECBS (w = 1.2) with the rest. LaCAM first, measured: on
-/// maze-32-32-4 at 80 robots the `pibt` mode's median run fell from 1.37 s to
-/// 0.04 s at the same sum of costs (BENCHMARKS.md, "Solvers"). The error is
-/// LaCAM's when it proves the instance unsolvable or is stopped, else EECBS's.
+/// the budget, then EECBS (w = 1.2) with the rest. LaCAM first because it
+/// finds a first plan far sooner at the same cost where robots are stuck
+/// (BENCHMARKS.md, "Figures behind constants"). The error is LaCAM's when it
+/// proves the instance unsolvable or is stopped, else EECBS's.
 fn fallback_plan(instance: &Instance, from: &[Cell], seed: u64, budget: &Budget) -> Result<Vec<Vec<Cell>>, SolveError> {
     let first_plan = ConfiguredLacam { seed, config: LacamConfig::first_solution(), max_steps: None };
     let half = budget.until_at_most(std::time::Instant::now() + budget.remaining() / 2);

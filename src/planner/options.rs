@@ -25,10 +25,8 @@ pub const MAX_HISTORY: u64 = 64;
 
 /// The mode `plan`, `eval` and the service use unless told otherwise: the one
 /// with the highest all-agents success on dcc-40x40, ties to the lower mean
-/// sum of costs at 64 agents (BENCHMARKS.md, "The learned policy (issue 15)").
-/// Measured with the shipped cost-to-go model, 3 seeds: shielded and PIBT
-/// alone tie on success (100/100/100/100/99 %), shielded's sum of costs at 64
-/// agents is lower (2 460 against 2 495).
+/// sum of costs at 64 agents, with the shipped model (BENCHMARKS.md,
+/// "Figures behind constants").
 pub const DEFAULT_MODE: Mode = Mode::Shielded;
 
 /// How a plan is made: the five modes of `himap plan`, `himap eval` and the

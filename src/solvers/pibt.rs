@@ -30,9 +30,8 @@ use thiserror::Error;
 const NONE: u32 = u32::MAX;
 
 /// Rotation model: what staying costs beyond the best move, in steps. At 0
-/// a stay ties the best move and wins wherever that cell is taken; on a
-/// generated 800-robot warehouse the floor then jammed within 1 000 steps
-/// (1 371 tasks, against 3 142 at 1, both with the swap on everywhere).
+/// a stay ties the best move and wins wherever that cell is taken, and a
+/// crowded floor jams (BENCHMARKS.md, "Figures behind constants").
 const STAY_EXTRA: u32 = 1;
 
 /// How far along a corridor [`Pibt::swaps_with`] looks for its dead end.
