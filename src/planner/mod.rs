@@ -2,13 +2,15 @@
 //! inference techniques and conflict resolution), a batched inference engine
 //! that many episodes share, the evaluation driver and lifelong sessions.
 //!
-//! [`Episode`] is the one step every entry drives: `himap plan`, eval's
-//! batched driver, the aggregation rollouts and the service's plans on an
-//! instance's fixed goals ([`aim::Fixed`]); lifelong sessions, in the CLI and
-//! the service, on goals they change between steps ([`aim::Open`],
-//! [`Episode::steer`]). Drivers differ only in how logits reach it: in this
-//! thread ([`Episode::step_with`]), batched across episodes
-//! ([`eval::drive`]), or awaited on the engine (the service).
+//! The step lives in [`step`]: [`Episode`] is the one step every entry
+//! drives: `himap plan`, eval's batched driver, the aggregation rollouts and
+//! the service's plans on an instance's fixed goals ([`step::aim::Fixed`]);
+//! lifelong sessions, in the CLI and the service, on goals they change
+//! between steps ([`step::aim::Open`], [`Episode::steer`]). Drivers differ
+//! only in how logits reach it: in this thread ([`Episode::step_with`]),
+//! batched across episodes ([`eval::drive`]), or awaited on the engine (the
+//! service); all of them step through [`pending::StepBuffer`]. `options` and
+//! `method` are the configuration: every mode and how it plans.
 //!
 //! The planner never touches tch: it sees the policy only as logits for a batch
 //! of observations ([`crate::policy::BatchPolicy`], run by the [`engine`]).
@@ -38,24 +40,19 @@
 //! an episode's rows may share a forward pass with different neighbours from
 //! run to run; oneDNN may then round differently in the last bits, which can
 //! flip a sample that falls exactly on a probability boundary.
-pub mod aim;
-pub mod conflicts;
 pub mod engine;
-pub mod episode;
 pub mod eval;
-pub mod footprint;
 pub mod lifelong;
 pub mod method;
 pub mod options;
-pub mod shield;
-pub mod techniques;
-mod turning;
+pub mod pending;
+pub mod step;
 
 pub use engine::{Engine, EngineConfig, EngineError, EnginePolicy, EngineStats, Inferred};
-pub use episode::{Episode, EpisodeError, RunError, SearchControl, StepBuffers, StepOutcome};
 pub use method::{Method, WholeSearch};
 pub use options::{
     default_step_limit, step_limit, Mode, PlanSettings, PlannerOptions, PolicyOrder, PolicyReach, ShieldOptions,
     StepRule, DEFAULT_MODE,
 };
-pub use shield::ShieldStats;
+pub use step::episode::{Episode, EpisodeError, RunError, SearchControl, StepBuffers, StepOutcome};
+pub use step::shield::ShieldStats;

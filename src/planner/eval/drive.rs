@@ -4,7 +4,8 @@
 
 use crate::core::Instance;
 use crate::planner::engine::{Engine, EngineError};
-use crate::planner::episode::{Episode, EpisodeError};
+use crate::planner::pending::StepBuffer;
+use crate::planner::step::episode::{Episode, EpisodeError};
 use crate::planner::PlannerOptions;
 use crate::policy::observation::ObservationBatch;
 use std::sync::Arc;
@@ -48,7 +49,9 @@ pub struct DriveTimings {
 struct Live {
     job: Job,
     episode: Episode,
-    buffer: Option<ObservationBatch>,
+    buffer: StepBuffer,
+    /// This round's rows, between observing and submitting.
+    observed: Option<ObservationBatch>,
     started: Instant,
     agent_steps: u64,
 }
@@ -76,7 +79,7 @@ pub fn drive(
             let started = Instant::now();
             let episode = Episode::new(job.instance.clone(), options.clone(), spec, job.seed)
                 .map_err(|source| DriveError::Episode { job: job.id, source })?;
-            live.push(Live { job, episode, buffer: Some(ObservationBatch::new(spec)), started, agent_steps: 0 });
+            live.push(Live { job, episode, buffer: StepBuffer::new(spec), observed: None, started, agent_steps: 0 });
         }
         // Episodes done at the start (every agent already home) finish here.
         let mut i = 0;
@@ -101,24 +104,21 @@ pub fn drive(
         // than one of them starting on the first request alone.
         let t = Instant::now();
         for l in live.iter_mut() {
-            let buffer = l.buffer.get_or_insert_with(|| ObservationBatch::new(spec));
-            buffer.clear(spec);
-            let rows = l.episode.observe(buffer);
-            l.agent_steps += rows as u64;
-            timings.agent_steps += rows as u64;
+            l.observed = l.buffer.observe(&mut l.episode);
+            let rows = l.buffer.rows() as u64;
+            l.agent_steps += rows;
+            timings.agent_steps += rows;
         }
         timings.encode_seconds += t.elapsed().as_secs_f64();
         // Episodes with no rows this step (PIBT alone, a fallback plan being
         // walked) apply at once and need no engine.
         for l in live.iter_mut() {
-            let buffer = l.buffer.take().unwrap_or_else(|| ObservationBatch::new(spec));
-            if buffer.rows() == 0 {
-                l.buffer = Some(buffer);
+            let Some(batch) = l.observed.take() else {
                 pending.push(None);
                 continue;
-            }
+            };
             let engine = engine.ok_or(DriveError::NoEngine { job: l.job.id })?;
-            pending.push(Some(engine.submit_blocking(buffer)?));
+            pending.push(Some(engine.submit_blocking(batch)?));
         }
         for (l, p) in live.iter_mut().zip(pending.drain(..)) {
             let Some(p) = p else {
@@ -132,7 +132,7 @@ pub fn drive(
             timings.inference_wait_seconds += t.elapsed().as_secs_f64();
             let t = Instant::now();
             l.episode.apply(&inferred.logits).map_err(|source| DriveError::Episode { job: l.job.id, source })?;
-            l.buffer = Some(inferred.batch);
+            l.buffer.give_back(inferred.batch);
             timings.apply_seconds += t.elapsed().as_secs_f64();
         }
     }

@@ -2,7 +2,7 @@
 //! (configuration, folder) with 95 % confidence intervals over instances.
 
 use crate::core::PlanMetrics;
-use crate::planner::episode::Episode;
+use crate::planner::step::episode::Episode;
 
 /// Two-sided 97.5 % quantiles of Student's t for 1..=30 degrees of freedom.
 const T975: [f64; 30] = [

@@ -1,6 +1,6 @@
 //! What a session holds in memory, estimated before it is built, so that a
 //! server can refuse a session it cannot afford (`POST /sessions`, as
-//! `POST /plan` does with [`crate::planner::footprint`]), and the rule that
+//! `POST /plan` does with `service::plan::plan_footprint`), and the rule that
 //! refuses a session whose robots could not all hold a goal table at once.
 //!
 //! The constants are measured, not derived: the live heap of real sessions

@@ -53,7 +53,7 @@ use crate::core::goal_tables::GoalTables;
 use crate::core::grid::{Cell, Grid};
 use crate::core::lifelong::{ErrandEvent, LifelongRun};
 use crate::core::motion::{ActionModel, Heading};
-use crate::planner::aim::Open;
+use crate::planner::step::aim::Open;
 use crate::planner::{Episode, EpisodeError, Mode, PlanSettings, PlannerOptions, RunError, StepBuffers};
 use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
 use crate::policy::BatchPolicy;

@@ -5,8 +5,9 @@
 //! the planner's API; everything else sees `source::PlanSource`.
 
 use crate::core::grid::Cell;
+use crate::planner::pending::StepBuffer;
 use crate::planner::{Engine, EngineConfig, EnginePolicy, Episode, Method, SearchControl, WholeSearch};
-use crate::policy::observation::{ObservationBatch, ObservationSpec};
+use crate::policy::observation::ObservationSpec;
 use crate::policy::{ModelFile, Precision, TorchPolicy};
 use crate::service::config::Settings;
 use crate::service::models::ModelSetError;
@@ -181,7 +182,7 @@ impl PlanSource for EngineSource {
         Ok(Box::new(EngineRun {
             engine: chosen.engine.clone(),
             episode: Some(episode),
-            batch: Some(ObservationBatch::new(chosen.spec)),
+            buffer: StepBuffer::new(chosen.spec),
             pool: self.searches.clone(),
             stop,
             reports: Vec::new(),
@@ -215,7 +216,7 @@ struct EngineRun {
     /// Lent to a blocking thread while a fallback search runs.
     episode: Option<Episode>,
     /// The observation buffer, lent to the engine during a step.
-    batch: Option<ObservationBatch>,
+    buffer: StepBuffer,
     pool: SearchPool,
     /// Raised when the plan ends, which stops a fallback search in flight.
     stop: StopFlag,
@@ -233,18 +234,15 @@ impl PlanRun for EngineRun {
         Box::pin(async move {
             let failed = |e: &dyn std::fmt::Display| SourceError::Failed(e.to_string());
             let mut episode = self.episode.take().ok_or_else(|| failed(&"the plan failed earlier"))?;
-            let spec = episode.spec();
-            let mut batch = self.batch.take().unwrap_or_else(|| ObservationBatch::new(spec));
-            batch.clear(spec);
             // Steps without rows (PIBT alone, a fallback plan) skip the engine.
-            let logits = if episode.observe(&mut batch) > 0 {
-                let inferred = self.engine.infer(batch).await.map_err(|e| failed(&e))?;
-                batch = inferred.batch;
-                inferred.logits
-            } else {
-                Vec::new()
+            let logits = match self.buffer.observe(&mut episode) {
+                Some(batch) => {
+                    let inferred = self.engine.infer(batch).await.map_err(|e| failed(&e))?;
+                    self.buffer.give_back(inferred.batch);
+                    inferred.logits
+                }
+                None => Vec::new(),
             };
-            self.batch = Some(batch);
             // PIBT's step is cheap; only a fallback search leaves this thread.
             episode.apply(&logits).map_err(|e| failed(&e))?;
             let positions = episode.positions().to_vec();

@@ -10,6 +10,7 @@
 
 pub mod engine_source;
 pub mod plan_events;
+pub mod plan_footprint;
 pub mod plan_request;
 pub mod plan_sse;
 pub mod plan_view;

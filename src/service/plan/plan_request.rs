@@ -110,7 +110,7 @@ impl PlanRequest {
                 format!("{} agents; this server plans at most {}", body.agents.len(), limits.max_agents),
             ));
         }
-        let needs = crate::planner::footprint::plan_bytes(grid.num_cells(), body.agents.len());
+        let needs = crate::service::plan::plan_footprint::plan_bytes(grid.num_cells(), body.agents.len());
         if needs > limits.max_plan_memory_mb.saturating_mul(1 << 20) {
             return Err(ApiError::unprocessable(
                 "plan_too_large",

@@ -5,24 +5,27 @@
 //! goals never change ([`Fixed`]); a lifelong session drives one whose goals
 //! it changes between steps ([`Open`], [`Episode::steer`]).
 
+mod fallback;
+mod open_goals;
+
+pub use fallback::SearchControl;
+
 use crate::core::distance::Targets;
-use crate::core::goal_tables::{FreeCells, GoalTable};
-use crate::core::motion::{ActionModel, Heading};
-use crate::core::{Action, Cell, Coord, Grid, Instance, PlanMetrics, Solution, StepChecker, Violation};
-use crate::planner::aim::{Aim, Fixed, Open};
-use crate::planner::conflicts::ConflictResolver;
+use crate::core::{Action, Cell, Coord, Instance, PlanMetrics, Solution, StepChecker, Violation};
 use crate::planner::options::{PlannerOptions, PolicyOrder, PolicyReach, ShieldOptions, StepRule};
-use crate::planner::shield::{Neighbourhoods, PolicyPreference, Progress, ShieldStats};
-use crate::planner::techniques::{allowed_actions, choose, masked_softmax};
-use crate::planner::turning::Turning;
+use crate::planner::pending::StepBuffer;
+use crate::planner::step::aim::{Aim, Fixed};
+use crate::planner::step::conflicts::ConflictResolver;
+use crate::planner::step::shield::{Neighbourhoods, PolicyPreference, Progress, ShieldStats};
+use crate::planner::step::techniques::{allowed_actions, choose, masked_softmax};
+use crate::planner::step::turning::Turning;
 use crate::policy::observation::{Encoder, ObservationBatch, ObservationError, ObservationSpec, World};
 use crate::policy::BatchPolicy;
-use crate::solvers::flow::{FlowGuides, FlowWeights};
+use crate::solvers::flow::FlowGuides;
 use crate::solvers::guidance::Guidance;
 use crate::solvers::guides::Guides;
-use crate::solvers::lacam::LacamConfig;
 use crate::solvers::pibt::Pibt;
-use crate::solvers::{Budget, ConfiguredLacam, EecbsSolver, SolveError, Solver, StopFlag};
+use crate::solvers::Budget;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
@@ -103,28 +106,6 @@ pub struct Episode<A: Aim = Fixed> {
     neighbourhoods: Neighbourhoods,
 }
 
-/// How the episode's fallback searches are run and bounded. The default runs
-/// them inside [`Episode::apply`], unbounded in memory, with a flag nobody
-/// raises: what `himap plan` and `himap eval` want.
-#[derive(Clone, Debug)]
-pub struct SearchControl {
-    /// Raised by the driver to stop a fallback search at once.
-    pub stop: StopFlag,
-    /// Memory budget of one fallback search, in estimated bytes.
-    pub max_bytes: usize,
-    /// Inline: `apply` runs a due fallback itself. Deferred: `apply` only marks
-    /// it due ([`Episode::fallback_due`]) and the driver either runs it
-    /// ([`Episode::run_fallback`], e.g. on a bounded search pool) or
-    /// postpones it ([`Episode::postpone_fallback`]).
-    pub deferred: bool,
-}
-
-impl Default for SearchControl {
-    fn default() -> Self {
-        SearchControl { stop: StopFlag::new(), max_bytes: usize::MAX, deferred: false }
-    }
-}
-
 /// State of a shielded episode.
 struct Shield {
     options: ShieldOptions,
@@ -199,108 +180,6 @@ impl Episode<Fixed> {
             self.step_with(policy.as_deref_mut(), &mut buffers)?;
         }
         Ok(())
-    }
-}
-
-impl Episode<Open> {
-    /// An episode whose goals its driver sets between steps
-    /// ([`Episode::steer`]), every agent parked where it starts (facing
-    /// east in the rotation model). It never ends by itself. `free` numbers
-    /// the map's free cells as the goal tables it is given do.
-    pub fn open(
-        grid: Arc<Grid>,
-        free: FreeCells,
-        starts: &[Cell],
-        model: ActionModel,
-        options: PlannerOptions,
-        spec: ObservationSpec,
-        seed: u64,
-    ) -> Result<Episode<Open>, EpisodeError> {
-        if options.step.shield().is_none() {
-            return Err(EpisodeError::OpenNeedsShield);
-        }
-        let mut ep = Episode::start(Open::parked(grid.clone(), free, starts), starts, options, spec, seed, usize::MAX)?;
-        if model == ActionModel::Rotation {
-            ep.turning = Some(Turning::new(&grid, starts));
-        }
-        Ok(ep)
-    }
-
-    /// Every agent's heading, in the rotation model (None in the grid model).
-    pub fn headings(&self) -> Option<&[Heading]> {
-        self.turning.as_ref().map(|t| t.facing())
-    }
-
-    /// The goals of the moment.
-    pub fn aim(&self) -> &Open {
-        &self.aim
-    }
-
-    /// Points `agent` at `goal`, by `table` (None: parked on `goal`, which
-    /// should then be where it stands).
-    pub fn steer(&mut self, agent: usize, goal: Cell, table: Option<GoalTable>) {
-        if self.aim.set(agent, goal, table) {
-            let now = self.aim.cost_to_go(agent, self.positions[agent]);
-            if let Some(shield) = self.shield.as_mut() {
-                shield.progress.retarget(agent, now);
-                if let Some(flow) = shield.flow.as_mut() {
-                    flow.retarget(agent);
-                }
-            }
-            self.stale = true;
-        }
-    }
-
-    /// Lets go of `agent`'s table before its driver steers it again (within
-    /// the same refresh: [`Open::release`]), so that its room is free first.
-    pub fn release_table(&mut self, agent: usize) {
-        self.aim.release(agent);
-    }
-
-    /// Steers agents along flow guides ([`FlowGuides`]) from now on, every
-    /// agent queued for its first guide ([`Episode::plan_guides`]).
-    pub fn guide_by_flow(&mut self, weights: FlowWeights) {
-        let Some(shield) = self.shield.as_mut() else { return };
-        let weights = weights.for_turning(self.turning.is_some());
-        let mut flow = FlowGuides::new(self.aim.grid(), self.positions.len(), weights);
-        for agent in 0..self.positions.len() {
-            flow.retarget(agent);
-        }
-        shield.flow = Some(flow);
-    }
-
-    /// Plans the flow guides of agents waiting for one, oldest first, until
-    /// `by` (all of them when None); those left wait for the next call and
-    /// go by distance meanwhile.
-    pub fn plan_guides(&mut self, by: Option<std::time::Instant>) {
-        if let Some(flow) = self.shield.as_mut().and_then(|s| s.flow.as_mut()) {
-            flow.replan(&self.aim, &self.positions, by);
-        }
-    }
-
-    /// The flow guides, if on.
-    pub fn flow_guides(&self) -> Option<&FlowGuides> {
-        self.shield.as_ref().and_then(|s| s.flow.as_ref())
-    }
-
-    /// Puts agents where their driver says they are (a teleport, not a
-    /// step: the caller has checked the cells). Their recent trail, and so
-    /// the re-visit ban, starts over.
-    pub fn place(&mut self, positions: &[Cell]) {
-        for (agent, (&now, &at)) in self.positions.iter().zip(positions).enumerate() {
-            if now != at {
-                self.paths[agent].clear();
-                self.paths[agent].push(at);
-                if let Some(shield) = self.shield.as_mut() {
-                    shield.progress.retarget(agent, self.aim.cost_to_go(agent, at));
-                    if let Some(flow) = shield.flow.as_mut() {
-                        flow.retarget(agent);
-                    }
-                }
-            }
-        }
-        self.positions.copy_from_slice(positions);
-        self.stale = true;
     }
 }
 
@@ -526,10 +405,11 @@ impl<A: Aim> Episode<A> {
         policy: Option<&mut (dyn BatchPolicy + '_)>,
         buffers: &mut StepBuffers,
     ) -> Result<StepOutcome, RunError> {
-        buffers.batch.clear(self.spec());
         buffers.logits.clear();
-        if self.observe(&mut buffers.batch) > 0 {
-            policy.ok_or(RunError::NoPolicy)?.logits(&buffers.batch, &mut buffers.logits)?;
+        if let Some(batch) = buffers.buffer.observe(self) {
+            let inferred = policy.ok_or(RunError::NoPolicy).and_then(|p| Ok(p.logits(&batch, &mut buffers.logits)?));
+            buffers.buffer.give_back(batch);
+            inferred?;
         }
         Ok(self.apply(&buffers.logits)?)
     }
@@ -643,58 +523,6 @@ impl<A: Aim> Episode<A> {
         }
     }
 
-    /// Sets how fallback searches are run and bounded (before the first step).
-    pub fn set_search_control(&mut self, control: SearchControl) {
-        self.search = control;
-    }
-
-    /// A deferred fallback waits: the driver should call [`Episode::run_fallback`]
-    /// (blocking, up to the fallback budget) or [`Episode::postpone_fallback`]
-    /// before the next `observe`.
-    pub fn fallback_due(&self) -> bool {
-        self.shield.as_ref().is_some_and(|s| s.fallback_due)
-    }
-
-    /// Plans from the current configuration to the goals (LaCAM's first plan, then EECBS)
-    /// and queues the plan for the next steps. Blocks for up to the shield's
-    /// `fallback_seconds`, less if the search's stop flag is raised. Returns
-    /// the search's error when no plan was found.
-    pub fn run_fallback(&mut self) -> Result<(), SolveError> {
-        let Some(instance) = self.aim.instance() else { return Ok(()) };
-        let Some(shield) = self.shield.as_mut().filter(|s| s.fallback_due) else { return Ok(()) };
-        shield.fallback_due = false;
-        shield.stats.fallbacks += 1;
-        let seed = shield.seed ^ (self.t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let budget = Budget::seconds(shield.options.fallback_seconds)
-            .with_stop(self.search.stop.clone())
-            .with_memory(self.search.max_bytes);
-        let result = fallback_plan(instance, &self.positions, seed, &budget);
-        let outcome = match result {
-            Ok(configs) => {
-                shield.queued.extend(configs.into_iter().skip(1));
-                Ok(())
-            }
-            Err(e) => {
-                shield.stats.fallback_failures += 1;
-                Err(e)
-            }
-        };
-        shield.progress.reset_stall(self.t);
-        // The fallback plan, if any, replaces the policy's rows for the next steps.
-        self.after_step();
-        outcome
-    }
-
-    /// Skips a due fallback (no search capacity now): the episode steps on
-    /// and tries again after another stall window.
-    pub fn postpone_fallback(&mut self) {
-        if let Some(shield) = self.shield.as_mut().filter(|s| s.fallback_due) {
-            shield.fallback_due = false;
-            shield.stats.fallbacks_postponed += 1;
-            shield.progress.reset_stall(self.t);
-        }
-    }
-
     /// What the shield did so far (None for the paper's mode).
     pub fn shield_stats(&self) -> Option<&ShieldStats> {
         self.shield.as_ref().map(|s| &s.stats)
@@ -708,39 +536,22 @@ fn recent(path: &[Cell], history: usize) -> &[Cell] {
     &path[now.saturating_sub(history)..now]
 }
 
-/// The observation batch and logits a synchronous driver reuses from step
+/// The observation buffer and logits a synchronous driver reuses from step
 /// to step.
 pub struct StepBuffers {
-    batch: ObservationBatch,
+    buffer: StepBuffer,
     logits: Vec<f32>,
 }
 
 impl StepBuffers {
     pub fn new(spec: ObservationSpec) -> StepBuffers {
-        StepBuffers { batch: ObservationBatch::new(spec), logits: Vec::new() }
+        StepBuffers { buffer: StepBuffer::new(spec), logits: Vec::new() }
     }
 
     /// The policy rows of the last step.
     pub fn rows(&self) -> usize {
-        self.batch.rows()
+        self.buffer.rows()
     }
-}
-
-/// A plan from `from` to the goals, as configurations (the first is `from`):
-/// LaCAM's first plan (no anytime phase: the robots are waiting) within half
-/// the budget, then EECBS (w = 1.2) with the rest. LaCAM first because it
-/// finds a first plan far sooner at the same cost where robots are stuck
-/// (BENCHMARKS.md, "Figures behind constants"). The error is LaCAM's when it
-/// proves the instance unsolvable or is stopped, else EECBS's.
-fn fallback_plan(instance: &Instance, from: &[Cell], seed: u64, budget: &Budget) -> Result<Vec<Vec<Cell>>, SolveError> {
-    let first_plan = ConfiguredLacam { seed, config: LacamConfig::first_solution(), max_steps: None };
-    let half = budget.until_at_most(std::time::Instant::now() + budget.remaining() / 2);
-    match first_plan.solve_from(instance, from, &half) {
-        Ok(configs) => return Ok(configs),
-        Err(e @ (SolveError::Stopped { .. } | SolveError::Unsolvable { .. })) => return Err(e),
-        Err(_) => {}
-    }
-    EecbsSolver::default().solve_from(instance, from, budget)
 }
 
 /// Driving an episode with a policy can fail in either.
