@@ -21,10 +21,10 @@
 //!   e.g. teacher_in_loop floor.map 192 0,1,2,3,4 256 0.25 pibt,lacam
 use himap::core::formats::map::parse_map;
 use himap::core::{Cell, Coord, Grid, Instance, StepChecker};
+use himap::planner::lifelong::fresh_goals::FreshGoals;
 use himap::planner::lifelong::{Session, SessionOptions};
 use himap::solvers::lacam::{solve_from_with, LacamConfig};
 use himap::solvers::Budget;
-use rand::seq::IndexedRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
@@ -60,43 +60,18 @@ fn main() {
     }
 }
 
-/// The goal rule of both arms.
-struct Goals {
-    free: Vec<Cell>,
-    heading_for: Vec<bool>,
-    rng: ChaCha8Rng,
-}
-
-impl Goals {
-    fn new(grid: &Grid, seed: u64) -> Goals {
-        let free = (0..grid.num_cells() as u32).map(Cell).filter(|&c| grid.is_passable(c)).collect();
-        Goals { free, heading_for: vec![false; grid.num_cells()], rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7EAC_0E55) }
-    }
-
-    /// A free cell no robot heads for, uniform over those.
-    fn draw(&mut self) -> Cell {
-        loop {
-            let &c = self.free.choose(&mut self.rng).expect("a free cell");
-            if !self.heading_for[c.index()] {
-                self.heading_for[c.index()] = true;
-                return c;
-            }
-        }
-    }
-
-    /// `old` was reached: a new goal in its place.
-    fn replace(&mut self, old: Cell) -> Cell {
-        self.heading_for[old.index()] = false;
-        self.draw()
-    }
+/// The goal rule of both arms (the rollouts' own), over every free cell.
+fn goal_rule(grid: &Grid, seed: u64) -> FreshGoals {
+    let free = (0..grid.num_cells() as u32).map(Cell).filter(|&c| grid.is_passable(c)).collect();
+    FreshGoals::new(grid.num_cells(), free, ChaCha8Rng::seed_from_u64(seed ^ 0x7EAC_0E55))
 }
 
 /// Distinct starts and first goals, drawn from `seed` alike for both arms.
-fn draw_starts(grid: &Grid, robots: usize, seed: u64) -> (Vec<Cell>, Goals, Vec<Cell>) {
-    let mut starts_rule = Goals::new(grid, seed ^ 0x5747);
-    let starts: Vec<Cell> = (0..robots).map(|_| starts_rule.draw()).collect();
-    let mut goals = Goals::new(grid, seed);
-    let first = (0..robots).map(|_| goals.draw()).collect();
+fn draw_starts(grid: &Grid, robots: usize, seed: u64) -> (Vec<Cell>, FreshGoals, Vec<Cell>) {
+    let mut starts_rule = goal_rule(grid, seed ^ 0x5747);
+    let starts: Vec<Cell> = (0..robots).map(|_| starts_rule.draw().expect("a free cell")).collect();
+    let mut goals = goal_rule(grid, seed);
+    let first = (0..robots).map(|_| goals.draw().expect("a free cell")).collect();
     (starts, goals, first)
 }
 

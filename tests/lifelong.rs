@@ -14,8 +14,8 @@ use himap::core::lifelong::replay;
 use himap::core::motion::{ActionModel, Heading};
 use himap::core::validator::StepChecker;
 use himap::core::Cell;
-use himap::planner::lifelong::{run, PositionReport, Session, SessionError, SessionOptions, Work};
-use himap::planner::{Mode, PlanSettings, PolicyReach, ShieldOptions};
+use himap::planner::lifelong::{run, PositionReport, Session, SessionConfig, SessionError, SessionOptions, Work};
+use himap::planner::{Mode, PolicyReach};
 use himap::policy::BatchPolicy;
 use himap::solvers::flow::FlowWeights;
 use proptest::prelude::*;
@@ -37,9 +37,8 @@ fn mode_options_reaching(shielded: bool, reach: PolicyReach, seed: u64) -> (Sess
         return (SessionOptions::default(), None);
     }
     let policy = RandomLogits(ChaCha8Rng::seed_from_u64(seed), 5);
-    let defaults = PlanSettings::default();
-    let settings = PlanSettings { shield: ShieldOptions { reach, ..defaults.shield.clone() }, ..defaults };
-    let options = SessionOptions::for_mode(Mode::Shielded, &settings, policy.spec()).expect("a session mode");
+    let config = SessionConfig { mode: Mode::Shielded, reach, ..SessionConfig::default() };
+    let options = config.options(policy.spec(), SessionOptions::default().table_cache_bytes).expect("a session mode");
     (options, Some(policy))
 }
 

@@ -15,8 +15,8 @@ use common::RandomLogits;
 use himap::core::distance::bfs;
 use himap::core::lifelong::replay;
 use himap::core::{Cell, Grid};
-use himap::planner::lifelong::{Session, SessionFootprint, SessionOptions};
-use himap::planner::{Mode, PlanSettings};
+use himap::planner::lifelong::{Session, SessionConfig, SessionFootprint, SessionOptions};
+use himap::planner::Mode;
 use himap::policy::BatchPolicy;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -227,7 +227,8 @@ fn a_session_heap_stays_within_its_footprint() {
         let errands = tasks.iter().map(Vec::len).sum();
         let (options, mut policy) = if shielded {
             let policy = RandomLogits(ChaCha8Rng::seed_from_u64(5), 11);
-            let options = SessionOptions::for_mode(Mode::Shielded, &PlanSettings::default(), policy.spec()).unwrap();
+            let config = SessionConfig { mode: Mode::Shielded, ..SessionConfig::default() };
+            let options = config.options(policy.spec(), SessionOptions::default().table_cache_bytes).unwrap();
             (options, Some(policy))
         } else {
             (SessionOptions::default(), None)

@@ -12,6 +12,7 @@ pub mod io_error;
 pub mod lifelong;
 pub mod metrics;
 pub mod motion;
+pub mod process;
 pub mod solution;
 pub mod validator;
 

@@ -16,7 +16,7 @@ use crate::core::grid::{Action, Cell, Grid};
 use serde::{Deserialize, Serialize};
 
 /// How robots move.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum ActionModel {
     /// Four moves and a wait.

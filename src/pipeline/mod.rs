@@ -37,6 +37,7 @@ use thiserror::Error;
 pub mod aggregate;
 pub mod finetune;
 pub mod label;
+pub mod lifelong;
 
 /// The expert's solver, as a pipeline config names it.
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]

@@ -335,22 +335,7 @@ fn gauge_family((name, help): (&str, &str), value: f64) -> proto::MetricFamily {
     family
 }
 
-/// Resident set size in bytes: the second field of /proc/self/statm, in pages.
-pub fn resident_bytes() -> Option<u64> {
-    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
-    let pages: u64 = statm.split_whitespace().nth(1)?.parse().ok()?;
-    // SAFETY: sysconf has no preconditions; it returns -1 for an unknown name.
-    let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
-    (page > 0).then(|| pages * page as u64)
-}
-
-/// Peak resident set size in bytes (VmHWM of /proc/self/status).
-pub fn peak_resident_bytes() -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let kb: u64 =
-        status.lines().find_map(|l| l.strip_prefix("VmHWM:"))?.trim().trim_end_matches("kB").trim().parse().ok()?;
-    Some(kb * 1024)
-}
+pub use crate::core::process::{peak_resident_bytes, resident_bytes};
 
 impl Collector for ScrapeGauges {
     fn desc(&self) -> Vec<&Desc> {

@@ -16,10 +16,10 @@
 use super::{configuration, Found, Labelled, Trigger};
 use crate::core::distance::UNREACHABLE;
 use crate::core::{Cell, Instance, Solution};
-use crate::planner::lifelong::{Session, SessionOptions};
-use crate::planner::{Mode, PlanSettings};
+use crate::planner::lifelong::fresh_goals::FreshGoals;
+use crate::planner::lifelong::{Session, SessionConfig, SessionOptions};
+use crate::planner::Mode;
 use crate::policy::BatchPolicy;
-use rand::seq::IndexedRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -76,11 +76,11 @@ pub(super) fn rollout(
 ) -> Result<Found, String> {
     let grid = instance.shared_grid().clone();
     let n = instance.num_agents();
-    let options = SessionOptions::for_mode(Mode::Shielded, &PlanSettings::default(), policy.spec())
-        .expect("shielded plans sessions");
     // Training data should not depend on how busy the machine is: a budget
     // this wide gives every robot its policy row at every step.
-    let options = SessionOptions { step_seconds: 60.0, seed, ..options };
+    let config = SessionConfig { mode: Mode::Shielded, step_seconds: 60.0, seed, ..SessionConfig::default() };
+    let options =
+        config.options(policy.spec(), SessionOptions::default().table_cache_bytes).map_err(|e| e.to_string())?;
     let mut session =
         Session::new(grid.clone(), instance.starts(), Vec::new(), 0, options).map_err(|e| e.to_string())?;
     let mut goals = instance.goals().to_vec();
@@ -89,9 +89,8 @@ pub(super) fn rollout(
     // Goals come from the robots' own part of the map (they all share one).
     let reachable = |c: Cell| grid.is_passable(c) && instance.distances().get(0, c) != UNREACHABLE;
     let free: Vec<Cell> = (0..grid.num_cells() as u32).map(Cell).filter(|&c| reachable(c)).collect();
-    let mut heading_for = vec![false; grid.num_cells()];
-    goals.iter().for_each(|g| heading_for[g.index()] = true);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6A05_1500);
+    let mut rule = FreshGoals::new(grid.num_cells(), free, ChaCha8Rng::seed_from_u64(seed ^ 0x6A05_1500));
+    goals.iter().for_each(|&g| rule.claim(g));
 
     let mut found = Found { robots: n, ..Found::default() };
     let mut window_start = (session.positions().to_vec(), goals.clone());
@@ -103,12 +102,8 @@ pub(super) fn rollout(
         let report = session.step(Some(&mut *policy)).map_err(|e| e.to_string())?;
         let mut next = Vec::with_capacity(report.reached.len());
         for &r in &report.reached {
-            heading_for[goals[r].index()] = false;
-            // Its own goal was just freed, so a cell is always open.
-            let cell = draw_goal(&free, &heading_for, &mut rng).unwrap_or(goals[r]);
-            heading_for[cell.index()] = true;
-            goals[r] = cell;
-            next.push((r, Some(cell)));
+            goals[r] = rule.replace(goals[r]);
+            next.push((r, Some(goals[r])));
         }
         session.set_goals(&next).map_err(|e| e.to_string())?;
         reached_in_window += report.reached.len();
@@ -151,19 +146,6 @@ pub(super) fn rollout(
         window_start = (positions.to_vec(), goals.clone());
     }
     Ok(found)
-}
-
-/// A free cell no robot is heading for, uniform over those: rejection
-/// draws first (goals are few next to free cells), then a scan.
-fn draw_goal(free: &[Cell], heading_for: &[bool], rng: &mut ChaCha8Rng) -> Option<Cell> {
-    for _ in 0..16 {
-        let &cell = free.choose(rng)?;
-        if !heading_for[cell.index()] {
-            return Some(cell);
-        }
-    }
-    let open: Vec<Cell> = free.iter().copied().filter(|c| !heading_for[c.index()]).collect();
-    open.choose(rng).copied()
 }
 
 #[cfg(test)]

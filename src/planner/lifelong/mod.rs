@@ -41,92 +41,31 @@
 //! moves still go out.
 
 pub mod bound;
+pub mod config;
 pub mod footprint;
+pub mod fresh_goals;
 mod reach;
 pub mod record;
+pub mod rows;
+mod run;
 pub mod tasks;
 
-pub mod rows;
+pub use config::{SessionConfig, SessionConfigError, SessionOptions, SESSION_MODES};
+pub use run::{run, RunRecord};
 
 use crate::core::distance::Targets;
 use crate::core::goal_tables::GoalTables;
 use crate::core::grid::{Cell, Grid};
-use crate::core::lifelong::{ErrandEvent, LifelongRun};
 use crate::core::motion::{ActionModel, Heading};
 use crate::planner::step::aim::Open;
-use crate::planner::{Episode, EpisodeError, Mode, PlanSettings, PlannerOptions, RunError, StepBuffers};
-use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
+use crate::planner::{Episode, EpisodeError, RunError, StepBuffers};
 use crate::policy::BatchPolicy;
-use crate::solvers::flow::FlowWeights;
 pub use footprint::{SessionFootprint, SessionRefusal};
 use rows::RowBudget;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tasks::{Errands, Progress, Regions, TaskBoard};
 use thiserror::Error;
-
-/// The modes a session plans in: those whose step has a shield (the
-/// paper's correction freezes robots on their goals; whole-plan solvers
-/// need goals that stay put).
-pub const SESSION_MODES: [Mode; 2] = [Mode::Pibt, Mode::Shielded];
-
-/// How a session plans.
-#[derive(Clone, Debug)]
-pub struct SessionOptions {
-    /// Wall-clock budget of one step, in seconds.
-    pub step_seconds: f64,
-    /// Share of the step budget that computing new goal tables may take.
-    pub table_share: f64,
-    /// Memory bound of the session's goal tables, in bytes: every table
-    /// alive counts, those robots steer by and those only cached. A robot
-    /// whose table finds no room waits parked until a holder lets go.
-    pub table_cache_bytes: usize,
-    pub seed: u64,
-    /// The step: `pibt` or `shielded` options ([`PlanSettings::for_mode`]).
-    /// Goals that change take no guide paths from the starts and no stall
-    /// fallback (both plan towards goals that stay put).
-    pub planner: PlannerOptions,
-    /// The policy's observation (`shielded`; [`NO_OBSERVATION`] for `pibt`).
-    pub spec: ObservationSpec,
-    /// Flow guides (None: robots go by distance alone).
-    pub flow: Option<FlowWeights>,
-    /// How robots move. The rotation model plans with PIBT alone (`pibt`):
-    /// the learned policy knows only the grid model's moves.
-    pub model: ActionModel,
-    /// Share of the step budget by which new flow guides are planned
-    /// (counted from the step's start, tables included); robots still
-    /// waiting for one go by distance this step.
-    pub guide_share: f64,
-}
-
-impl SessionOptions {
-    /// The options of `mode`, a stepped mode with a shield (`pibt` or
-    /// `shielded`); None for any other.
-    pub fn for_mode(mode: Mode, settings: &PlanSettings, spec: ObservationSpec) -> Option<SessionOptions> {
-        if !SESSION_MODES.contains(&mode) {
-            return None;
-        }
-        let planner = settings.for_mode(mode)?;
-        Some(SessionOptions { planner, spec, ..SessionOptions::default() })
-    }
-}
-
-impl Default for SessionOptions {
-    fn default() -> Self {
-        let planner = PlanSettings::default().for_mode(Mode::Pibt).expect("pibt is a stepped mode");
-        SessionOptions {
-            step_seconds: 1.0,
-            table_share: 0.5,
-            table_cache_bytes: 1024 << 20,
-            seed: 0,
-            planner,
-            spec: NO_OBSERVATION,
-            flow: Some(FlowWeights::default()),
-            model: ActionModel::Grid,
-            guide_share: 0.6,
-        }
-    }
-}
 
 #[derive(Debug, Error, PartialEq)]
 pub enum SessionError {
@@ -644,83 +583,4 @@ fn check_starts(grid: &Grid, starts: &[Cell]) -> Result<(), SessionError> {
         seen[c.index()] = robot as u32;
     }
     Ok(())
-}
-
-/// A whole run: what `himap lifelong` writes and `validate --lifelong` replays.
-#[derive(Clone, Debug)]
-pub struct RunRecord {
-    /// Positions from the starts on, the assignments made, and every errand
-    /// reached (`run.claimed_errands`).
-    pub run: LifelongRun,
-    /// The step each of the session's first tasks was revealed at, by id,
-    /// for those revealed.
-    pub revealed: Vec<usize>,
-    /// `(step, task, robot)` for every finished task, in order.
-    pub finished: Vec<(usize, usize, usize)>,
-    /// Wall-clock seconds of each step (table refresh, PIBT, bookkeeping).
-    pub step_seconds: Vec<f64>,
-    /// Seconds of the first goal tables, before the first step.
-    pub prepare_seconds: f64,
-    pub overruns: usize,
-    /// Policy rows inferred over the run (0 in `pibt`).
-    pub policy_rows: u64,
-    /// Flow guides planned over the run, the first ones included (0 without).
-    pub guides_planned: u64,
-}
-
-/// Runs `steps` timesteps of `session` (its first goal tables computed
-/// first), calling `on_step` after each.
-pub fn run(
-    mut session: Session,
-    steps: usize,
-    mut policy: Option<&mut dyn BatchPolicy>,
-    on_step: &mut dyn FnMut(&Session, &StepReport),
-) -> Result<RunRecord, RunError> {
-    let started = Instant::now();
-    session.prepare();
-    let n = session.num_robots();
-    let mut positions = Vec::with_capacity(steps + 1);
-    positions.push(session.positions().to_vec());
-    let mut record = RunRecord {
-        run: LifelongRun {
-            positions,
-            headings: session.headings().map(|h| vec![h.to_vec()]),
-            assignments: vec![Vec::new(); n],
-            claimed_finished: 0,
-            claimed_errands: Some(Vec::new()),
-        },
-        revealed: vec![0; session.revealed_first_tasks()],
-        finished: Vec::new(),
-        step_seconds: Vec::with_capacity(steps),
-        prepare_seconds: started.elapsed().as_secs_f64(),
-        overruns: 0,
-        policy_rows: 0,
-        guides_planned: 0,
-    };
-    for (r, task) in session.initial_assignments() {
-        record.run.assignments[r].push((0, Some(task)));
-    }
-    for _ in 0..steps {
-        let report = session.step(policy.as_deref_mut())?;
-        record.run.positions.push(session.positions().to_vec());
-        if let (Some(all), Some(now)) = (record.run.headings.as_mut(), session.headings()) {
-            all.push(now.to_vec());
-        }
-        for &(r, task) in &report.assigned {
-            record.run.assignments[r].push((report.t, Some(task)));
-        }
-        record.finished.extend(report.finished.iter().map(|&(r, task)| (report.t, task, r)));
-        let t = report.t;
-        let errands = report.errands.iter().map(|&(robot, task, next)| ErrandEvent { t, robot, task, next });
-        record.run.claimed_errands.get_or_insert_with(Vec::new).extend(errands);
-        // Revealed in file order: the ids after those revealed before.
-        record.revealed.extend(report.revealed.iter().map(|_| t));
-        record.step_seconds.push(report.seconds);
-        record.overruns += report.overran as usize;
-        record.policy_rows += report.policy_rows as u64;
-        on_step(&session, &report);
-    }
-    record.run.claimed_finished = record.finished.len();
-    record.guides_planned = session.guides_planned();
-    Ok(record)
 }

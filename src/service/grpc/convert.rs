@@ -141,6 +141,10 @@ pub fn session_request(request: &pb::SessionRequest) -> Value {
         put(&mut options, "model", o.model.as_ref().map(|v| json!(v)));
         put(&mut options, "guides", o.guides.as_ref().map(|v| json!(v)));
         put(&mut options, "action_model", o.action_model.as_ref().map(|v| json!(v)));
+        put(&mut options, "blend", o.blend.as_ref().map(|v| json!(v)));
+        put(&mut options, "reach", o.reach.as_ref().map(|v| json!(v)));
+        put(&mut options, "blend", o.blend.as_ref().map(|v| json!(v)));
+        put(&mut options, "reach", o.reach.as_ref().map(|v| json!(v)));
         body.insert("options".into(), Value::Object(options));
     }
     Value::Object(body)

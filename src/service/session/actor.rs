@@ -100,7 +100,7 @@ impl Actor {
         if self.spec().clock == Clock::Fast {
             yield_to_the_rest();
         }
-        let period = Duration::from_secs_f64(self.spec().step_seconds);
+        let period = Duration::from_secs_f64(self.spec().plan.step_seconds);
         let idle_limit = self.server.limits.idle_timeout_seconds;
         let mut due = Instant::now() + period;
         let reason = 'run: loop {
@@ -273,7 +273,7 @@ impl Actor {
         events.extend(report.finished.iter().map(|&(robot, task)| SessionEvent::TaskDone { t, robot, task }));
         events.extend(report.assigned.iter().map(|&(robot, task)| SessionEvent::TaskAssigned { t, robot, task }));
         if report.overran {
-            events.push(SessionEvent::Overrun { t, seconds: report.seconds, budget: self.spec().step_seconds });
+            events.push(SessionEvent::Overrun { t, seconds: report.seconds, budget: self.spec().plan.step_seconds });
         }
         events
     }

@@ -70,7 +70,7 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
 /// in a mode that runs no model) and its memory within the server's bounds.
 fn admissible(state: &AppState, body: &[u8], seed: u64) -> Result<parse::CreateSession, Refusal> {
     let mut request = parse::parse_create(body, &state.settings.sessions, seed).map_err(|e| ("invalid", e))?;
-    let model = match request.spec.mode.uses_model() {
+    let model = match request.spec.plan.mode.uses_model() {
         true => Some(
             state
                 .source
@@ -142,15 +142,17 @@ pub fn state_document(handle: &SessionHandle, snapshot: &Snapshot) -> Value {
     let spec = &handle.spec;
     let fixed = json!({
         "id": handle.id.to_string(),
-        "mode": spec.mode.as_str(),
+        "mode": spec.plan.mode.as_str(),
         "model": spec.model,
         "clock": spec.clock.as_str(),
-        "step_seconds": spec.step_seconds,
+        "step_seconds": spec.plan.step_seconds,
         "horizon": spec.horizon,
-        "seed": spec.seed,
+        "seed": spec.plan.seed,
         "start_paused": spec.start_paused,
-        "guides": spec.guides.as_str(),
-        "action_model": spec.action_model.as_str(),
+        "guides": if spec.plan.guides.is_some() { "flow" } else { "off" },
+        "action_model": spec.plan.action_model.as_str(),
+        "blend": spec.plan.order.to_string(),
+        "reach": spec.plan.reach.to_string(),
         "map": {"width": handle.grid.width(), "height": handle.grid.height()},
     });
     if let (Value::Object(doc), Value::Object(fixed)) = (&mut doc, fixed) {

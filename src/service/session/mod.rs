@@ -22,15 +22,13 @@ use crate::core::motion::Heading;
 use crate::core::validator::StepChecker;
 use crate::planner::lifelong::record::RunRecorder;
 use crate::planner::lifelong::{Session, SessionError, SessionOptions};
-use crate::planner::PlanSettings;
 use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
 use crate::service::config::SessionSettings;
 use crate::service::lock;
 use crate::service::metrics::{GaugeHeld, Metrics};
-use crate::service::session::session_request::{CreateSession, Guides, RobotIndex, SessionSpec};
+use crate::service::session::session_request::{CreateSession, RobotIndex, SessionSpec};
 use crate::service::shutdown::Shutdown;
 use crate::service::source::SessionPolicy;
-use crate::solvers::flow::FlowWeights;
 use actor::{Actor, Command};
 use log::EventLog;
 use session_events::{SessionEvent, Snapshot, Status};
@@ -231,24 +229,13 @@ impl SessionHub {
 }
 
 /// The planner's options for a session of `spec` whose policy observes
-/// `observation` (none in `pibt`); None for a mode that plans no sessions.
+/// `observation` (none in `pibt`); None for settings the parser refuses.
 pub fn session_options(
     limits: &SessionSettings,
     spec: &SessionSpec,
     observation: ObservationSpec,
 ) -> Option<SessionOptions> {
-    let base = SessionOptions::for_mode(spec.mode, &PlanSettings::default(), observation)?;
-    Some(SessionOptions {
-        step_seconds: spec.step_seconds,
-        table_cache_bytes: limits.table_cache_mb << 20,
-        seed: spec.seed,
-        flow: match spec.guides {
-            Guides::Flow => base.flow.or_else(|| Some(FlowWeights::default())),
-            Guides::Off => None,
-        },
-        model: spec.action_model,
-        ..base
-    })
+    spec.plan.options(observation, limits.table_cache_mb << 20).ok()
 }
 
 /// What a session may hold beside its planner, at its bounds: its event
@@ -313,7 +300,7 @@ fn build(
     let limits = &server.limits;
     let Some(options) = session_options(limits, &spec, observation) else {
         // The request parser offers session modes only.
-        let _ = built.send(Err(StartError::Thread(format!("{} does not plan sessions", spec.mode))));
+        let _ = built.send(Err(StartError::Thread(format!("{} does not plan sessions", spec.plan.mode))));
         return None;
     };
     let pool = tasks.len();

@@ -7,12 +7,14 @@
 use crate::core::grid::{Cell, Coord, Grid};
 use crate::core::motion::ActionModel;
 use crate::planner::lifelong::tasks::Errands;
-use crate::planner::lifelong::{PositionReport, SESSION_MODES};
+use crate::planner::lifelong::{PositionReport, SessionConfig, SessionConfigError, SESSION_MODES};
 use crate::planner::Mode;
+use crate::planner::{PolicyOrder, PolicyReach};
 use crate::service::body::json::{self, At, Json};
 use crate::service::body::shared::{check_id, coord_body, map_body, parse_grid, CoordBody};
 use crate::service::config::SessionSettings;
 use crate::service::error::ApiError;
+use crate::solvers::flow::FlowWeights;
 use std::collections::HashMap;
 use std::sync::Arc;
 
@@ -34,44 +36,21 @@ impl Clock {
     }
 }
 
-/// How a session's robots are guided.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Guides {
-    /// Each robot follows a path planned against the others' traffic
-    /// (`crate::solvers::flow`).
-    Flow,
-    /// By distance alone.
-    Off,
-}
-
-impl Guides {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Guides::Flow => "flow",
-            Guides::Off => "off",
-        }
-    }
-}
-
 /// A session's options after defaults and limits.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SessionSpec {
-    pub mode: Mode,
-    /// The budget of each step, and the period of the `realtime` clock.
-    pub step_seconds: f64,
+    /// How it plans (mode, step budget, guides, action model, the policy's
+    /// order and reach, seed), as the CLI sets it too; checked.
+    pub plan: SessionConfig,
     pub clock: Clock,
     /// Steps after which the session ends by itself; None runs until ended.
     pub horizon: Option<u64>,
-    pub seed: u64,
     /// Created paused: nothing moves until `POST /sessions/{id}/resume`
     /// (so that a simulation's clients can connect before its first step).
     pub start_paused: bool,
     /// The model a `shielded` session asks for (None: the server picks, as
     /// for plans); the route replaces it with the model chosen.
     pub model: Option<String>,
-    pub guides: Guides,
-    /// How the robots move; the rotation model plans in `pibt` only.
-    pub action_model: ActionModel,
 }
 
 /// The session's robots: ids in robot order and the way back.
@@ -187,30 +166,34 @@ fn parse_spec(value: &Json, at: &At, limits: &SessionSettings, seed: u64) -> Res
         value,
         at,
         OPTIONS,
-        &["mode", "step_seconds", "clock", "horizon", "seed", "start_paused", "model", "guides", "action_model"],
+        &[
+            "mode",
+            "step_seconds",
+            "clock",
+            "horizon",
+            "seed",
+            "start_paused",
+            "model",
+            "guides",
+            "action_model",
+            "blend",
+            "reach",
+        ],
     )?;
-    let mode = match o.optional("mode") {
-        None => SESSION_MODES[0],
-        Some((v, at)) => {
-            let text = json::string(v, &at)?;
+    let defaults = SessionConfig { seed, ..SessionConfig::default() };
+    let text = |key: &str| o.optional(key).map(|(v, at)| json::string(v, &at).map(|t| (t, at))).transpose();
+    let mode = match text("mode")? {
+        None => defaults.mode,
+        Some((text, at)) => Mode::parse(text).ok_or_else(|| {
             let offered: Vec<&str> = SESSION_MODES.iter().map(|m| m.as_str()).collect();
-            match Mode::parse(text) {
-                Some(m) if SESSION_MODES.contains(&m) => m,
-                known => {
-                    let (code, what) = match known {
-                        Some(_) => ("unsupported_mode", "does not plan sessions"),
-                        None => ("unknown_mode", "is not offered"),
-                    };
-                    return Err(at.unprocessable(
-                        code,
-                        format!("mode `{text}` {what}; sessions plan in {}", offered.join(", ")),
-                    ));
-                }
-            }
-        }
+            at.unprocessable(
+                "unknown_mode",
+                format!("mode `{text}` is not offered; sessions plan in {}", offered.join(", ")),
+            )
+        })?,
     };
     let step_seconds = match o.optional("step_seconds") {
-        None => 1.0,
+        None => defaults.step_seconds,
         Some((v, at)) => json::number(v, &at)?,
     };
     if !(limits.min_step_seconds..=limits.max_step_seconds).contains(&step_seconds) {
@@ -219,15 +202,13 @@ fn parse_spec(value: &Json, at: &At, limits: &SessionSettings, seed: u64) -> Res
             format!("step_seconds must be from {} to {}", limits.min_step_seconds, limits.max_step_seconds),
         ));
     }
-    let clock = match o.optional("clock") {
+    let clock = match text("clock")? {
         None => Clock::Realtime,
-        Some((v, at)) => match json::string(v, &at)? {
-            "realtime" => Clock::Realtime,
-            "fast" => Clock::Fast,
-            other => {
-                return Err(at.unprocessable("invalid_clock", format!("clock `{other}`: give `realtime` or `fast`")))
-            }
-        },
+        Some(("realtime", _)) => Clock::Realtime,
+        Some(("fast", _)) => Clock::Fast,
+        Some((other, at)) => {
+            return Err(at.unprocessable("invalid_clock", format!("clock `{other}`: give `realtime` or `fast`")))
+        }
     };
     let horizon = match o.optional("horizon") {
         None => None,
@@ -242,37 +223,39 @@ fn parse_spec(value: &Json, at: &At, limits: &SessionSettings, seed: u64) -> Res
     };
     let seed = o.optional("seed").map(|(v, at)| json::unsigned(v, &at)).transpose()?.unwrap_or(seed);
     let start_paused = o.optional("start_paused").map(|(v, at)| json::boolean(v, &at)).transpose()?.unwrap_or(false);
-    let model = o.optional("model").map(|(v, at)| json::string(v, &at).map(str::to_owned)).transpose()?;
-    let guides = match o.optional("guides") {
-        None => Guides::Flow,
-        Some((v, at)) => match json::string(v, &at)? {
-            "flow" => Guides::Flow,
-            "off" => Guides::Off,
-            other => return Err(at.unprocessable("invalid_guides", format!("guides `{other}`: give `flow` or `off`"))),
-        },
+    let model = text("model")?.map(|(t, _)| t.to_owned());
+    let guides = match text("guides")? {
+        None => defaults.guides,
+        Some(("flow", _)) => Some(FlowWeights::default()),
+        Some(("off", _)) => None,
+        Some((other, at)) => {
+            return Err(at.unprocessable("invalid_guides", format!("guides `{other}`: give `flow` or `off`")))
+        }
     };
-    let action_model = match o.optional("action_model") {
-        None => ActionModel::Grid,
-        Some((v, at)) => parse_action_model(json::string(v, &at)?, mode, &at)?,
-    };
-    Ok(SessionSpec { mode, step_seconds, clock, horizon, seed, start_paused, model, guides, action_model })
-}
-
-/// An action model a session in `mode` can plan in: the learned policy
-/// knows only the grid model's moves, so it is never silently converted.
-fn parse_action_model(text: &str, mode: Mode, at: &At) -> Result<ActionModel, ApiError> {
-    let Some(model) = ActionModel::parse(text) else {
-        return Err(
+    let action_model = match text("action_model")? {
+        None => defaults.action_model,
+        Some((text, at)) => ActionModel::parse(text).ok_or_else(|| {
             at.unprocessable("invalid_action_model", format!("action_model `{text}`: give `grid` or `rotation`"))
-        );
+        })?,
     };
-    if model == ActionModel::Rotation && mode.uses_model() {
-        return Err(at.unprocessable(
-            "unsupported_action_model",
-            format!("mode `{mode}` plans in the grid model only (its learned policy knows no turns); the rotation model plans in `pibt`"),
-        ));
-    }
-    Ok(model)
+    let order = match text("blend")? {
+        None => defaults.order,
+        Some((text, at)) => PolicyOrder::parse(text).map_err(|e| at.unprocessable("invalid_blend", e))?,
+    };
+    let reach = match text("reach")? {
+        None => defaults.reach,
+        Some((text, at)) => PolicyReach::parse(text).map_err(|e| at.unprocessable("invalid_reach", e))?,
+    };
+    let plan = SessionConfig { mode, step_seconds, guides, action_model, order, reach, seed };
+    plan.check().map_err(|e| {
+        let code = match e {
+            SessionConfigError::Mode(_) => "unsupported_mode",
+            SessionConfigError::RotationNeedsPibt(_) => "unsupported_action_model",
+            SessionConfigError::StepSeconds(_) => "invalid_step_seconds",
+        };
+        at.key(e.field()).unprocessable(code, e.to_string())
+    })?;
+    Ok(SessionSpec { plan, clock, horizon, start_paused, model })
 }
 
 /// `POST /sessions/{id}/goals`: `(robot, goal)` in body order; a null goal clears it.
@@ -413,18 +396,32 @@ mod tests {
         assert_eq!(
             s.spec,
             SessionSpec {
-                mode: Mode::Pibt,
-                step_seconds: 1.0,
+                plan: SessionConfig { seed: 3, ..SessionConfig::default() },
                 clock: Clock::Realtime,
                 horizon: None,
-                seed: 3,
                 start_paused: false,
                 model: None,
-                guides: Guides::Flow,
-                action_model: ActionModel::Grid,
             }
         );
         assert_eq!((s.robots.robot("a"), s.starts.len()), (Some(0), 1));
+    }
+
+    #[test]
+    fn the_request_sets_what_the_cli_sets() {
+        let body = format!(
+            r#"{{"map": {MAP}, "robots": [{{"id": "a", "at": {{"x": 0, "y": 0}}}}],
+                "options": {{"mode": "shielded", "blend": "rank:2", "reach": "contested", "guides": "off", "seed": 9}}}}"#
+        );
+        let plan = create(&body).unwrap().spec.plan;
+        let expected = SessionConfig {
+            mode: Mode::Shielded,
+            guides: None,
+            order: PolicyOrder::parse("rank:2").unwrap(),
+            reach: PolicyReach::parse("contested").unwrap(),
+            seed: 9,
+            ..SessionConfig::default()
+        };
+        assert_eq!(plan, expected);
     }
 
     #[test]
@@ -451,6 +448,13 @@ mod tests {
                 "options.step_seconds",
             ),
             (with(&[robot("a", 0, 0)], r#", "options": {"horizon": 0}"#), "invalid_horizon", "options.horizon"),
+            (with(&[robot("a", 0, 0)], r#", "options": {"blend": "loud"}"#), "invalid_blend", "options.blend"),
+            (with(&[robot("a", 0, 0)], r#", "options": {"reach": "far"}"#), "invalid_reach", "options.reach"),
+            (
+                with(&[robot("a", 0, 0)], r#", "options": {"mode": "shielded", "action_model": "rotation"}"#),
+                "unsupported_action_model",
+                "options.action_model",
+            ),
             (with(&[robot("a", 0, 0)], r#", "tasks": [{"errands": []}]"#), "no_errands", "tasks[0].errands"),
             (
                 with(&[robot("a", 0, 0)], r#", "tasks": [{"errands": [{"x": 0, "y": 0}, {"x": 1, "y": 1}]}]"#),
