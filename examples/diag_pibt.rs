@@ -2,7 +2,8 @@
 //! success, sum of costs, makespan, and who is not home, with their last cells.
 //! usage: diag_pibt MAP_STEM [STEPS] [X0,X1,Y0,Y1 window to draw]
 use himap::core::formats::folder::load_instance;
-use himap::solvers::pibt::{DistancePreference, Pibt};
+use himap::solvers::pibt::Pibt;
+use himap::solvers::preference::DistancePreference;
 use std::path::Path;
 
 fn main() {

@@ -9,7 +9,8 @@ use himap::core::generator::{generate_agents, generate_map, map_rng, scenario_rn
 use himap::core::{validate, Coord, Instance, PlanMetrics, StepChecker};
 use himap::solvers::guidance::Guidance;
 use himap::solvers::lacam::{self, LacamConfig, LacamError};
-use himap::solvers::pibt::{self, DistancePreference, Pibt};
+use himap::solvers::pibt::{self, Pibt};
+use himap::solvers::preference::DistancePreference;
 use himap::solvers::refine::refine;
 use himap::solvers::{configurations_to_solution, Budget, Exhausted};
 use proptest::prelude::*;

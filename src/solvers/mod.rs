@@ -17,6 +17,7 @@ pub mod guides;
 pub mod hash;
 pub mod lacam;
 pub mod pibt;
+pub mod preference;
 pub mod refine;
 pub mod rotation;
 

@@ -20,7 +20,7 @@ use crate::core::distance::Targets;
 use crate::core::{Action, Cell, Grid};
 use crate::planner::options::PolicyOrder;
 use crate::solvers::guides::Guides;
-use crate::solvers::pibt::Preference;
+use crate::solvers::preference::Preference;
 use rand::seq::SliceRandom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -325,10 +325,10 @@ mod tests {
             guidance: None,
         };
         let mut candidates: Vec<Cell> = instance.grid().neighbors(from).chain([from]).collect();
-        crate::solvers::pibt::Preference::order(&mut pref, &instance, 0, from, &mut candidates);
+        crate::solvers::preference::Preference::order(&mut pref, &instance, 0, from, &mut candidates);
         // PIBT's tie rules find nothing to change on this empty map; then the
         // preference has its last say.
-        crate::solvers::pibt::Preference::rerank(&mut pref, &instance, 0, from, &mut candidates);
+        crate::solvers::preference::Preference::rerank(&mut pref, &instance, 0, from, &mut candidates);
         candidates
     }
 

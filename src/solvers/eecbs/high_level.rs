@@ -18,6 +18,7 @@
 use super::avoidance::ConflictAvoidance;
 use super::conflicts::{all_conflicts, pair_conflicts, Cardinality, Conflict, ConflictKind};
 use super::constraints::{Constraint, ConstraintTable};
+use super::ct_node::{Child, CtNode, Estimate, Learning, NodeId};
 use super::heuristic::vertex_cover_bound;
 use super::low_level::{LowLevel, OutOfBudget, Query};
 use super::mdd::Mdd;
@@ -32,109 +33,10 @@ use std::ops::Bound::{Excluded, Included};
 use std::rc::Rc;
 use std::time::Duration;
 
-/// An f̂ value with a total order, for the ordered sets.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Estimate(f64);
-
-impl Eq for Estimate {}
-impl PartialOrd for Estimate {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl Ord for Estimate {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        self.0.total_cmp(&other.0)
-    }
-}
-
 /// Slack for comparing f̂ with w · f (products of floats).
 const EPS: f64 = 1e-9;
-/// ε̄_d is kept below 1, where the distance estimate d / (1 − ε̄_d) would be infinite.
-const MAX_DISTANCE_ERROR: f64 = 0.99;
 /// Joint-MDD transitions allowed per agent pair before the pair is assumed independent.
 const JOINT_MDD_BUDGET: usize = 50_000;
-
-type NodeId = usize;
-
-struct CtNode {
-    parent: Option<NodeId>,
-    /// The constraints this node adds to its parent's.
-    constraints: Vec<Constraint>,
-    paths: Vec<Path>,
-    lower_bounds: Vec<u32>,
-    /// Per agent, the MDD at its current path length (built on demand).
-    mdds: Vec<Option<Rc<Mdd>>>,
-    conflicts: Vec<Conflict>,
-    cost: u64,
-    lb: u64,
-    h: u64,
-    f_hat: f64,
-}
-
-impl CtNode {
-    /// What the node holds, roughly: its own fields, one path handle, bound and
-    /// MDD slot per agent, its conflicts and constraints, and the one path it
-    /// replanned (paths it shares with its parent are counted there).
-    fn estimated_bytes(&self) -> usize {
-        let per_agent =
-            std::mem::size_of::<Path>() + std::mem::size_of::<u32>() + std::mem::size_of::<Option<Rc<Mdd>>>();
-        let new_path = self.paths.iter().map(|p| p.len()).max().unwrap_or(0) * std::mem::size_of::<Cell>();
-        std::mem::size_of::<CtNode>()
-            + self.paths.len() * per_agent
-            + self.conflicts.capacity() * std::mem::size_of::<Conflict>()
-            + self.constraints.capacity() * std::mem::size_of::<Constraint>()
-            + new_path
-    }
-
-    fn f(&self) -> u64 {
-        self.lb + self.h
-    }
-
-    fn d(&self) -> usize {
-        self.conflicts.len()
-    }
-}
-
-/// A child before it joins the tree (it may be bypassed into its parent instead).
-struct Child {
-    constraints: Vec<Constraint>,
-    replanned: Vec<usize>,
-    paths: Vec<Path>,
-    lower_bounds: Vec<u32>,
-    mdds: Vec<Option<Rc<Mdd>>>,
-    conflicts: Vec<Conflict>,
-    cost: u64,
-}
-
-/// Running averages of the one-step errors.
-#[derive(Default)]
-struct Learning {
-    cost_error: f64,
-    distance_error: f64,
-    samples: u64,
-}
-
-impl Learning {
-    fn record(&mut self, parent: &CtNode, child: &CtNode) {
-        let parent_f = (parent.cost + parent.h) as f64;
-        let child_f = (child.cost + child.h) as f64;
-        self.cost_error += child_f - parent_f;
-        self.distance_error += child.d() as f64 - (parent.d() as f64 - 1.0);
-        self.samples += 1;
-    }
-
-    /// ĥ for a node with heuristic `h` and `d` conflicts.
-    fn estimate(&self, h: u64, d: usize) -> f64 {
-        if self.samples == 0 {
-            return h as f64;
-        }
-        let n = self.samples as f64;
-        let cost_error = (self.cost_error / n).max(0.0);
-        let distance_error = (self.distance_error / n).min(MAX_DISTANCE_ERROR);
-        h as f64 + cost_error * d as f64 / (1.0 - distance_error)
-    }
-}
 
 enum Pick {
     Focal,

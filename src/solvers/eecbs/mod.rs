@@ -18,6 +18,7 @@
 mod avoidance;
 mod conflicts;
 mod constraints;
+mod ct_node;
 mod heuristic;
 mod high_level;
 mod low_level;
