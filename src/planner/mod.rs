@@ -54,5 +54,6 @@ pub use options::{
     default_step_limit, step_limit, Mode, PlanSettings, PlannerOptions, PolicyOrder, PolicyReach, ShieldOptions,
     StepRule, DEFAULT_MODE,
 };
-pub use step::episode::{Episode, EpisodeError, RunError, SearchControl, StepBuffers, StepOutcome};
+pub use pending::StepBuffers;
+pub use step::episode::{Episode, EpisodeError, RunError, SearchControl, StepOutcome};
 pub use step::shield::ShieldStats;

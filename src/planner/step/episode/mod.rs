@@ -13,14 +13,12 @@ pub use fallback::SearchControl;
 use crate::core::distance::Targets;
 use crate::core::{Action, Cell, Coord, Instance, PlanMetrics, Solution, StepChecker, Violation};
 use crate::planner::options::{PlannerOptions, PolicyOrder, PolicyReach, ShieldOptions, StepRule};
-use crate::planner::pending::StepBuffer;
 use crate::planner::step::aim::{Aim, Fixed};
 use crate::planner::step::conflicts::ConflictResolver;
 use crate::planner::step::shield::{Neighbourhoods, PolicyPreference, Progress, ShieldStats};
 use crate::planner::step::techniques::{allowed_actions, choose, masked_softmax};
 use crate::planner::step::turning::Turning;
 use crate::policy::observation::{Encoder, ObservationBatch, ObservationError, ObservationSpec, World};
-use crate::policy::BatchPolicy;
 use crate::solvers::flow::FlowGuides;
 use crate::solvers::guidance::Guidance;
 use crate::solvers::guides::Guides;
@@ -164,22 +162,6 @@ impl Episode<Fixed> {
     /// The plan's metrics, non-arrived agents costing the step limit.
     pub fn metrics(&self) -> PlanMetrics {
         PlanMetrics::compute(&self.aim.0, &self.solution(), Some(self.step_limit))
-    }
-
-    /// Drives the episode to the end with a policy in this thread (tests, or a
-    /// single plan without an engine).
-    pub fn run_with(&mut self, policy: &mut dyn BatchPolicy) -> Result<(), RunError> {
-        self.run_to_end(Some(policy))
-    }
-
-    /// Drives the episode to the end; a step with no acting rows (PIBT alone,
-    /// a fallback plan) needs no policy, any other step fails without one.
-    pub fn run_to_end(&mut self, mut policy: Option<&mut dyn BatchPolicy>) -> Result<(), RunError> {
-        let mut buffers = StepBuffers::new(self.spec());
-        while !self.done {
-            self.step_with(policy.as_deref_mut(), &mut buffers)?;
-        }
-        Ok(())
     }
 }
 
@@ -398,22 +380,6 @@ impl<A: Aim> Episode<A> {
         })
     }
 
-    /// One step with a policy in this thread: observe, infer (only when the
-    /// step has rows) and apply. The synchronous drivers' step.
-    pub fn step_with(
-        &mut self,
-        policy: Option<&mut (dyn BatchPolicy + '_)>,
-        buffers: &mut StepBuffers,
-    ) -> Result<StepOutcome, RunError> {
-        buffers.logits.clear();
-        if let Some(batch) = buffers.buffer.observe(self) {
-            let inferred = policy.ok_or(RunError::NoPolicy).and_then(|p| Ok(p.logits(&batch, &mut buffers.logits)?));
-            buffers.buffer.give_back(batch);
-            inferred?;
-        }
-        Ok(self.apply(&buffers.logits)?)
-    }
-
     /// In the rotation model, makes the step's cell moves forward moves and
     /// turns ([`Turning::commit`]), every agent's step checked to be one action.
     fn turn_moves(&mut self) -> Result<(), EpisodeError> {
@@ -534,24 +500,6 @@ impl<A: Aim> Episode<A> {
 fn recent(path: &[Cell], history: usize) -> &[Cell] {
     let now = path.len() - 1;
     &path[now.saturating_sub(history)..now]
-}
-
-/// The observation buffer and logits a synchronous driver reuses from step
-/// to step.
-pub struct StepBuffers {
-    buffer: StepBuffer,
-    logits: Vec<f32>,
-}
-
-impl StepBuffers {
-    pub fn new(spec: ObservationSpec) -> StepBuffers {
-        StepBuffers { buffer: StepBuffer::new(spec), logits: Vec::new() }
-    }
-
-    /// The policy rows of the last step.
-    pub fn rows(&self) -> usize {
-        self.buffer.rows()
-    }
 }
 
 /// Driving an episode with a policy can fail in either.
