@@ -112,10 +112,38 @@ pub trait PlanSource: Send + Sync + 'static {
 /// A policy a session thread owns.
 pub type SessionPolicy = Box<dyn crate::policy::BatchPolicy + Send>;
 
+/// How a plan ended by itself.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Finished {
+    /// Every agent on its goal.
+    Solved,
+    /// The step limit came first.
+    StepLimit,
+}
+
+impl Finished {
+    /// The rule of a plan after `t` steps with agents at `positions`: over
+    /// once every agent is home, or at `step_limit` steps.
+    pub fn of(positions: &[Cell], goals: &[Cell], t: usize, step_limit: usize) -> Option<Finished> {
+        if positions == goals {
+            Some(Finished::Solved)
+        } else if t >= step_limit {
+            Some(Finished::StepLimit)
+        } else {
+            None
+        }
+    }
+}
+
 /// One running plan. Dropping it abandons the plan.
 pub trait PlanRun: Send {
     /// Computes the next time step and returns every agent's cell after it.
     fn step(&mut self) -> BoxFuture<'_, Result<Vec<Cell>, SourceError>>;
+
+    /// Whether the plan is over, and how (asked before every step, the
+    /// first included): the run decides, so the service never judges a
+    /// plan by a rule of its own.
+    fn finished(&self) -> Option<Finished>;
 
     /// The searches run since the last call (for metrics).
     fn take_search_reports(&mut self) -> Vec<SearchReport> {

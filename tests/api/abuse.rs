@@ -371,6 +371,10 @@ impl PlanRun for PanickingRun {
             panic!("a planner bug, planted by the test");
         })
     }
+
+    fn finished(&self) -> Option<himap::service::source::Finished> {
+        None
+    }
 }
 
 struct PanickingPolicy(ObservationSpec);

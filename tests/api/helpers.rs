@@ -8,7 +8,7 @@ use eventsource_stream::{Event, Eventsource};
 use futures_util::{Stream, StreamExt};
 use himap::core::grid::{Cell, Coord};
 use himap::service::plan::plan_request::PlanRequest;
-use himap::service::source::{BoxFuture, ModelInfo, ModelSet, PlanRun, PlanSource, SourceError};
+use himap::service::source::{BoxFuture, Finished, ModelInfo, ModelSet, PlanRun, PlanSource, SourceError};
 use himap::service::{Application, Settings};
 use serde_json::{json, Value};
 use std::net::SocketAddr;
@@ -60,6 +60,7 @@ impl PlanSource for GreedySource {
             delay: self.step_delay,
             faulty: self.faulty,
             t: 0,
+            step_limit: request.options.step_limit,
         }))
     }
 }
@@ -70,6 +71,7 @@ struct GreedyRun {
     delay: Duration,
     faulty: bool,
     t: usize,
+    step_limit: usize,
 }
 
 impl PlanRun for GreedyRun {
@@ -102,6 +104,10 @@ impl PlanRun for GreedyRun {
             self.current = next.clone();
             Ok(next)
         })
+    }
+
+    fn finished(&self) -> Option<Finished> {
+        Finished::of(&self.current, self.instance.goals(), self.t, self.step_limit)
     }
 }
 

@@ -13,7 +13,7 @@ use crate::service::config::Settings;
 use crate::service::models::ModelSetError;
 use crate::service::plan::plan_request::PlanRequest;
 use crate::service::source::{
-    BatchStats, BoxFuture, ModelInfo, ModelSet, PlanRun, PlanSource, SearchReport, SessionPolicy, SourceError,
+    BatchStats, BoxFuture, Finished, ModelInfo, ModelSet, PlanRun, PlanSource, SearchReport, SessionPolicy, SourceError,
 };
 use crate::solvers::{Budget, StopFlag};
 use std::path::Path;
@@ -163,6 +163,9 @@ impl PlanSource for EngineSource {
             Method::Whole(search) => {
                 return Ok(Box::new(SolverRun {
                     search,
+                    current: instance.starts().to_vec(),
+                    t: 0,
+                    step_limit: request.options.step_limit,
                     instance,
                     seed: request.options.seed,
                     pool: self.searches.clone(),
@@ -271,6 +274,13 @@ impl PlanRun for EngineRun {
         })
     }
 
+    /// As the episode says (None while a failed step left it lent out).
+    fn finished(&self) -> Option<Finished> {
+        let episode = self.episode.as_ref().filter(|e| e.is_done())?;
+        let home = episode.positions() == episode.instance().goals();
+        Some(if home { Finished::Solved } else { Finished::StepLimit })
+    }
+
     fn take_search_reports(&mut self) -> Vec<SearchReport> {
         std::mem::take(&mut self.reports)
     }
@@ -281,6 +291,10 @@ impl PlanRun for EngineRun {
 struct SolverRun {
     search: WholeSearch,
     instance: Arc<crate::core::Instance>,
+    /// Where the agents are after `t` steps, against `step_limit`.
+    current: Vec<Cell>,
+    t: usize,
+    step_limit: usize,
     seed: u64,
     pool: SearchPool,
     stop: StopFlag,
@@ -320,8 +334,14 @@ impl PlanRun for SolverRun {
             }
             let plan = self.plan.as_mut().ok_or_else(|| SourceError::Failed("no plan".into()))?;
             // Past the plan's end every agent waits on its goal.
-            Ok(plan.pop_front().unwrap_or_else(|| self.instance.goals().to_vec()))
+            self.current = plan.pop_front().unwrap_or_else(|| self.instance.goals().to_vec());
+            self.t += 1;
+            Ok(self.current.clone())
         })
+    }
+
+    fn finished(&self) -> Option<Finished> {
+        Finished::of(&self.current, self.instance.goals(), self.t, self.step_limit)
     }
 
     fn take_search_reports(&mut self) -> Vec<SearchReport> {

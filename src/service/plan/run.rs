@@ -12,7 +12,7 @@ use crate::service::plan::plan_events::{Accepted, AgentSummary, PlanEvent, Step,
 use crate::service::plan::plan_request::PlanRequest;
 use crate::service::plan::plan_view::PlanInstance;
 use crate::service::plan::store::{PlanEntry, Watcher};
-use crate::service::source::{PlanRun, SearchReport, SourceError};
+use crate::service::source::{Finished, PlanRun, SearchReport, SourceError};
 use crate::service::state::AppState;
 use axum::http::StatusCode;
 use futures_util::FutureExt;
@@ -175,7 +175,6 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
         positions: cells.iter().map(|&c| grid.coord(c)).collect(),
         at_goal: cells.iter().zip(goals).map(|(c, g)| c == g).collect(),
     };
-    let all_home = |cells: &[Cell]| cells.iter().zip(goals).all(|(c, g)| c == g);
 
     // Step 0 is the starts, checked like every other configuration.
     let outcome = if let Err(v) = checker.check_initial(grid, &current) {
@@ -187,11 +186,14 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
         let deadline = tokio::time::Instant::from_std(started + state.settings.plan_deadline());
         let mut t = 0;
         loop {
-            if all_home(&current) {
-                break Ok(Outcome::Solved);
+            match run.finished() {
+                Some(Finished::Solved) => break Ok(Outcome::Solved),
+                Some(Finished::StepLimit) => break Ok(Outcome::StepLimit),
+                None => {}
             }
+            // The run's contract, not a second rule: it says it is done by then.
             if t == opts.step_limit {
-                break Ok(Outcome::StepLimit);
+                break Err((Outcome::Failed, format!("the planner ran past the step limit of {}", opts.step_limit)));
             }
             if entry.is_cancelled() {
                 break Err((Outcome::Cancelled, "the client went away".into()));
