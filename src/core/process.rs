@@ -17,3 +17,17 @@ pub fn peak_resident_bytes() -> Option<u64> {
         status.lines().find_map(|l| l.strip_prefix("VmHWM:"))?.trim().trim_end_matches("kB").trim().parse().ok()?;
     Some(kb * 1024)
 }
+
+/// Hands the heap's freed memory back to the OS (a finished search's, or
+/// the high-water mark of a load that has passed). glibc keeps freed
+/// blocks in its arenas (measured on dcc-40x40 agents-064/027: RSS stayed at
+/// 348 MB after a LaCAM search with a 256 MiB budget had been dropped, and
+/// fell to 124 MB after `malloc_trim`), so without this one large search
+/// would set the process's footprint for good.
+pub fn release_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns free memory to the OS; it has no preconditions.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}

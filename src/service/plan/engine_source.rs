@@ -72,7 +72,7 @@ impl SearchPool {
         running.fetch_add(1, Ordering::SeqCst);
         tokio::task::spawn_blocking(move || {
             let result = search();
-            release_freed_memory();
+            crate::core::process::release_freed_memory();
             running.fetch_sub(1, Ordering::SeqCst);
             drop(slot);
             result
@@ -346,18 +346,5 @@ impl PlanRun for SolverRun {
 
     fn take_search_reports(&mut self) -> Vec<SearchReport> {
         std::mem::take(&mut self.reports)
-    }
-}
-
-/// Hands the heap a finished search freed back to the OS. glibc keeps freed
-/// blocks in its arenas (measured on dcc-40x40 agents-064/027: RSS stayed at
-/// 348 MB after a LaCAM search with a 256 MiB budget had been dropped, and
-/// fell to 124 MB after `malloc_trim`), so without this one large search
-/// would set the process's footprint for good.
-fn release_freed_memory() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: malloc_trim only returns free memory to the OS; it has no preconditions.
-    unsafe {
-        libc::malloc_trim(0);
     }
 }

@@ -294,6 +294,12 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
     drop(live);
     state.store.finished(entry.id);
     drop(permit);
+    // The last live plan of a burst: what the burst's tasks freed goes back
+    // to the OS, or glibc's arenas keep the burst's high-water mark for good
+    // (BENCHMARKS.md, "The soak with gRPC").
+    if state.live.available_permits() == state.settings.limits.max_live_plans {
+        tokio::task::spawn_blocking(crate::core::process::release_freed_memory);
+    }
 }
 
 fn record_searches(metrics: &crate::service::metrics::Metrics, reports: Vec<SearchReport>) {
