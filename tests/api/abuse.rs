@@ -128,6 +128,31 @@ async fn a_retry_after_the_session_ended_gets_the_first_answer() {
     }
 }
 
+/// A fast session of 40 robots (its thread mostly mid-step), 64 task posts
+/// of `tasks` tasks of `errands` errands each sent to it at once: how many
+/// were accepted and how many found the queue full (503 `overloaded`, the
+/// only other answer allowed), and the tasks it knows after.
+async fn flood_the_queue(app: &TestApp, tasks: usize, errands: usize) -> (u64, u64, Value) {
+    let robots: Vec<Value> = (0..40).map(|i| json!({"id": format!("r{i}"), "at": xy(i % 10, i / 10)})).collect();
+    let id = create(app, &json!({"map": {"rows": rows_10()}, "robots": robots, "options": {"clock": "fast"}})).await;
+    let path = format!("/sessions/{id}/tasks");
+    let tries = (0..64).map(|i| {
+        let path = path.clone();
+        async move { post(app, &path, &tasks_body(tasks, errands), Some(&format!("q-{i}"))).await }
+    });
+    let (mut accepted, mut busy) = (0, 0);
+    for r in futures_util::future::join_all(tries).await {
+        if r.status() == 200 {
+            accepted += 1;
+            continue;
+        }
+        let (status, body) = contract_error(r).await.unwrap();
+        assert_eq!((status, body["code"].as_str()), (503, Some("overloaded")), "{body}");
+        busy += 1;
+    }
+    (accepted, busy, state(app, &id).await["tasks"]["known"].clone())
+}
+
 #[tokio::test]
 async fn queued_commands_are_bounded_in_bytes() {
     // Room for hundreds of commands by number, for one post of ten
@@ -140,51 +165,17 @@ async fn queued_commands_are_bounded_in_bytes() {
         Duration::ZERO,
     )
     .await;
-    let robots: Vec<Value> = (0..40).map(|i| json!({"id": format!("r{i}"), "at": xy(i % 10, i / 10)})).collect();
-    let id = create(&app, &json!({"map": {"rows": rows_10()}, "robots": robots, "options": {"clock": "fast"}})).await;
-    let path = format!("/sessions/{id}/tasks");
-    let tries = (0..64).map(|i| {
-        let (app, path) = (&app, path.clone());
-        async move { post(app, &path, &tasks_body(10, 60), Some(&format!("b-{i}"))).await }
-    });
-    let (mut accepted, mut busy) = (0, 0);
-    for r in futures_util::future::join_all(tries).await {
-        if r.status() == 200 {
-            accepted += 1;
-            continue;
-        }
-        let (status, body) = contract_error(r).await.unwrap();
-        assert_eq!((status, body["code"].as_str()), (503, Some("overloaded")), "{body}");
-        busy += 1;
-    }
+    let (accepted, busy, known) = flood_the_queue(&app, 10, 60).await;
     assert!(accepted > 0 && busy > 0, "{accepted} accepted, {busy} busy: one post fits the bytes at a time");
-    assert_eq!(state(&app, &id).await["tasks"]["known"], 10 * accepted, "exactly the accepted posts were applied");
+    assert_eq!(known, 10 * accepted, "exactly the accepted posts were applied");
 }
 
 #[tokio::test]
 async fn a_full_command_queue_answers_503_and_what_it_accepted_is_applied() {
     let app = spawn_greedy(|s| s.sessions.command_queue = 1, Duration::ZERO).await;
-    // Many robots stepping as fast as they can: the thread is mostly mid-step.
-    let robots: Vec<Value> = (0..40).map(|i| json!({"id": format!("r{i}"), "at": xy(i % 10, i / 10)})).collect();
-    let id = create(&app, &json!({"map": {"rows": rows_10()}, "robots": robots, "options": {"clock": "fast"}})).await;
-    let path = format!("/sessions/{id}/tasks");
-    let tries = (0..64).map(|i| {
-        let (app, path) = (&app, path.clone());
-        async move { post(app, &path, &tasks_body(1, 1), Some(&format!("q-{i}"))).await }
-    });
-    let mut accepted = 0;
-    let mut busy = 0;
-    for r in futures_util::future::join_all(tries).await {
-        if r.status() == 200 {
-            accepted += 1;
-            continue;
-        }
-        let (status, body) = contract_error(r).await.unwrap();
-        assert_eq!((status, body["code"].as_str()), (503, Some("overloaded")), "{body}");
-        busy += 1;
-    }
+    let (accepted, busy, known) = flood_the_queue(&app, 1, 1).await;
     assert!(busy > 0, "64 posts at once into a queue of one: some must find it full");
-    assert_eq!(state(&app, &id).await["tasks"]["known"], accepted, "exactly the accepted posts were applied");
+    assert_eq!(known, accepted, "exactly the accepted posts were applied");
 }
 
 #[tokio::test]
