@@ -5,6 +5,7 @@
 use crate::cli::planner_args::{load_policy, InferenceArgs};
 use crate::core::formats::lorr::LorrProblem;
 use crate::core::motion::ActionModel;
+use crate::planner::lifelong::config::session_mode;
 use crate::planner::lifelong::SessionConfig;
 use crate::planner::{Mode, PolicyOrder, PolicyReach};
 use crate::policy::observation::NO_OBSERVATION;
@@ -29,7 +30,7 @@ pub struct Args {
     /// How each step is planned: PIBT alone, or the learned policy behind
     /// the PIBT shield (as many robots' rows as the step's budget affords,
     /// the rest by distance).
-    #[arg(long, value_enum, default_value_t = SessionConfig::default().mode)]
+    #[arg(long, default_value_t = SessionConfig::default().mode, value_parser = session_mode)]
     mode: Mode,
     /// Model file for `shielded` (the shipped model by default).
     #[arg(long, default_value = crate::policy::DEFAULT_MODEL)]

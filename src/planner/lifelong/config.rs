@@ -73,6 +73,14 @@ fn session_modes() -> String {
     SESSION_MODES.map(Mode::as_str).join(", ")
 }
 
+/// A session's mode by name, as a flag reads it: a name that is no mode
+/// and a mode that plans no sessions are refused alike.
+pub fn session_mode(text: &str) -> Result<Mode, String> {
+    Mode::parse(text)
+        .filter(|m| SESSION_MODES.contains(m))
+        .ok_or_else(|| format!("expected one of {}", session_modes()))
+}
+
 impl SessionConfig {
     /// The one check of a session's settings.
     pub fn check(&self) -> Result<(), SessionConfigError> {
