@@ -22,6 +22,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let file = args.config.or_else(|| Path::new(DEFAULT_CONFIG).exists().then(|| DEFAULT_CONFIG.into()));
     let settings = Settings::load(file.as_deref()).context("reading the configuration")?;
     telemetry::init(&settings.log);
+    crate::core::process::cap_malloc_arenas();
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the runtime")?;
     runtime.block_on(async {
         // Loads the model and starts the inference workers before binding.

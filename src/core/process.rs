@@ -31,3 +31,24 @@ pub fn release_freed_memory() {
         libc::malloc_trim(0);
     }
 }
+
+/// Caps glibc's malloc arenas at one per core (glibc's own cap is eight per
+/// core) for a long-running server whose threads come and go with its load:
+/// every arena keeps what a burst freed in it, so a passed burst of 400
+/// plans left the server tens of MiB above its start for good (BENCHMARKS.md,
+/// "The soak with gRPC"). The `MALLOC_ARENA_MAX` environment variable, if
+/// set, is left to decide. Call before the threads start.
+pub fn cap_malloc_arenas() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        if std::env::var_os("MALLOC_ARENA_MAX").is_some() {
+            return;
+        }
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get()).max(2);
+        // SAFETY: mallopt only sets an allocator parameter; it has no preconditions.
+        unsafe {
+            libc::mallopt(libc::M_ARENA_MAX, cores as libc::c_int);
+        }
+    }
+}
+
