@@ -51,4 +51,3 @@ pub fn cap_malloc_arenas() {
         }
     }
 }
-
