@@ -188,7 +188,9 @@ async fn main() {
     }
     // Every client is connected (each got its snapshot): start the clock.
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let r = client.post(format!("http://{}/sessions/{id}/resume", server.addr)).send().await.expect("resume");
+    // A JSON body, as the route asks (no cross-site form can resume a session).
+    let resume = client.post(format!("http://{}/sessions/{id}/resume", server.addr)).json(&json!({}));
+    let r = resume.send().await.expect("resume");
     assert_eq!(r.status(), 200);
     let started = Instant::now();
     let limit = Duration::from_secs_f64(o.steps as f64 * o.step_seconds * 2.0 + 120.0);

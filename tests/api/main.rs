@@ -19,6 +19,8 @@ mod ops;
 mod plan;
 mod proto;
 mod search;
+mod session_inputs;
+mod session_memory;
 mod sessions;
 mod shutdown;
 mod view;

@@ -12,11 +12,11 @@ use serde_json::{json, Value};
 use std::collections::HashMap;
 use std::time::Duration;
 
-async fn post(app: &TestApp, path: &str, body: &Value) -> reqwest::Response {
+pub(crate) async fn post(app: &TestApp, path: &str, body: &Value) -> reqwest::Response {
     app.send_raw("POST", path, &[("content-type", "application/json")], body.to_string()).await
 }
 
-async fn create(app: &TestApp, body: &Value) -> Value {
+pub(crate) async fn create(app: &TestApp, body: &Value) -> Value {
     let r = post(app, "/sessions", body).await;
     assert_eq!(r.status(), 201, "{}", r.text().await.unwrap_or_default());
     r.json().await.expect("the state is JSON")
@@ -58,11 +58,11 @@ async fn read_events(
     out
 }
 
-fn robot(id: &str, x: i32, y: i32) -> Value {
+pub(crate) fn robot(id: &str, x: i32, y: i32) -> Value {
     json!({"id": id, "at": xy(x, y)})
 }
 
-fn task(errands: &[(i32, i32)]) -> Value {
+pub(crate) fn task(errands: &[(i32, i32)]) -> Value {
     json!({"errands": errands.iter().map(|&(x, y)| xy(x, y)).collect::<Vec<_>>()})
 }
 
@@ -427,104 +427,6 @@ async fn last_event_id_resumes_inside_the_window_and_gets_a_snapshot_beyond_it()
     );
 }
 
-#[tokio::test]
-async fn each_bad_input_is_a_contract_error_naming_its_field() {
-    let app = spawn_greedy(
-        |s| {
-            s.sessions.max_robots = 3;
-            s.sessions.max_map_side = 12;
-            s.sessions.max_open_tasks = 2;
-        },
-        Duration::ZERO,
-    )
-    .await;
-    let map = json!({"rows": rows_10()});
-    let two = json!([robot("a", 0, 0), robot("b", 1, 0)]);
-    let cases = [
-        (json!({"map": map, "robots": [robot("a", 0, 0), robot("a", 1, 0)]}), "duplicate_robot_id", "robots[1].id"),
-        (json!({"map": map, "robots": [robot("a", 0, 0), robot("b", 0, 0)]}), "duplicate_start", "robots[1].at"),
-        (json!({"map": map, "robots": [robot("a", 3, 5)]}), "on_obstacle", "robots[0].at"),
-        (json!({"map": map, "robots": [robot("a", 10, 0)]}), "off_map", "robots[0].at"),
-        (
-            json!({"map": map, "robots": (0..4).map(|i| robot(&i.to_string(), i, 0)).collect::<Vec<_>>()}),
-            "too_many_robots",
-            "robots",
-        ),
-        (json!({"map": {"rows": vec![".".repeat(13); 2]}, "robots": [robot("a", 0, 0)]}), "map_too_large", "map.rows"),
-        (
-            json!({"map": map, "robots": two, "tasks": [task(&[(1, 1)]), task(&[(2, 2)]), task(&[(3, 3)])]}),
-            "too_many_tasks",
-            "tasks",
-        ),
-        (json!({"map": map, "robots": two, "tasks": [task(&[(1, 1), (4, 5)])]}), "on_obstacle", "tasks[0].errands[1]"),
-        (json!({"map": map, "robots": two, "options": {"mode": "himap"}}), "unsupported_mode", "options.mode"),
-        (
-            json!({"map": map, "robots": two, "options": {"mode": "shielded", "model": "nope"}}),
-            "unknown_model",
-            "options.model",
-        ),
-        (
-            json!({"map": map, "robots": two, "options": {"step_seconds": 0.001}}),
-            "invalid_step_seconds",
-            "options.step_seconds",
-        ),
-        (json!({"map": map, "robots": two, "options": {"guides": "lanes"}}), "invalid_guides", "options.guides"),
-        (
-            json!({"map": map, "robots": two, "options": {"action_model": "hex"}}),
-            "invalid_action_model",
-            "options.action_model",
-        ),
-        (
-            json!({"map": map, "robots": two, "options": {"mode": "shielded", "action_model": "rotation"}}),
-            "unsupported_action_model",
-            "options.action_model",
-        ),
-    ];
-    for (body, code, field) in cases {
-        let (status, e) = contract_error(post(&app, "/sessions", &body).await).await.unwrap();
-        assert_eq!((status, e["code"].as_str(), e["field"].as_str()), (422, Some(code), Some(field)), "{body}");
-    }
-    // What does not fit the schema is a 400, as for `POST /plan`.
-    let (status, e) =
-        contract_error(post(&app, "/sessions", &json!({"map": map, "robots": two, "colour": 1})).await).await.unwrap();
-    assert_eq!((status, e["code"].as_str(), e["field"].as_str()), (400, Some("unknown_field"), Some("colour")));
-    let r = app.send_raw("POST", "/sessions", &[("content-type", "text/plain")], "{}").await;
-    assert_eq!(contract_error(r).await.unwrap().0, 415);
-
-    let id = create(&app, &json!({"map": map, "robots": two, "options": {"step_seconds": 0.05}})).await["id"]
-        .as_str()
-        .unwrap()
-        .to_owned();
-    let path = |tail: &str| format!("/sessions/{id}{tail}");
-    let commands = [
-        ("/goals", json!({"goals": [{"robot": "z", "goal": xy(1, 1)}]}), "unknown_robot", "goals[0].robot"),
-        ("/goals", json!({"goals": [{"robot": "a", "goal": xy(-1, 1)}]}), "off_map", "goals[0].goal"),
-        ("/goals", json!({"goals": [{"robot": "a", "goal": xy(2, 5)}]}), "on_obstacle", "goals[0].goal"),
-        ("/tasks", json!({"tasks": [task(&[(1, 1)]), task(&[(1, 1)]), task(&[(1, 1)])]}), "too_many_tasks", "tasks"),
-        ("/tasks", json!({"tasks": [{"errands": []}]}), "no_errands", "tasks[0].errands"),
-        ("/positions", json!({"positions": [{"robot": "a", "at": xy(1, 0)}]}), "collision", "positions[0].at"),
-        ("/positions", json!({"positions": [{"robot": "b", "at": xy(1, 5)}]}), "on_obstacle", "positions[0].at"),
-        ("/positions", json!({"positions": [{"robot": "b", "at": xy(3, 0)}]}), "jump", "positions[0].at"),
-    ];
-    for (route, body, code, field) in commands {
-        let (status, e) = contract_error(post(&app, &path(route), &body).await).await.unwrap();
-        assert_eq!((status, e["code"].as_str(), e["field"].as_str()), (422, Some(code), Some(field)), "{route} {body}");
-    }
-    // One task fits; the next two would make three open.
-    assert_eq!(post(&app, &path("/tasks"), &json!({"tasks": [task(&[(1, 1)])]})).await.status(), 200);
-
-    for unknown in ["/sessions/00000000-0000-0000-0000-000000000000", "/sessions/not-a-uuid"] {
-        let (status, e) = contract_error(app.get(unknown).await).await.unwrap();
-        assert_eq!(
-            (status, e["code"].as_str(), e["field"].as_str()),
-            (404, Some("not_found"), Some("id")),
-            "{unknown}"
-        );
-    }
-    let r = post(&app, "/sessions/00000000-0000-0000-0000-000000000000/tasks", &json!({"tasks": []})).await;
-    assert_eq!(contract_error(r).await.unwrap().0, 404);
-}
-
 /// A map in two parts that no path joins: columns 0-1 and 3-4.
 fn split_map() -> Value {
     json!({"rows": ["..@..", "..@..", "..@.."]})
@@ -622,118 +524,4 @@ async fn session_routes_need_the_token() {
     let r = app.client.get(app.url("/sessions/00000000-0000-0000-0000-000000000000/events")).send().await.unwrap();
     assert_eq!(r.status(), 401);
     assert_eq!(post(&app, "/sessions", &body).await.status(), 201, "with the token");
-}
-
-/// A 40 x 40 warehouse-like floor: shelves of three cells on every fourth row.
-fn shelves_40() -> Vec<String> {
-    (0..40).map(|y| (0..40).map(|x| if y % 4 == 2 && x % 5 != 0 { '@' } else { '.' }).collect()).collect()
-}
-
-fn shelf_free_cells() -> Vec<(i32, i32)> {
-    let rows = shelves_40();
-    (0..40)
-        .flat_map(|y| (0..40).map(move |x| (x, y)))
-        .filter(|&(x, y)| rows[y as usize].as_bytes()[x as usize] == b'.')
-        .collect()
-}
-
-/// A long session keeps its memory bounded: 60 000 fast steps of 200
-/// robots, tasks posted while they run, one stream client that falls
-/// behind and catches up from snapshots; the server's RSS (a child `himap
-/// serve`, so the figure is the server's alone) grows by less than 16 MiB
-/// from step 6 000 to the end, and does not grow with the tasks done: the
-/// slope of RSS over tasks finished (a least-squares fit of every sample
-/// from step 6 000 on) stays under [`LEAK_BYTES_PER_TASK`], which a leak of
-/// one task record per finished task would exceed.
-/// The most RSS a finished task may add, on the trend over the whole run.
-/// A finished task's record (its id, its errands, its robot) is larger than
-/// this, so keeping it is caught; the allocator's one-off steps, spread over
-/// the tens of thousands of tasks a run finishes, stay well under it.
-const LEAK_BYTES_PER_TASK: f64 = 16.0;
-
-/// The least-squares slope of `y` over `x`; None when `x` does not vary.
-fn slope(samples: &[(f64, f64)]) -> Option<f64> {
-    let n = samples.len() as f64;
-    let (mx, my) = samples.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
-    let (sxy, sxx) = samples.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + (x - mx) * (y - my), b + (x - mx).powi(2)));
-    (sxx > 0.0).then(|| sxy / sxx)
-}
-
-#[test]
-fn a_long_session_keeps_its_memory_bounded() {
-    use crate::engine::{model, serve, ChildServer};
-    let server =
-        ChildServer::start(serve(&[("HIMAP_MODEL__PATH", model().0.to_str().unwrap()), ("HIMAP_LOG__FORMAT", "json")]));
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
-    rt.block_on(async {
-        let client = reqwest::Client::builder().no_proxy().build().unwrap();
-        let free = shelf_free_cells();
-        let robots: Vec<Value> = (0..200).map(|i| robot(&format!("r{i}"), free[i * 6].0, free[i * 6].1)).collect();
-        let batch = |k: usize| -> Vec<Value> {
-            (0..300).map(|j| task(&[free[(k * 300 + j) * 7 % free.len()], free[(k * 300 + j) * 13 % free.len()]])).collect()
-        };
-        let horizon = 60_000;
-        let body = json!({"map": {"rows": shelves_40()}, "robots": robots, "tasks": batch(0),
-            "options": {"clock": "fast", "horizon": horizon, "seed": 5}});
-        let r = client.post(server.url("/sessions")).json(&body).send().await.unwrap();
-        assert_eq!(r.status(), 201);
-        let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
-        let r = client.get(server.url(&format!("/sessions/{id}/events"))).header("accept", "text/event-stream").send().await.unwrap();
-        let follower = tokio::spawn(async move {
-            let mut events = events(r);
-            let (mut last_seq, mut snapshots, mut steps) = (0u64, 0, 0);
-            while let Some(e) = events.next().await {
-                let seq: u64 = e.id.parse().unwrap();
-                assert!(seq >= last_seq, "ids never go back: {last_seq} then {seq}");
-                last_seq = seq;
-                snapshots += (e.event == "snapshot") as usize;
-                steps += (e.event == "step") as usize;
-                if e.event == "ended" {
-                    break;
-                }
-            }
-            (snapshots, steps)
-        });
-        // The controller: more tasks whenever the open pool runs low.
-        let (mut at_start, mut posted) = (None, 1);
-        // (tasks done, RSS bytes) from the early sample on.
-        let mut samples: Vec<(f64, f64)> = Vec::new();
-        let deadline = tokio::time::Instant::now() + Duration::from_secs(600);
-        let state = loop {
-            assert!(tokio::time::Instant::now() < deadline, "the session did not end");
-            let state: Value = client.get(server.url(&format!("/sessions/{id}"))).send().await.unwrap().json().await.unwrap();
-            if state["status"] == "ended" {
-                break state;
-            }
-            if at_start.is_none() && state["t"].as_u64() >= Some(horizon / 10) {
-                at_start = Some(server.rss_bytes());
-            }
-            if at_start.is_some() {
-                let done = state["tasks"]["done"].as_u64().expect("tasks done") as f64;
-                samples.push((done, server.rss_bytes() as f64));
-            }
-            if state["tasks"]["open"].as_u64() < Some(600) {
-                let r = client.post(server.url(&format!("/sessions/{id}/tasks"))).json(&json!({"tasks": batch(posted)})).send().await.unwrap();
-                assert!(matches!(r.status().as_u16(), 200 | 409), "{}", r.text().await.unwrap_or_default());
-                posted += 1;
-            }
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        };
-        let end = server.rss_bytes();
-        let (snapshots, steps) = follower.await.unwrap();
-        assert_eq!((state["ended_reason"].as_str(), state["t"].as_u64()), (Some("horizon"), Some(horizon)));
-        let done = state["tasks"]["done"].as_u64().unwrap();
-        let start = at_start.expect("the early sample was taken");
-        eprintln!(
-            "session soak: RSS {} MiB at step {}, {} MiB at the end; {done} tasks, {posted} batches; the client saw {steps} steps, {snapshots} snapshots",
-            start >> 20,
-            horizon / 10,
-            end >> 20
-        );
-        assert!(done > 5000, "{done} tasks done");
-        assert!(end < start + (16 << 20), "RSS grew from {start} to {end} bytes");
-        let per_task = slope(&samples).expect("tasks were finished between the samples");
-        eprintln!("session soak: {per_task:.1} bytes of RSS per finished task over {} samples", samples.len());
-        assert!(per_task < LEAK_BYTES_PER_TASK, "RSS grows {per_task:.1} bytes per finished task");
-    });
 }
