@@ -149,6 +149,10 @@ pub struct SessionOptions {
     /// (counted from the step's start, tables included); robots still
     /// waiting for one go by distance this step.
     pub guide_share: f64,
+    /// Share of the step budget by which free robots take tasks (posted
+    /// tasks measured first); the rest is the step's tail, so that an
+    /// assignment that runs to its deadline does not make the step late.
+    pub assign_share: f64,
 }
 
 impl Default for SessionOptions {
@@ -164,6 +168,7 @@ impl Default for SessionOptions {
             flow: Some(FlowWeights::default()),
             model: ActionModel::Grid,
             guide_share: 0.6,
+            assign_share: 0.9,
         }
     }
 }

@@ -28,8 +28,9 @@
 //!    rest by distance;
 //! 4. robots on their next errand complete it, robots on their controller's
 //!    goal have reached it; either is then free, and free robots take open
-//!    tasks ([`TaskBoard::assign_free`]) until the step's budget ends (tasks
-//!    revealed or posted since measured first); robots it had no time for
+//!    tasks ([`TaskBoard::assign_free`]) until the step's assignment share
+//!    of its budget ends (tasks revealed or posted since measured first),
+//!    leaving the rest of the budget to the step's tail; robots it had no time for
 //!    are served first on the next step.
 //!
 //! Every table alive counts against the session's bound
@@ -482,7 +483,8 @@ impl Session {
         report.revealed = (hidden_from..self.board.revealed_first()).collect();
         let goal_of = &self.goal_of;
         let busy = |r: usize| goal_of[r].is_some();
-        report.assigned = self.board.assign_free(self.episode.positions(), busy, Some(started + budget));
+        let assign_by = started + budget.mul_f64(self.options.assign_share.clamp(0.0, 1.0));
+        report.assigned = self.board.assign_free(self.episode.positions(), busy, Some(assign_by));
         report.seconds = started.elapsed().as_secs_f64();
         report.overran = started.elapsed() > budget;
         Ok(report)
