@@ -53,7 +53,8 @@ FROM debian:bookworm-slim AS runtime
 RUN apt-get update \
  && apt-get install -y --no-install-recommends ca-certificates curl \
  && rm -rf /var/lib/apt/lists/* \
- && useradd --system --uid 10001 --home-dir /srv/himap --shell /usr/sbin/nologin himap
+ && useradd --system --uid 10001 --home-dir /srv/himap --shell /usr/sbin/nologin himap \
+ && install -d -o 10001 -g 10001 /var/lib/himap
 COPY --from=build /out/torch /opt/libtorch
 ENV LD_LIBRARY_PATH=/opt/libtorch/torch/lib
 COPY --from=build /src/target/release/himap /usr/local/bin/himap
@@ -66,7 +67,11 @@ USER 10001:10001
 ENV HIMAP_SERVER__LISTEN=0.0.0.0:8080 \
     HIMAP_SERVER__OPS_LISTEN=0.0.0.0:9090 \
     HIMAP_SERVER__GRPC_LISTEN=0.0.0.0:50051 \
-    HIMAP_LOG__FORMAT=json
+    HIMAP_LOG__FORMAT=json \
+    HIMAP_SESSIONS__DATA_DIR=/var/lib/himap
+# The embedded session store: a container restarted on this volume takes its
+# sessions up again.
+VOLUME /var/lib/himap
 EXPOSE 8080 9090 50051
 HEALTHCHECK --interval=15s --timeout=3s --start-period=30s --retries=3 \
   CMD ["curl", "-fsS", "http://127.0.0.1:9090/readyz"]

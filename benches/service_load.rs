@@ -123,6 +123,7 @@ async fn run(o: &Opts, model: &std::path::Path, batching: bool, bodies: Arc<Vec<
     let mut s = Settings::defaults();
     s.server.listen = "127.0.0.1:0".into();
     s.server.grpc_listen = String::new();
+    s.sessions.store = "memory".into();
     s.model.path = model.to_owned();
     s.model.precision = match o.precision.as_str() {
         "bf16" => himap::policy::PrecisionChoice::Bf16,

@@ -24,7 +24,10 @@ impl Server {
             .env("HIMAP_SERVER__LISTEN", "127.0.0.1:0")
             .env("HIMAP_SERVER__GRPC_LISTEN", "127.0.0.1:0")
             .env("HIMAP_LOG__FORMAT", "json")
-            .env("HIMAP_LOG__LEVEL", "warn,himap::service::startup=info");
+            .env("HIMAP_LOG__LEVEL", "warn,himap::service::startup=info")
+            // Each bench measures its own server: no session store unless
+            // it names one (`HIMAP_SESSIONS__STORE` in `env`).
+            .env("HIMAP_SESSIONS__STORE", "memory");
         for (k, v) in env {
             cmd.env(k, v);
         }

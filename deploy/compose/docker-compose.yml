@@ -25,6 +25,9 @@ services:
       HIMAP_SERVER__AUTH: none
     volumes:
       - ./models:/models:ro
+      # The embedded session store: `docker compose restart himap` (or a
+      # crash) takes the sessions up again where they were.
+      - himap-sessions:/var/lib/himap
     ports:
       - "127.0.0.1:8080:8080"
       - "127.0.0.1:50051:50051"
@@ -56,3 +59,6 @@ services:
       - "127.0.0.1:3000:3000"
     depends_on:
       - prometheus
+
+volumes:
+  himap-sessions:

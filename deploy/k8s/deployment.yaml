@@ -64,6 +64,13 @@ spec:
             # *.safetensors on the himap-models volume (models-pvc.yaml).
             - name: HIMAP_MODELS__DIR
               value: /models
+            # The embedded session store (sessions.store = "sqlite"). An
+            # emptyDir outlives the container, not the pod: a container that
+            # crashes or is OOM-killed comes back with its sessions; a pod
+            # replaced by a rolling update starts without them (sessions
+            # shared across replicas need the PostgreSQL store, issue 41).
+            - name: HIMAP_SESSIONS__DATA_DIR
+              value: /var/lib/himap
             # Required: without the Secret the pod does not start (and were
             # the variable empty, himap refuses to serve on 0.0.0.0 without
             # a token; server.auth = "none" is the explicit way out).
@@ -80,6 +87,8 @@ spec:
             - name: models
               mountPath: /models
               readOnly: true
+            - name: sessions
+              mountPath: /var/lib/himap
           # Model loading happens before the listeners open.
           startupProbe:
             httpGet:
@@ -130,3 +139,6 @@ spec:
           persistentVolumeClaim:
             claimName: himap-models
             readOnly: true
+        - name: sessions
+          emptyDir:
+            sizeLimit: 2Gi

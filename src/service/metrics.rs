@@ -75,6 +75,15 @@ pub struct Metrics {
     /// thread: the session ends `failed`) or `plan` (a plan's task: the plan
     /// ends with an `internal` error event).
     pub panics: IntCounterVec,
+    /// The session store (issue 41): one commit of the writer's batch.
+    pub store_write_seconds: Histogram,
+    pub store_bytes_written: IntCounter,
+    pub store_errors: IntCounter,
+    /// Bytes of each session state written (a snapshot every `snapshot_steps`).
+    pub store_state_bytes: Histogram,
+    /// Sessions taken up again from the store at start-up, and how long each took.
+    pub sessions_resumed: IntCounter,
+    pub session_resume_seconds: Histogram,
 }
 
 fn exp_buckets(start: f64, factor: f64, n: usize) -> Vec<f64> {
@@ -177,6 +186,30 @@ impl Metrics {
         for label in ["session", "plan"] {
             panics.with_label_values(&[label]);
         }
+        let histogram = |name: &str, help: &str, buckets| {
+            Histogram::with_opts(HistogramOpts::new(name, help).buckets(buckets)).expect("metric")
+        };
+        let store_write_seconds = histogram(
+            "himap_store_write_seconds",
+            "Wall time of one session-store commit (a batch of sessions' writes)",
+            exp_buckets(0.0001, 2.0, 16),
+        );
+        let store_bytes_written = counter(
+            "himap_store_written_bytes_total",
+            "Bytes of journal entries and states committed to the session store",
+        );
+        let store_errors = counter("himap_store_errors_total", "Session-store commits that failed");
+        let store_state_bytes = histogram(
+            "himap_store_state_bytes",
+            "Bytes of one session state written to the store",
+            exp_buckets(1024.0, 4.0, 10),
+        );
+        let sessions_resumed = counter("himap_sessions_resumed_total", "Sessions taken up again from the store");
+        let session_resume_seconds = histogram(
+            "himap_session_resume_seconds",
+            "Wall time to take one session up again from the store",
+            exp_buckets(0.001, 2.0, 16),
+        );
         for model_id in &model_ids {
             build_info.with_label_values(&[env!("CARGO_PKG_VERSION"), model_id]).set(1);
         }
@@ -202,6 +235,12 @@ impl Metrics {
             Box::new(session_goals_reached.clone()),
             Box::new(sessions_ended.clone()),
             Box::new(panics.clone()),
+            Box::new(store_write_seconds.clone()),
+            Box::new(store_bytes_written.clone()),
+            Box::new(store_errors.clone()),
+            Box::new(store_state_bytes.clone()),
+            Box::new(sessions_resumed.clone()),
+            Box::new(session_resume_seconds.clone()),
         ] {
             registry.register(c).expect("metric names are unique");
         }
@@ -226,6 +265,12 @@ impl Metrics {
             session_goals_reached,
             sessions_ended,
             panics,
+            store_write_seconds,
+            store_bytes_written,
+            store_errors,
+            store_state_bytes,
+            sessions_resumed,
+            session_resume_seconds,
         }
     }
 

@@ -6,6 +6,7 @@ use crate::service::metrics::Metrics;
 use crate::service::plan::engine_source::EngineSource;
 use crate::service::plan::store::PlanStore;
 use crate::service::routes;
+use crate::service::session::store::{self, writer::StoreWriter};
 use crate::service::session::SessionServer;
 use crate::service::shutdown::Shutdown;
 use crate::service::source::PlanSource;
@@ -29,6 +30,29 @@ pub enum StartupError {
     Serve(std::io::Error),
     #[error("serving gRPC: {0}")]
     Grpc(#[from] tonic::transport::Error),
+}
+
+/// Opens `sessions.store` and starts its writer (None for `memory`), or
+/// says why it could not: the server then starts for plans and refuses
+/// sessions, rather than not start at all.
+async fn open_session_store(settings: &Settings, metrics: &Arc<Metrics>) -> (Option<Arc<StoreWriter>>, Option<String>) {
+    let (kind, dir) = (settings.sessions.store.clone(), settings.sessions.data_dir.clone());
+    let opened = tokio::task::spawn_blocking(move || store::open(&kind, &dir)).await;
+    let store = match opened {
+        Ok(Ok(store)) => store,
+        Ok(Err(e)) => {
+            tracing::error!(error = %e, "the session store could not be opened; sessions are refused until a restart");
+            return (None, Some(e.to_string()));
+        }
+        Err(e) => return (None, Some(e.to_string())),
+    };
+    if !store.is_durable() {
+        return (None, None);
+    }
+    match StoreWriter::start(store, metrics.clone()) {
+        Ok(writer) => (Some(Arc::new(writer)), None),
+        Err(e) => (None, Some(format!("its writer thread did not start: {e}"))),
+    }
 }
 
 pub struct Application {
@@ -86,6 +110,7 @@ impl Application {
         let (ops_addr, grpc_addr) = (local(&ops)?, local(&grpc)?);
         let metrics = Arc::new(Metrics::new(source.clone()));
         let shutdown = Shutdown::new();
+        let (writer, store_error) = open_session_store(&settings, &metrics).await;
         let state = Arc::new(AppState {
             store: PlanStore::new(
                 settings.retention(),
@@ -93,16 +118,24 @@ impl Application {
                 settings.plans.max_retained_mb << 20,
             ),
             live: Arc::new(Semaphore::new(settings.limits.max_live_plans)),
-            sessions: crate::service::session::SessionHub::new(SessionServer {
-                limits: settings.sessions.clone(),
-                metrics: metrics.clone(),
-                shutdown: shutdown.clone(),
-            }),
+            sessions: crate::service::session::SessionHub::new(
+                SessionServer {
+                    limits: settings.sessions.clone(),
+                    metrics: metrics.clone(),
+                    shutdown: shutdown.clone(),
+                    writer,
+                },
+                store_error,
+            ),
             metrics,
             source,
             shutdown,
             settings,
         });
+        let resumed = crate::service::session::api::resume_all(&state).await;
+        if resumed > 0 {
+            tracing::info!(sessions = resumed, "sessions taken up from the store");
+        }
         Ok(Application { state, api, ops, grpc, api_addr, ops_addr, grpc_addr })
     }
 
@@ -186,6 +219,15 @@ impl Application {
         )
         .await;
         drainer.abort();
+        // Sessions the store keeps stop at their thread's next look at the
+        // shutdown (a step or 100 ms), each writing its state; the process
+        // goes only once those writes are committed.
+        let stopping = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while state.sessions.live() > 0 && std::time::Instant::now() < stopping {
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        }
+        let flushing = state.clone();
+        let _ = tokio::task::spawn_blocking(move || flushing.sessions.flush()).await;
         tracing::info!("stopped");
         result
     }

@@ -17,6 +17,7 @@ async fn spawn_default() -> TestApp {
     s.server.grpc_listen = "127.0.0.1:0".into();
     s.model.path = model().0.clone();
     s.workers.torch_threads = 1;
+    s.sessions.data_dir = fresh_data_dir();
     finish_spawn(Application::build(s).await.expect("the default server builds"), None)
 }
 

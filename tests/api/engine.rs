@@ -142,7 +142,8 @@ pub fn serve(env: &[(&str, &str)]) -> std::process::Child {
     cmd.arg("serve")
         .env("HIMAP_SERVER__LISTEN", "127.0.0.1:0")
         .env("HIMAP_SERVER__GRPC_LISTEN", "127.0.0.1:0")
-        .env("HIMAP_WORKERS__TORCH_THREADS", "1");
+        .env("HIMAP_WORKERS__TORCH_THREADS", "1")
+        .env("HIMAP_SESSIONS__DATA_DIR", crate::helpers::fresh_data_dir());
     cmd.env_remove("RUST_LOG");
     for (k, v) in env {
         cmd.env(k, v);

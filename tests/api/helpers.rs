@@ -132,7 +132,18 @@ pub fn test_settings() -> Settings {
     s.limits.max_map_side = 64;
     s.server.body_limit_bytes = 64 * 1024;
     s.shutdown.drain_seconds = 5.0;
+    // The default store, in a directory of this server's own: a test's
+    // sessions are written as a deployed server's are, and no other test's
+    // server takes them up.
+    s.sessions.data_dir = fresh_data_dir();
     s
+}
+
+/// A new, empty directory under the target's scratch space.
+pub fn fresh_data_dir() -> std::path::PathBuf {
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("sessions").join(uuid::Uuid::new_v4().to_string());
+    std::fs::create_dir_all(&dir).expect("a scratch directory");
+    dir
 }
 
 pub async fn spawn_app(settings: Settings, source: Arc<dyn PlanSource>) -> TestApp {

@@ -47,6 +47,7 @@ pub mod footprint;
 pub mod fresh_goals;
 mod reach;
 pub mod record;
+pub mod resume;
 pub mod rows;
 mod run;
 pub mod tasks;
@@ -461,8 +462,23 @@ impl Session {
         self.episode.step_with(policy, &mut self.buffers)?;
         let policy_rows = self.buffers.rows();
         self.rows.record(policy_rows, stepped.elapsed());
+        let mut report = self.settle();
+        report.policy_rows = policy_rows;
+        let goal_of = &self.goal_of;
+        let busy = |r: usize| goal_of[r].is_some();
+        let assign_by = started + budget.mul_f64(self.options.assign_share.clamp(0.0, 1.0));
+        report.assigned = self.board.assign_free(self.episode.positions(), busy, Some(assign_by));
+        report.seconds = started.elapsed().as_secs_f64();
+        report.overran = started.elapsed() > budget;
+        Ok(report)
+    }
+
+    /// After a move: robots on their controller's goal have reached it,
+    /// robots on their next errand complete it, and finished tasks reveal
+    /// the next of the first ones. The step's report so far (no assignment).
+    fn settle(&mut self) -> StepReport {
         let t = self.episode.step();
-        let mut report = StepReport { t, policy_rows, ..StepReport::default() };
+        let mut report = StepReport { t, ..StepReport::default() };
         let hidden_from = self.board.revealed_first();
         for r in 0..self.num_robots() {
             let at = self.positions()[r];
@@ -481,13 +497,7 @@ impl Session {
             }
         }
         report.revealed = (hidden_from..self.board.revealed_first()).collect();
-        let goal_of = &self.goal_of;
-        let busy = |r: usize| goal_of[r].is_some();
-        let assign_by = started + budget.mul_f64(self.options.assign_share.clamp(0.0, 1.0));
-        report.assigned = self.board.assign_free(self.episode.positions(), busy, Some(assign_by));
-        report.seconds = started.elapsed().as_secs_f64();
-        report.overran = started.elapsed() > budget;
-        Ok(report)
+        report
     }
 
     /// Where `robot` is headed: its controller's goal or its task's next

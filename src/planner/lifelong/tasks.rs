@@ -104,6 +104,31 @@ impl OpenTasks {
     }
 }
 
+/// A board's state as a journal's snapshot keeps it (see [`TaskBoard::state`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BoardState {
+    /// The session's first tasks revealed so far (ids `0..revealed_first`).
+    pub revealed_first: usize,
+    /// Open tasks, posted or revealed, measured or not: id and errands.
+    pub open: Vec<(usize, Errands)>,
+    /// Per robot: the task it holds, its errands, and how many it has reached.
+    pub holding: Vec<Option<(usize, Errands, usize)>>,
+    pub next_robot: usize,
+    pub known: usize,
+    pub finished: usize,
+}
+
+/// Why a board state does not fit the board it is loaded on.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum BoardStateError {
+    #[error("the state has {got} robots, the session {expected}")]
+    Robots { expected: usize, got: usize },
+    #[error("the state's task counts do not fit the session's first tasks")]
+    Counts,
+    #[error("task {task} of the state is not a task of this session's map")]
+    Task { task: usize },
+}
+
 /// Holds only what is still to be done (tasks not yet revealed, open, held):
 /// a finished task is dropped, so a session's board stays bounded however
 /// long it runs.
@@ -301,6 +326,82 @@ impl TaskBoard {
             }
         }
         made
+    }
+
+    /// Gives robot `robot` open task `task` as an assignment once did
+    /// (replaying a journal): false when the task is not open or the robot
+    /// holds one. The task need not be measured yet.
+    pub fn give(&mut self, robot: usize, task: usize) -> bool {
+        if robot >= self.holding.len() || self.holding[robot].is_some() {
+            return false;
+        }
+        let taken = match self.unmeasured.iter().position(|t| t.id == task) {
+            Some(at) => self.unmeasured.remove(at),
+            None => self.open.take(task),
+        };
+        let Some(task) = taken else { return false };
+        self.holding[robot] = Some((task, 0));
+        true
+    }
+
+    /// What the board holds, to be taken up by [`TaskBoard::load`]. The
+    /// tasks not yet revealed are not in it: they are the session's first
+    /// tasks from `revealed_first` on.
+    pub fn state(&self) -> BoardState {
+        let open = self.unmeasured.iter().chain(self.open.by_id.values());
+        BoardState {
+            revealed_first: self.revealed_first(),
+            open: open.map(|t| (t.id, t.errands.clone())).collect(),
+            holding: self
+                .holding
+                .iter()
+                .map(|h| h.as_ref().map(|(t, done)| (t.id, t.errands.clone(), *done)))
+                .collect(),
+            next_robot: self.next_robot,
+            known: self.known,
+            finished: self.finished,
+        }
+    }
+
+    /// Takes up `state` on a board built as the session's was (the same
+    /// first tasks): refused whole if it does not fit this board.
+    pub fn load(&mut self, state: BoardState) -> Result<(), BoardStateError> {
+        let robots = self.holding.len();
+        if state.holding.len() != robots {
+            return Err(BoardStateError::Robots { expected: robots, got: state.holding.len() });
+        }
+        if state.revealed_first > self.first_tasks || state.known < self.first_tasks {
+            return Err(BoardStateError::Counts);
+        }
+        let held = state.holding.iter().flatten().map(|(id, errands, done)| (*id, errands, Some(*done)));
+        for (id, errands, done) in state.open.iter().map(|(id, e)| (*id, e, None)).chain(held) {
+            let off = errands.is_empty()
+                || errands.iter().any(|&c| c.index() >= self.grid.num_cells() || !self.grid.is_passable(c));
+            if id >= state.known || off || done.is_some_and(|d| d >= errands.len()) {
+                return Err(BoardStateError::Task { task: id });
+            }
+        }
+        let hidden: VecDeque<Task> = self.hidden.drain(..).filter(|t| t.id >= state.revealed_first).collect();
+        self.open = OpenTasks::new(&self.grid, &self.regions);
+        self.unmeasured.clear();
+        self.errands = hidden.iter().map(|t| t.errands.len()).sum();
+        self.hidden = hidden;
+        // Open tasks are measured again by the next assignments.
+        for (id, errands) in state.open {
+            self.errands += errands.len();
+            let task = Task { id, region: self.regions.of_cell(errands[0]), inner: 0, errands };
+            self.unmeasured.push_back(task);
+        }
+        for (robot, held) in state.holding.into_iter().enumerate() {
+            self.holding[robot] = held.map(|(id, errands, done)| {
+                self.errands += errands.len();
+                (Task { id, region: self.regions.of_cell(errands[0]), inner: 0, errands }, done)
+            });
+        }
+        self.next_robot = state.next_robot.min(robots);
+        self.known = state.known;
+        self.finished = state.finished;
+        Ok(())
     }
 
     /// Robot `r` stands on `at` after a move: its next errand, if there.

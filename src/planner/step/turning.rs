@@ -76,6 +76,14 @@ impl Turning {
         }
     }
 
+    /// Faces every robot as `headings` say (a session taken up again); the
+    /// cells robots held are let go.
+    pub fn face(&mut self, headings: &[Heading]) {
+        self.facing.copy_from_slice(headings);
+        self.next_facing.copy_from_slice(headings);
+        self.held = Commitments::new(headings.len());
+    }
+
     /// After the step: the headings [`Turning::commit`] worked out.
     pub fn advance(&mut self) {
         std::mem::swap(&mut self.facing, &mut self.next_facing);

@@ -138,6 +138,10 @@ pub struct SessionSettings {
     pub max_session_memory_mb: usize,
     pub run_window_steps: usize,
     pub prepare_seconds: f64,
+    /// `sqlite` or `memory` ([`crate::service::session::store`]).
+    pub store: String,
+    pub data_dir: PathBuf,
+    pub snapshot_steps: usize,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -297,11 +301,18 @@ impl Settings {
             ("sessions.max_errands", ss.max_errands),
             ("sessions.max_session_memory_mb", ss.max_session_memory_mb),
             ("sessions.run_window_steps", ss.run_window_steps),
+            ("sessions.snapshot_steps", ss.snapshot_steps),
             ("plans.max_retained_mb", self.plans.max_retained_mb),
         ] {
             if v == 0 {
                 return invalid(key, "must be at least 1");
             }
+        }
+        if !crate::service::session::store::KINDS.contains(&ss.store.as_str()) {
+            return invalid("sessions.store", "must be \"sqlite\" or \"memory\"");
+        }
+        if ss.store == "sqlite" && ss.data_dir.as_os_str().is_empty() {
+            return invalid("sessions.data_dir", "must name a directory for the sqlite store");
         }
         if !(ss.min_step_seconds > 0.0 && ss.min_step_seconds <= ss.max_step_seconds) {
             return invalid("sessions.min_step_seconds", "must be above 0 and at most sessions.max_step_seconds");

@@ -1,5 +1,7 @@
 //! `/healthz`: the process answers. `/readyz`: the model is loaded, the
-//! inference workers are up, and the server is not shutting down.
+//! inference workers are up, and the server is not shutting down; it also
+//! says whether the session store is up (a server whose store is down still
+//! serves plans, so it stays ready; it refuses sessions, 503 `store_unavailable`).
 
 use crate::service::state::AppState;
 use axum::extract::State;
@@ -23,6 +25,11 @@ pub async fn readyz(State(state): State<Arc<AppState>>) -> (StatusCode, Json<Val
         "workers_up": model,
         "shutting_down": draining,
         "live_plans": state.metrics.live_plans.get(),
+        "session_store": {
+            "kind": state.settings.sessions.store,
+            "available": state.sessions.store_unavailable().is_none(),
+            "error": state.sessions.store_unavailable(),
+        },
     });
     (status, Json(body))
 }

@@ -8,9 +8,11 @@ use crate::core::grid::Cell;
 use crate::core::motion::Heading;
 use crate::core::validator::StepChecker;
 use crate::planner::lifelong::record::RunRecorder;
+use crate::planner::lifelong::resume::TakenStep;
 use crate::planner::lifelong::tasks::Errands;
 use crate::planner::lifelong::{PositionReport, Session, SessionError, StepReport};
 use crate::policy::BatchPolicy;
+use crate::service::session::journal::{Entry, Journal, Kept};
 use crate::service::session::log::EventLog;
 use crate::service::session::session_events::{EndReason, SessionEvent, Snapshot, Status};
 use crate::service::session::session_request::{Clock, SessionSpec};
@@ -84,6 +86,17 @@ pub struct Actor {
     pub overruns: u64,
     /// The last `sessions.run_window_steps` steps, for `GET /sessions/{id}/run`.
     pub recorder: RunRecorder,
+    pub journal: Journal,
+    /// The last event's number once what was committed is published.
+    pub seq: u64,
+}
+
+/// How a session's thread stops.
+enum Stop {
+    Ended(EndReason),
+    /// The server is shutting down and the store keeps the session: it is
+    /// taken up again by the next process, not ended.
+    Suspended,
 }
 
 impl Actor {
@@ -103,19 +116,27 @@ impl Actor {
         let period = Duration::from_secs_f64(self.spec().plan.step_seconds);
         let idle_limit = self.server.limits.idle_timeout_seconds;
         let mut due = Instant::now() + period;
+        // A session taken up at its horizon (it reached it just before the
+        // process stopped) ends at once.
+        if self.spec().horizon.is_some_and(|h| self.session.t() as u64 >= h) {
+            return self.end(EndReason::Horizon, None);
+        }
         let reason = 'run: loop {
             if self.server.shutdown.is_begun() {
-                break EndReason::ShuttingDown;
+                break match self.journal.is_durable() {
+                    true => Stop::Suspended,
+                    false => Stop::Ended(EndReason::ShuttingDown),
+                };
             }
             if idle_limit > 0.0 && self.log().idle_seconds() > idle_limit {
-                break EndReason::Idle;
+                break Stop::Ended(EndReason::Idle);
             }
             // The commands waiting now, a bounded number, so that a flood of
             // them cannot hold the next step back.
             for _ in 0..COMMANDS_PER_STEP {
                 let Ok(command) = self.commands.try_recv() else { break };
                 if let Some(reason) = self.apply(command) {
-                    break 'run reason;
+                    break 'run Stop::Ended(reason);
                 }
             }
             let now = Instant::now();
@@ -125,7 +146,7 @@ impl Actor {
                 // step does not bring a burst of steps to catch up.
                 due = due.max(now) + period;
                 if let Some(reason) = self.step() {
-                    break reason;
+                    break Stop::Ended(reason);
                 }
                 continue;
             }
@@ -136,71 +157,79 @@ impl Actor {
             match self.commands.recv_timeout(wait) {
                 Ok(command) => {
                     if let Some(reason) = self.apply(command) {
-                        break reason;
+                        break Stop::Ended(reason);
                     }
                 }
                 // The handle this actor holds keeps a sender alive, so this
                 // cannot happen while it runs; were it to, nobody could reach it.
-                Err(RecvTimeoutError::Disconnected) => break EndReason::Ended,
+                Err(RecvTimeoutError::Disconnected) => break Stop::Ended(EndReason::Ended),
                 Err(RecvTimeoutError::Timeout) => {}
             }
         };
-        self.end(reason, None);
+        match reason {
+            Stop::Ended(reason) => self.end(reason, None),
+            Stop::Suspended => self.suspend(),
+        }
+    }
+
+    /// Leaves the session to the next process: its state written (so that
+    /// taking it up replays nothing), then its streams closed without an
+    /// `ended` event, so that their clients reconnect with `Last-Event-ID`.
+    fn suspend(&mut self) {
+        let kept = self.kept();
+        let log = self.handle.log.clone();
+        let bytes = self.journal.record(None, Some(&kept), move || log.suspend());
+        self.count_state(bytes);
+        tracing::info!(session = %self.handle.id, t = self.session.t(), "session left to the store for the next process");
     }
 
     /// Applies a command between steps; Some when it ends the session.
     fn apply(&mut self, command: Command) -> Option<EndReason> {
         self.handle.queued.give_back(command.bytes());
         self.log().touch();
-        let t = self.session.t();
         match command {
-            // Each reply goes after the publish, so that a client reading the
-            // state once answered sees what its command did.
+            // Each reply goes after the publish (and after the journal has
+            // the command), so that a client reading the state once answered
+            // sees what its command did, and a crash cannot take back a
+            // command that was answered.
             Command::Goals(goals, reply) => {
                 let result = self.session.set_goals(&goals).map_err(CommandError::from);
-                self.publish(Vec::new());
-                let _ = reply.send(result);
+                let entry = result.is_ok().then(|| Entry::goals(&goals));
+                self.commit(entry, Vec::new(), move || {
+                    let _ = reply.send(result);
+                });
             }
             Command::Tasks(tasks, reply) => {
-                let limits = &self.server.limits;
-                let (max, max_errands) = (limits.max_open_tasks, limits.max_errands);
-                let total = self.session.open_tasks() + tasks.len();
-                let posted_errands: usize = tasks.iter().map(Vec::len).sum();
-                let total_errands = self.session.errands_held() + posted_errands;
-                let result = if total > max {
-                    Err(CommandError::TooManyOpenTasks { posted: tasks.len(), total, max })
-                } else if total_errands > max_errands {
-                    Err(CommandError::TooManyErrands { posted: posted_errands, total: total_errands, max: max_errands })
-                } else {
-                    self.session.post_tasks(tasks).map_err(CommandError::from)
-                };
-                self.publish(Vec::new());
-                let _ = reply.send(result);
+                let entry = Entry::tasks(&tasks);
+                let result = self.post_tasks(tasks);
+                self.commit(result.is_ok().then_some(entry), Vec::new(), move || {
+                    let _ = reply.send(result);
+                });
             }
             Command::Positions(reports, reply) => {
-                let result = self.session.report_positions(&reports).map_err(CommandError::from);
-                let (moved, headings) = self.moves_since_published();
-                let reported = (!moved.is_empty()).then_some(SessionEvent::Reported { t, moved, headings });
-                self.publish(reported.into_iter().collect());
-                let _ = reply.send(result);
+                let (result, reported) = self.report_positions(&reports);
+                let entry = result.is_ok().then(|| Entry::positions(&reports));
+                self.commit(entry, reported, move || {
+                    let _ = reply.send(result);
+                });
             }
             Command::Pause(reply) => {
-                if self.status == Status::Running {
-                    self.status = Status::Paused;
-                    self.publish(vec![SessionEvent::Paused { t }]);
-                }
-                let _ = reply.send(());
+                let paused = self.pause();
+                self.commit(paused.as_ref().map(|_| Entry::Paused), paused.into_iter().collect(), move || {
+                    let _ = reply.send(());
+                });
             }
             Command::Resume(reply) => {
-                if self.status == Status::Paused {
-                    self.status = Status::Running;
-                    self.publish(vec![SessionEvent::Resumed { t }]);
-                }
-                let _ = reply.send(());
+                let resumed = self.resume();
+                self.commit(resumed.as_ref().map(|_| Entry::Resumed), resumed.into_iter().collect(), move || {
+                    let _ = reply.send(());
+                });
             }
             Command::End(reply) => {
                 self.end(EndReason::Ended, None);
-                let _ = reply.send(());
+                self.journal.record(None, None, move || {
+                    let _ = reply.send(());
+                });
                 return Some(EndReason::Ended);
             }
             Command::Run(reply) => {
@@ -208,6 +237,50 @@ impl Actor {
             }
         }
         None
+    }
+
+    /// Posts tasks within the session's limits on open tasks and errands.
+    fn post_tasks(&mut self, tasks: Vec<Errands>) -> Result<std::ops::Range<usize>, CommandError> {
+        let limits = &self.server.limits;
+        let (max, max_errands) = (limits.max_open_tasks, limits.max_errands);
+        let total = self.session.open_tasks() + tasks.len();
+        let posted_errands: usize = tasks.iter().map(Vec::len).sum();
+        let total_errands = self.session.errands_held() + posted_errands;
+        if total > max {
+            Err(CommandError::TooManyOpenTasks { posted: tasks.len(), total, max })
+        } else if total_errands > max_errands {
+            Err(CommandError::TooManyErrands { posted: posted_errands, total: total_errands, max: max_errands })
+        } else {
+            self.session.post_tasks(tasks).map_err(CommandError::from)
+        }
+    }
+
+    /// Puts robots where reported; the `reported` event of their moves.
+    fn report_positions(
+        &mut self,
+        reports: &[PositionReport],
+    ) -> (Result<Vec<usize>, CommandError>, Vec<SessionEvent>) {
+        let t = self.session.t();
+        let result = self.session.report_positions(reports).map_err(CommandError::from);
+        let (moved, headings) = self.moves_since_published();
+        let reported = (!moved.is_empty()).then_some(SessionEvent::Reported { t, moved, headings });
+        (result, reported.into_iter().collect())
+    }
+
+    /// The `paused` event, if the session was running.
+    fn pause(&mut self) -> Option<SessionEvent> {
+        (self.status == Status::Running).then(|| {
+            self.status = Status::Paused;
+            SessionEvent::Paused { t: self.session.t() }
+        })
+    }
+
+    /// The `resumed` event, if the session was paused.
+    fn resume(&mut self) -> Option<SessionEvent> {
+        (self.status == Status::Paused).then(|| {
+            self.status = Status::Running;
+            SessionEvent::Resumed { t: self.session.t() }
+        })
     }
 
     /// One step; Some when the session ends with it.
@@ -228,20 +301,132 @@ impl Actor {
             self.end(EndReason::Failed, Some(format!("step {t} failed the validator: {v}")));
             return Some(EndReason::Failed);
         }
-        self.recorder.record(&self.session, &report);
-        let events = self.events_of(&report);
         let metrics = &self.server.metrics;
         metrics.session_step_duration.observe(report.seconds);
         metrics.session_tasks_done.inc_by(report.finished.len() as u64);
         metrics.session_goals_reached.inc_by(report.reached.len() as u64);
-        self.goals_reached += report.reached.len() as u64;
         if report.overran {
-            self.overruns += 1;
             metrics.session_overruns.inc();
         }
-        self.publish(events);
+        self.settle_step(&report);
         let horizon = self.spec().horizon;
         (horizon.is_some_and(|h| t as u64 >= h)).then_some(EndReason::Horizon)
+    }
+
+    /// What follows a checked step, live or replayed: its record, its
+    /// counts, its journal entry and its events.
+    fn settle_step(&mut self, report: &StepReport) {
+        self.recorder.record(&self.session, report);
+        self.goals_reached += report.reached.len() as u64;
+        self.overruns += report.overran as u64;
+        let (events, moved, headings) = self.events_of(report);
+        let entry =
+            Entry::step(report.t, report.seconds, report.overran, &moved, headings.as_deref(), &report.assigned);
+        self.commit(Some(entry), events, || {});
+    }
+
+    /// Takes the session up from its journal's entries after its state:
+    /// each put down as it was, its events published again under the
+    /// numbers they had (so a follower's `Last-Event-ID` goes on), nothing
+    /// written and nothing planned. Stops at the first entry that does not
+    /// fit, naming it.
+    pub fn replay(&mut self, entries: Vec<(u64, Entry)>) -> Result<(), String> {
+        self.journal.set_replaying(true);
+        let result = entries
+            .into_iter()
+            .try_for_each(|(index, entry)| self.replay_entry(entry).map_err(|e| format!("journal entry {index}: {e}")));
+        self.journal.set_replaying(false);
+        result
+    }
+
+    fn replay_entry(&mut self, entry: Entry) -> Result<(), String> {
+        let cell = |c: u32| Cell(c);
+        match entry {
+            Entry::Prepared { assigned } => {
+                self.session.give(&assigned).map_err(|e| e.to_string())?;
+                let events = assigned.iter().map(|&(robot, task)| SessionEvent::TaskAssigned { t: 0, robot, task });
+                self.commit(None, events.collect(), || {});
+            }
+            Entry::Step { t, seconds, overran, moved, headings, assigned } => {
+                let moved: Vec<(usize, Cell)> = moved.into_iter().map(|(r, c)| (r, cell(c))).collect();
+                let headings = headings
+                    .map(|h| h.iter().map(|&i| Heading::ALL.get(i as usize).copied()).collect::<Option<Vec<_>>>())
+                    .map(|h| h.ok_or("a heading that is not 0 to 3"))
+                    .transpose()?;
+                let before = self.session.positions().to_vec();
+                let taken = TakenStep { t, moved: &moved, headings: headings.as_deref(), assigned: &assigned };
+                let mut report = self.session.replay_step(taken).map_err(|e| e.to_string())?;
+                self.checker
+                    .check(self.session.grid(), t, &before, self.session.positions())
+                    .map_err(|v| format!("step {t} fails the validator: {v}"))?;
+                (report.seconds, report.overran) = (seconds, overran);
+                self.settle_step(&report);
+            }
+            Entry::Goals { goals } => {
+                let goals: Vec<(usize, Option<Cell>)> = goals.into_iter().map(|(r, g)| (r, g.map(cell))).collect();
+                self.session.set_goals(&goals).map_err(|e| e.to_string())?;
+                self.commit(None, Vec::new(), || {});
+            }
+            Entry::Tasks { tasks } => {
+                let tasks = tasks.into_iter().map(|t| t.into_iter().map(cell).collect()).collect();
+                self.post_tasks(tasks).map_err(|e| e.to_string())?;
+                self.commit(None, Vec::new(), || {});
+            }
+            Entry::Positions { reports } => {
+                let reports: Vec<PositionReport> = reports
+                    .into_iter()
+                    .map(|(robot, at, by_hand)| PositionReport { robot, at: cell(at), by_hand })
+                    .collect();
+                let (result, reported) = self.report_positions(&reports);
+                result.map_err(|e| e.to_string())?;
+                self.commit(None, reported, || {});
+            }
+            Entry::Paused => {
+                let paused = self.pause();
+                self.commit(None, paused.into_iter().collect(), || {});
+            }
+            Entry::Resumed => {
+                let resumed = self.resume();
+                self.commit(None, resumed.into_iter().collect(), || {});
+            }
+        }
+        Ok(())
+    }
+
+    /// What the store keeps of the session now (after what was committed).
+    pub fn kept(&self) -> Kept {
+        Kept {
+            session: self.session.state(),
+            seq: self.seq,
+            paused: self.status == Status::Paused,
+            goals_reached: self.goals_reached,
+            overruns: self.overruns,
+        }
+    }
+
+    /// Records `entry` (None: nothing to journal) with the session's state
+    /// when one is due, and publishes `events`, then runs `then`, once the
+    /// journal has it.
+    pub(super) fn commit(
+        &mut self,
+        entry: Option<Entry>,
+        events: Vec<SessionEvent>,
+        then: impl FnOnce() + Send + 'static,
+    ) {
+        let publish = self.publication(events);
+        let due = matches!(entry, Some(Entry::Step { .. })) && self.journal.state_due();
+        let kept = due.then(|| self.kept());
+        let bytes = self.journal.record(entry.as_ref(), kept.as_ref(), move || {
+            publish();
+            then();
+        });
+        self.count_state(bytes);
+    }
+
+    fn count_state(&self, bytes: Option<usize>) {
+        if let Some(bytes) = bytes {
+            self.server.metrics.store_state_bytes.observe(bytes as f64);
+        }
     }
 
     /// The robots that moved (or turned) since the last event that moved
@@ -264,18 +449,20 @@ impl Actor {
         (moved, moved_headings)
     }
 
-    fn events_of(&mut self, report: &StepReport) -> Vec<SessionEvent> {
+    /// The step's events, and its moves (with their headings) for the journal.
+    fn events_of(&mut self, report: &StepReport) -> (Vec<SessionEvent>, Vec<(usize, Cell)>, Option<Vec<Heading>>) {
         let t = report.t;
         let (moved, headings) = self.moves_since_published();
         let positions = self.session.positions();
-        let mut events = vec![SessionEvent::Step { t, seconds: report.seconds, moved, headings }];
+        let step = SessionEvent::Step { t, seconds: report.seconds, moved: moved.clone(), headings: headings.clone() };
+        let mut events = vec![step];
         events.extend(report.reached.iter().map(|&robot| SessionEvent::GoalReached { t, robot, at: positions[robot] }));
         events.extend(report.finished.iter().map(|&(robot, task)| SessionEvent::TaskDone { t, robot, task }));
         events.extend(report.assigned.iter().map(|&(robot, task)| SessionEvent::TaskAssigned { t, robot, task }));
         if report.overran {
             events.push(SessionEvent::Overrun { t, seconds: report.seconds, budget: self.spec().plan.step_seconds });
         }
-        events
+        (events, moved, headings)
     }
 
     fn end(&mut self, reason: EndReason, message: Option<String>) {
@@ -288,16 +475,20 @@ impl Actor {
         let t = self.session.t();
         let tasks_done = self.session.tasks_finished();
         self.server.metrics.sessions_ended.with_label_values(&[reason.as_str()]).inc();
-        self.publish(vec![SessionEvent::Ended { t, reason, tasks_done, message }]);
+        self.commit(None, vec![SessionEvent::Ended { t, reason, tasks_done, message }], || {});
+        self.journal.end(reason.as_str(), || {});
         tracing::info!(session = %self.handle.id, reason = reason.as_str(), t, tasks_done, "session ended");
     }
 
-    /// Serializes `events` once and publishes them with a fresh snapshot.
-    pub(super) fn publish(&self, events: Vec<SessionEvent>) {
+    /// Serializes `events` once, with a snapshot of the fleet now: their
+    /// publication, to run once the journal has what they report.
+    fn publication(&mut self, events: Vec<SessionEvent>) -> impl FnOnce() + Send + 'static {
         let (grid, robots) = (self.session.grid(), &self.handle.robots);
-        let logged =
+        let logged: Vec<_> =
             events.iter().map(|e| (e.t(), e.name(), Arc::<str>::from(e.to_json(grid, robots).to_string()))).collect();
-        self.log().publish(logged, self.snapshot());
+        self.seq += logged.len() as u64;
+        let (log, snapshot) = (self.handle.log.clone(), self.snapshot());
+        move || log.publish(logged, snapshot)
     }
 
     pub fn snapshot(&self) -> Snapshot {

@@ -10,9 +10,12 @@ use crate::planner::lifelong::{SessionError, SessionFootprint};
 use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
 use crate::service::error::{ApiError, Refusal};
 use crate::service::session::actor::{Command, CommandError};
+use crate::service::session::journal::{self, Entry, Kept};
 use crate::service::session::once::{self, Answer, Claim};
 use crate::service::session::session_events::Snapshot;
 use crate::service::session::session_request::{self as parse, describe};
+use crate::service::session::store::{Creation, Stored};
+use crate::service::session::TakenUp;
 use crate::service::session::{AskError, SessionHandle, StartError};
 use crate::service::state::AppState;
 use axum::body::Bytes;
@@ -33,6 +36,10 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
         e.body.message = "the server runs as many sessions as it is configured for; retry later".into();
         ("overloaded", e)
     };
+    if let Some(why) = state.sessions.store_unavailable() {
+        let message = format!("sessions are not taken while the session store is unavailable: {why}");
+        return Err(("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "store_unavailable", message)));
+    }
     let permit = state.sessions.reserve().map_err(|_| overloaded())?;
     let internal =
         |e: &dyn std::fmt::Display| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string());
@@ -40,9 +47,11 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
     // memory (which may search the map) run on the blocking pool.
     let checking = state.clone();
     let seed = rand::random::<u32>() as u64;
+    let kept_body = body.clone();
     let request = tokio::task::spawn_blocking(move || admissible(&checking, &body, seed))
         .await
         .map_err(|e| ("unavailable", internal(&e)))??;
+    let creation = Creation { body: kept_body.to_vec(), seed, model: request.spec.model.clone() };
     let policy = match request.spec.model.as_deref() {
         Some(id) => {
             // The id was chosen above: this finds that model again.
@@ -53,7 +62,7 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
         }
         None => None,
     };
-    let (handle, first) = state.sessions.start(request, policy, permit).await.map_err(|e| match e {
+    let (handle, first) = state.sessions.start(request, creation, policy, permit).await.map_err(|e| match e {
         StartError::Overloaded => overloaded(),
         // Tasks the parser cannot judge (which parts of the map join); the
         // rest it refuses before the session would, so those are bugs.
@@ -64,6 +73,84 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
     // The state before the first step (a fast session may be far on by now).
     let document = state_document(&handle, &first);
     Ok((handle, document))
+}
+
+/// Takes up every session the store kept (at start-up, before serving):
+/// each built again from its creation request, its latest state and its
+/// journal. A session that cannot be taken up (its model is gone, its state
+/// or journal does not fit it) is left in the store, named in the log, and
+/// the rest go on. Returns how many were taken up.
+pub async fn resume_all(state: &Arc<AppState>) -> usize {
+    let Some(writer) = state.sessions.writer() else { return 0 };
+    let store = writer.store().clone();
+    let stored = match tokio::task::spawn_blocking(move || store.live()).await {
+        Ok(Ok(stored)) => stored,
+        Ok(Err(e)) => {
+            tracing::error!(error = %e, "could not read the sessions the store kept; none taken up");
+            return 0;
+        }
+        Err(e) => {
+            tracing::error!(error = %e, "reading the session store panicked; no session taken up");
+            return 0;
+        }
+    };
+    let mut resumed = 0;
+    for kept in stored {
+        let id = kept.id;
+        let started = std::time::Instant::now();
+        match resume(state, kept).await {
+            Ok(t) => {
+                resumed += 1;
+                let seconds = started.elapsed().as_secs_f64();
+                state.metrics.sessions_resumed.inc();
+                state.metrics.session_resume_seconds.observe(seconds);
+                tracing::info!(session = %id, t, seconds, "session taken up from the store");
+            }
+            Err(message) => {
+                tracing::error!(session = %id, error = %message, "a stored session could not be taken up; left in the store")
+            }
+        }
+    }
+    resumed
+}
+
+/// One stored session taken up; its step, or why not.
+async fn resume(state: &Arc<AppState>, stored: Stored) -> Result<usize, String> {
+    let permit = state.sessions.reserve().map_err(|e| e.to_string())?;
+    let Stored { id, creation, state: kept, entries } = stored;
+    let limits = state.settings.sessions.clone();
+    let decoded = tokio::task::spawn_blocking(move || {
+        let mut request = parse::parse_create(&creation.body, &limits, creation.seed)
+            .map_err(|e| format!("its creation request no longer parses: {}", e.body.message))?;
+        request.spec.model = creation.model;
+        let kept = kept
+            .map(|(after, bytes)| journal::decode::<Kept>(&bytes).map(|k| (after, k)))
+            .transpose()
+            .map_err(|e| format!("its state: {e}"))?;
+        let entries = entries
+            .into_iter()
+            .map(|(index, bytes)| {
+                journal::decode::<Entry>(&bytes).map(|e| (index, e)).map_err(|e| format!("journal entry {index}: {e}"))
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        Ok::<_, String>((request, TakenUp { state: kept, entries }))
+    })
+    .await
+    .map_err(|e| e.to_string())??;
+    let (request, taken_up) = decoded;
+    let policy = match request.spec.model.as_deref() {
+        Some(model_id) => {
+            let model = state
+                .source
+                .models()
+                .select(Some(model_id), &request.grid)
+                .map_err(|e| format!("its model {model_id}: {e}"))?;
+            Some(state.source.session_policy(model).map_err(|e| e.to_string())?)
+        }
+        None => None,
+    };
+    let (_, first) = state.sessions.resume(id, request, taken_up, policy, permit).await.map_err(|e| e.to_string())?;
+    Ok(first.t)
 }
 
 /// The creation request parsed, its model chosen (its id in the spec; none

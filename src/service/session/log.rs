@@ -30,6 +30,9 @@ struct Inner {
     snapshot: Arc<Snapshot>,
     next_seq: u64,
     ended_at: Option<Instant>,
+    /// The session was left to the store for the next process: its streams
+    /// end without an `ended` event.
+    suspended: bool,
 }
 
 /// What a client resuming after an event gets.
@@ -49,15 +52,23 @@ impl EventLog {
     /// those at most `window_bytes` of data (the newest event stays whatever
     /// its size).
     pub fn new(snapshot: Snapshot, window_steps: usize, window_bytes: usize) -> EventLog {
+        EventLog::after(0, snapshot, window_steps, window_bytes)
+    }
+
+    /// A log whose first event will be `seq + 1` (a session taken up again:
+    /// its events go on under the numbers they would have had).
+    pub fn after(seq: u64, mut snapshot: Snapshot, window_steps: usize, window_bytes: usize) -> EventLog {
+        snapshot.seq = seq;
         EventLog {
             inner: Mutex::new(Inner {
                 window: VecDeque::new(),
                 bytes: 0,
                 snapshot: Arc::new(snapshot),
-                next_seq: 1,
+                next_seq: seq + 1,
                 ended_at: None,
+                suspended: false,
             }),
-            latest: watch::channel(0).0,
+            latest: watch::channel(seq).0,
             touched: Mutex::new(Instant::now()),
             window_steps: window_steps.max(1),
             window_bytes,
@@ -92,6 +103,17 @@ impl EventLog {
             inner.next_seq - 1
         };
         self.latest.send_replace(last);
+    }
+
+    /// Ends the streams without an `ended` event: the session goes on in
+    /// the next process (the store has it), where they reconnect.
+    pub fn suspend(&self) {
+        lock(&self.inner).suspended = true;
+        self.latest.send_modify(|_| {});
+    }
+
+    pub fn is_suspended(&self) -> bool {
+        lock(&self.inner).suspended
     }
 
     /// Bytes of event data the window holds.

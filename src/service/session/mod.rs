@@ -11,11 +11,13 @@
 
 pub mod actor;
 pub mod api;
+pub mod journal;
 pub mod log;
 pub mod once;
 pub mod session_events;
 pub mod session_request;
 pub mod session_sse;
+pub mod store;
 
 use crate::core::grid::{Cell, Grid};
 use crate::core::motion::Heading;
@@ -30,6 +32,7 @@ use crate::service::session::session_request::{CreateSession, RobotIndex, Sessio
 use crate::service::shutdown::Shutdown;
 use crate::service::source::SessionPolicy;
 use actor::{Actor, Command};
+use journal::{Entry, Journal, Kept};
 use log::EventLog;
 use session_events::{SessionEvent, Snapshot, Status};
 use std::collections::HashMap;
@@ -38,6 +41,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{self, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use store::writer::StoreWriter;
+use store::{Creation, Write};
 use tokio::sync::{oneshot, OwnedSemaphorePermit, Semaphore};
 use uuid::Uuid;
 
@@ -148,6 +153,8 @@ pub struct SessionServer {
     pub limits: SessionSettings,
     pub metrics: Arc<Metrics>,
     pub shutdown: Shutdown,
+    /// The session store's writer; None with the `memory` store.
+    pub writer: Option<Arc<StoreWriter>>,
 }
 
 pub struct SessionHub {
@@ -155,20 +162,36 @@ pub struct SessionHub {
     sessions: Mutex<HashMap<Uuid, Arc<SessionHandle>>>,
     live: Arc<Semaphore>,
     retention: Duration,
+    /// Why the configured store could not be opened: sessions are refused
+    /// (503 `store_unavailable`) rather than run with nothing durable.
+    store_error: Option<String>,
 }
 
 impl SessionHub {
     /// Runs at most `sessions.max_live` sessions, and keeps ended ones
     /// readable for `sessions.retention_seconds`, at most
     /// `sessions.max_retained` of them.
-    pub fn new(server: SessionServer) -> SessionHub {
+    /// `store_error`: why the configured store could not be opened (then
+    /// sessions are refused).
+    pub fn new(server: SessionServer, store_error: Option<String>) -> SessionHub {
         let limits = &server.limits;
         SessionHub {
             sessions: Mutex::new(HashMap::new()),
             live: Arc::new(Semaphore::new(limits.max_live)),
             retention: Duration::from_secs_f64(limits.retention_seconds),
             server: Arc::new(server),
+            store_error,
         }
+    }
+
+    /// Why sessions are refused, when the store could not be opened.
+    pub fn store_unavailable(&self) -> Option<&str> {
+        self.store_error.as_deref()
+    }
+
+    /// The store's writer (None with the `memory` store).
+    pub fn writer(&self) -> Option<&Arc<StoreWriter>> {
+        self.server.writer.as_ref()
     }
 
     pub fn get(&self, id: &Uuid) -> Option<Arc<SessionHandle>> {
@@ -190,25 +213,69 @@ impl SessionHub {
         self.live.clone().try_acquire_owned().map_err(|_| StartError::Overloaded)
     }
 
+    /// `creation` is what the store keeps to build it again.
     pub async fn start(
         &self,
         request: CreateSession,
+        creation: Creation,
+        policy: Option<SessionPolicy>,
+        permit: OwnedSemaphorePermit,
+    ) -> Started {
+        let id = Uuid::new_v4();
+        let (handle, first) = self.spawn(id, Origin::New(request, creation), policy, permit).await?;
+        Ok((handle, first))
+    }
+
+    /// Takes up a session the store kept (built from its creation request,
+    /// `request`), on a thread of its own as [`SessionHub::start`] does.
+    pub async fn resume(
+        &self,
+        id: Uuid,
+        request: CreateSession,
+        taken_up: TakenUp,
+        policy: Option<SessionPolicy>,
+        permit: OwnedSemaphorePermit,
+    ) -> Started {
+        self.spawn(id, Origin::Stored(request, taken_up), policy, permit).await
+    }
+
+    async fn spawn(
+        &self,
+        id: Uuid,
+        origin: Origin,
         policy: Option<SessionPolicy>,
         permit: OwnedSemaphorePermit,
     ) -> Started {
         let server = self.server.clone();
         let (commands, receiver) = mpsc::sync_channel(server.limits.command_queue);
         let (built_tx, built_rx) = oneshot::channel();
-        let id = Uuid::new_v4();
         std::thread::Builder::new()
             // Linux keeps 15 bytes of a thread's name: `session-` and the
             // id's first seven digits, so `top -H` tells sessions apart.
             .name(format!("session-{}", &id.simple().to_string()[..7]))
-            .spawn(move || run_thread(server, id, request, policy, (commands, receiver), permit, built_tx))
+            .spawn(move || run_thread(server, id, origin, policy, (commands, receiver), permit, built_tx))
             .map_err(|e| StartError::Thread(e.to_string()))?;
         let (handle, first) = built_rx.await.map_err(|_| StartError::Thread("it stopped while building".into()))??;
         lock(&self.sessions).insert(id, handle.clone());
         Ok((handle, first))
+    }
+
+    /// Whether sessions outlive the process (a durable store).
+    pub fn is_durable(&self) -> bool {
+        self.server.writer.is_some()
+    }
+
+    /// Waits until everything the sessions wrote is committed (at the end
+    /// of a shutdown, after their threads have stopped).
+    pub fn flush(&self) {
+        if let Some(writer) = &self.server.writer {
+            writer.flush();
+        }
+    }
+
+    /// Sessions whose threads still run.
+    pub fn live(&self) -> usize {
+        self.server.limits.max_live - self.live.available_permits()
     }
 
     /// Drops ended sessions older than the retention, and past the
@@ -259,7 +326,7 @@ pub fn service_bytes(limits: &SessionSettings, robots: usize) -> u64 {
 fn run_thread(
     server: Arc<SessionServer>,
     id: Uuid,
-    request: CreateSession,
+    origin: Origin,
     policy: Option<SessionPolicy>,
     channel: (SyncSender<Command>, mpsc::Receiver<Command>),
     permit: OwnedSemaphorePermit,
@@ -268,7 +335,7 @@ fn run_thread(
     let (built_tx, built_rx) = std::sync::mpsc::channel::<Arc<SessionHandle>>();
     let run_server = server.clone();
     let ran = std::panic::catch_unwind(AssertUnwindSafe(move || {
-        let Some(actor) = build(&run_server, id, request, policy, channel, built) else { return };
+        let Some(actor) = build(&run_server, id, origin, policy, channel, built) else { return };
         let _ = built_tx.send(actor.handle.clone());
         let _live = GaugeHeld::new(&run_server.metrics.live_sessions);
         actor.run();
@@ -285,16 +352,36 @@ fn run_thread(
     }
 }
 
+/// Where a session comes from: a creation request, or the store.
+enum Origin {
+    New(CreateSession, Creation),
+    Stored(CreateSession, TakenUp),
+}
+
+/// What the store kept of a session after its creation request.
+pub struct TakenUp {
+    /// Its latest state and the journal entry it follows.
+    pub state: Option<(u64, Kept)>,
+    /// The entries after it, in order.
+    pub entries: Vec<(u64, Entry)>,
+}
+
 /// Builds the planner's session and its actor, and answers `built`; None
 /// when it could not be built (the answer says why) or the client went away.
+/// A new session is in the store (its creation and its first tasks) before
+/// it is answered; a stored one is taken up to where its journal ends.
 fn build(
     server: &Arc<SessionServer>,
     id: Uuid,
-    request: CreateSession,
+    origin: Origin,
     policy: Option<SessionPolicy>,
     (commands, receiver): (SyncSender<Command>, mpsc::Receiver<Command>),
     built: oneshot::Sender<Started>,
 ) -> Option<Actor> {
+    let (request, stored) = match origin {
+        Origin::New(request, creation) => (request, Err(creation)),
+        Origin::Stored(request, taken_up) => (request, Ok(taken_up)),
+    };
     let CreateSession { grid, robots, starts, tasks, spec } = request;
     let observation = policy.as_ref().map_or(NO_OBSERVATION, |p| p.spec());
     let limits = &server.limits;
@@ -304,32 +391,52 @@ fn build(
         return None;
     };
     let pool = tasks.len();
-    let mut session = match Session::new(grid.clone(), &starts, tasks, pool, options) {
+    let kept = stored.as_ref().ok().and_then(|s| s.state.as_ref());
+    let made = match kept {
+        Some((_, kept)) => Session::restore(grid.clone(), tasks, pool, options, kept.session.clone())
+            .map_err(|e| StartError::Thread(format!("its stored state does not fit it: {e}"))),
+        None => Session::new(grid.clone(), &starts, tasks, pool, options).map_err(StartError::from),
+    };
+    let mut session = match made {
         Ok(s) => s,
         Err(e) => {
-            let _ = built.send(Err(e.into()));
+            let _ = built.send(Err(e));
             return None;
         }
     };
-    // The first tables within `prepare_seconds` (a pod's grace outlasts it);
-    // robots still without theirs get them on the first steps, as any robot
-    // given a new goal does.
-    session.prepare_by(Some(Instant::now() + Duration::from_secs_f64(limits.prepare_seconds)));
+    if stored.is_err() {
+        // The first tables within `prepare_seconds` (a pod's grace outlasts
+        // it); robots still without theirs get them on the first steps, as
+        // any robot given a new goal does.
+        session.prepare_by(Some(Instant::now() + Duration::from_secs_f64(limits.prepare_seconds)));
+    }
     let mut checker = StepChecker::new(&grid);
-    if let Err(v) = checker.check_initial(&grid, &starts) {
-        // The request parser refuses shared and blocked starts: this is a bug.
-        let _ = built.send(Err(StartError::Thread(format!("the starts failed the validator: {v}"))));
+    if let Err(v) = checker.check_initial(&grid, session.positions()) {
+        // The parser refuses shared and blocked starts, and a state's
+        // positions were checked as it was restored: this is a bug.
+        let _ = built.send(Err(StartError::Thread(format!("the positions failed the validator: {v}"))));
         return None;
     }
-    let status = if spec.start_paused { Status::Paused } else { Status::Running };
-    let first = actor::snapshot_of(&session, status, 0, 0);
-    let log = Arc::new(EventLog::new(first, limits.event_window_steps, limits.event_window_kb << 10));
+    let status = match kept {
+        Some((_, k)) if k.paused => Status::Paused,
+        Some(_) => Status::Running,
+        None if spec.start_paused => Status::Paused,
+        None => Status::Running,
+    };
+    let (seq, goals_reached, overruns) = kept.map_or((0, 0, 0), |(_, k)| (k.seq, k.goals_reached, k.overruns));
+    let first = actor::snapshot_of(&session, status, goals_reached, overruns);
+    let log = Arc::new(EventLog::after(seq, first, limits.event_window_steps, limits.event_window_kb << 10));
     let answers = once::Answers::new(limits.idempotency_keys, limits.idempotency_kb << 10);
     let final_run = Mutex::new(None);
     let queued = QueuedBytes::new(limits.command_queue_kb << 10);
     let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, final_run, commands, queued });
     let recorder = RunRecorder::new(&session, limits.run_window_steps);
-    let actor = Actor {
+    let next_index = match &stored {
+        Ok(s) => s.entries.last().map(|(i, _)| i + 1).or(s.state.as_ref().map(|(after, _)| after + 1)).unwrap_or(1),
+        Err(_) => 1,
+    };
+    let journal = Journal::new(id, server.writer.clone(), limits.snapshot_steps, next_index);
+    let mut actor = Actor {
         server: server.clone(),
         handle: handle.clone(),
         published: session.positions().to_vec(),
@@ -339,17 +446,28 @@ fn build(
         commands: receiver,
         checker,
         status,
-        goals_reached: 0,
-        overruns: 0,
+        goals_reached,
+        overruns,
         recorder,
+        journal,
+        seq,
     };
-    let assigned: Vec<SessionEvent> = actor
-        .session
-        .initial_assignments()
-        .into_iter()
-        .map(|(robot, task)| SessionEvent::TaskAssigned { t: 0, robot, task })
-        .collect();
-    actor.publish(assigned);
+    match stored {
+        Err(creation) => {
+            actor.journal.create(vec![Write::Create { id, creation }]);
+            let assigned = actor.session.initial_assignments();
+            let events =
+                assigned.iter().map(|&(robot, task)| SessionEvent::TaskAssigned { t: 0, robot, task }).collect();
+            actor.commit(Some(Entry::Prepared { assigned }), events, || {});
+            actor.journal.wait();
+        }
+        Ok(taken_up) => {
+            if let Err(e) = actor.replay(taken_up.entries) {
+                let _ = built.send(Err(StartError::Thread(format!("its journal does not fit it: {e}"))));
+                return None;
+            }
+        }
+    }
     // Err: the client went away before the session was built.
     built.send(Ok((handle.clone(), handle.log.snapshot()))).ok()?;
     Some(actor)

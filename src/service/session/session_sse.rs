@@ -3,7 +3,8 @@
 //! published, first gets a `snapshot` event
 //! (the whole fleet; its id is the last event it includes); a client within
 //! the window gets exactly the events it missed. The stream ends after the
-//! `ended` event; its connect and disconnect count as requests for the idle
+//! `ended` event, or once the session is left to the next process (a server
+//! shutting down with a durable store; the client reconnects there); its connect and disconnect count as requests for the idle
 //! timeout, its following does not (`log::EventLog::idle_seconds`).
 //! [`events`] is that stream whatever the transport (gRPC's `OpenSession`
 //! relays it too); [`response`] writes it as SSE.
@@ -66,6 +67,8 @@ pub fn events(handle: Arc<SessionHandle>, resume_after: Option<u64>) -> impl Str
             }
             match f.handle.log.since(f.after) {
                 Since::TooOld | Since::Ahead => f.send_snapshot(),
+                // Left to the next process: the client reconnects there.
+                Since::Events(events) if events.is_empty() && f.handle.log.is_suspended() => return None,
                 Since::Events(events) if events.is_empty() => {
                     // Wait for the next publish; a closed channel cannot happen
                     // while the handle (which owns the log) is held.

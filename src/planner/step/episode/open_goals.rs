@@ -115,4 +115,15 @@ impl Episode<Open> {
         self.positions.copy_from_slice(positions);
         self.stale = true;
     }
+
+    /// Takes the episode up at step `t` with every agent on `positions`
+    /// (facing `headings` in the rotation model), as a journal recorded it:
+    /// a teleport like [`Episode::place`], not a step.
+    pub fn resume_at(&mut self, t: usize, positions: &[Cell], headings: Option<&[Heading]>) {
+        self.place(positions);
+        if let (Some(turning), Some(headings)) = (self.turning.as_mut(), headings) {
+            turning.face(headings);
+        }
+        self.t = t;
+    }
 }
