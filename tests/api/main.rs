@@ -8,6 +8,7 @@ mod common;
 mod abuse;
 mod bad_input;
 mod defaults;
+mod durable;
 mod engine;
 mod fuzz;
 mod grpc;

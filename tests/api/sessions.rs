@@ -501,8 +501,8 @@ async fn sessions_beyond_the_limit_are_overloaded_and_an_idle_one_ends() {
 }
 
 #[tokio::test]
-async fn shutdown_ends_a_session_and_its_stream_says_why() {
-    let mut app = spawn_greedy(|_| {}, Duration::ZERO).await;
+async fn shutdown_ends_a_session_and_its_stream_says_why_when_no_store_keeps_it() {
+    let mut app = spawn_greedy(|s| s.sessions.store = "memory".into(), Duration::ZERO).await;
     let body = json!({"map": {"rows": rows_10()}, "robots": [robot("a", 0, 0)], "options": {"step_seconds": 0.05}});
     let id = create(&app, &body).await["id"].as_str().unwrap().to_owned();
     let mut events = app.get_sse(&format!("/sessions/{id}/events"), None).await;
