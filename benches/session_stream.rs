@@ -4,8 +4,12 @@
 //! the clients, and the server's RSS over the run.
 //!
 //! ```text
-//! cargo bench --bench session_stream -- [--problem P.json] [--steps 600] [--clients 4] [--step-seconds 1.0] [--clock realtime]
+//! cargo bench --bench session_stream -- [--problem P.json] [--steps 600] [--clients 4] [--step-seconds 1.0] [--clock realtime] [--store memory|sqlite]
 //! ```
+//!
+//! `--store sqlite` runs the server on the embedded session store (in a
+//! fresh directory under the target's scratch space) and reports what it
+//! wrote: bytes per step, commit times, the file's size at the end.
 //!
 //! The session is a LoRR 2024 problem (default: `warehouse_large_10000`):
 //! its map, its robots, and its tasks as LoRR reveals them: the first
@@ -36,6 +40,7 @@ struct Opts {
     clients: usize,
     step_seconds: f64,
     clock: String,
+    store: String,
 }
 
 fn parse_args() -> Opts {
@@ -48,6 +53,7 @@ fn parse_args() -> Opts {
         clients: 4,
         step_seconds: 1.0,
         clock: "realtime".into(),
+        store: "memory".into(),
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut i = 0;
@@ -60,6 +66,7 @@ fn parse_args() -> Opts {
             "--clients" => o.clients = num() as usize,
             "--step-seconds" => o.step_seconds = num(),
             "--clock" => o.clock = value(),
+            "--store" => o.store = value(),
             _ => {
                 i += 1;
                 continue;
@@ -111,7 +118,13 @@ async fn main() {
         pool,
         problem.tasks.len()
     );
-    let server = Server::start(&[]);
+    let data_dir =
+        std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("session-stream-{}", std::process::id()));
+    let server = Server::start(&[
+        ("HIMAP_SESSIONS__STORE", o.store.clone()),
+        ("HIMAP_SESSIONS__DATA_DIR", data_dir.display().to_string()),
+    ]);
+    println!("session store: {}", o.store);
     let client = reqwest::Client::builder().no_proxy().build().expect("client");
     let robots: Vec<Value> =
         problem.starts.iter().enumerate().map(|(i, &c)| json!({"id": format!("r{i}"), "at": xy(&grid, c)})).collect();
@@ -253,4 +266,27 @@ async fn main() {
     }
     let samples: Vec<String> = rss.iter().map(|(t, m, g)| format!("{t}:{m:.0}/{g:.0}")).collect();
     println!("server RSS / goal-table cache MiB by step: {}", samples.join(" "));
+    if o.store != "memory" {
+        let metrics = client.get(format!("http://{}/metrics", server.addr)).send().await.expect("metrics");
+        let text = metrics.text().await.unwrap_or_default();
+        let value = |series: &str| {
+            text.lines()
+                .find_map(|l| l.strip_prefix(series).and_then(|v| v.trim().parse::<f64>().ok()))
+                .unwrap_or(f64::NAN)
+        };
+        let written = value("himap_store_written_bytes_total");
+        let commits = value("himap_store_write_seconds_count");
+        let commit_seconds = value("himap_store_write_seconds_sum");
+        let file: u64 = std::fs::read_dir(&data_dir)
+            .map(|d| d.flatten().filter_map(|e| e.metadata().ok()).map(|m| m.len()).sum())
+            .unwrap_or(0);
+        println!(
+            "store: {:.1} KiB written per step ({:.1} MiB an hour at this step rate), {commits} commits of mean {:.2} ms, files {:.1} MiB at the end",
+            written / steps.max(1) as f64 / 1024.0,
+            written / steps.max(1) as f64 * 3600.0 / o.step_seconds / (1 << 20) as f64,
+            commit_seconds / commits * 1e3,
+            file as f64 / (1 << 20) as f64
+        );
+    }
+    let _ = std::fs::remove_dir_all(&data_dir);
 }

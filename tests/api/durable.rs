@@ -116,7 +116,9 @@ async fn killed_and_taken_up(snapshot_steps: usize) {
     let id = created["id"].as_str().unwrap().to_owned();
     let mut stream = follow(&first, &id, Some(0)).await;
     let posted = json!({"tasks": [{"errands": [xy(9, 9)]}, {"errands": [xy(0, 9), xy(9, 0)]}]});
-    let answer = json_of(post_json(&first, &format!("/sessions/{id}/tasks"), &posted).await, 200).await;
+    let tasks_url = |s: &ChildServer| s.url(&format!("/sessions/{id}/tasks"));
+    let keyed = |s: &ChildServer| client().post(tasks_url(s)).header("idempotency-key", "shift-1").json(&posted);
+    let answer = json_of(keyed(&first).send().await.unwrap(), 200).await;
     let goal = json!({"goals": [{"robot": "r5", "goal": xy(3, 8)}]});
     json_of(post_json(&first, &format!("/sessions/{id}/goals"), &goal).await, 200).await;
     wait_state(&first, &id, |s| s["t"].as_u64() >= Some(40)).await;
@@ -133,6 +135,11 @@ async fn killed_and_taken_up(snapshot_steps: usize) {
     assert_eq!(lasting(&after), lasting(&before), "taken up as it was");
     assert_eq!(answer["task_ids"], json!([30, 31]), "{answer}");
     assert_eq!(after["tasks"]["known"], 32, "the posted tasks were taken up");
+    // The controller never saw its answer (say): its retry, with the same
+    // key, to the next process gets the first answer and adds nothing.
+    let retried = json_of(keyed(&second).send().await.unwrap(), 200).await;
+    assert_eq!(retried, answer, "the first try's answer");
+    assert_eq!(state(&second, &id).await["tasks"]["known"], 32, "applied once");
     // A follower that had seen all but the last few events gets exactly those.
     let from = last.saturating_sub(3);
     let mut resumed = follow(&second, &id, Some(from)).await;

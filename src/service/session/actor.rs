@@ -14,6 +14,8 @@ use crate::planner::lifelong::{PositionReport, Session, SessionError, StepReport
 use crate::policy::BatchPolicy;
 use crate::service::session::journal::{Entry, Journal, Kept};
 use crate::service::session::log::EventLog;
+use crate::service::session::once::Stamp;
+use crate::service::session::replies;
 use crate::service::session::session_events::{EndReason, SessionEvent, Snapshot, Status};
 use crate::service::session::session_request::{Clock, SessionSpec};
 use crate::service::session::SessionHandle;
@@ -35,10 +37,12 @@ type Reply<T> = oneshot::Sender<T>;
 /// What a client asks of a running session.
 pub enum Command {
     /// Per robot, its goal or None; the reply lists the tasks given back.
-    Goals(Vec<(usize, Option<Cell>)>, Reply<Result<Vec<usize>, CommandError>>),
-    Tasks(Vec<Errands>, Reply<Result<std::ops::Range<usize>, CommandError>>),
+    /// Each command that changes the fleet carries its idempotency key (if
+    /// any) for the journal.
+    Goals(Vec<(usize, Option<Cell>)>, Option<Stamp>, Reply<Result<Vec<usize>, CommandError>>),
+    Tasks(Vec<Errands>, Option<Stamp>, Reply<Result<std::ops::Range<usize>, CommandError>>),
     /// The reply lists the robots whose goal or task was dropped (moved out of its reach).
-    Positions(Vec<PositionReport>, Reply<Result<Vec<usize>, CommandError>>),
+    Positions(Vec<PositionReport>, Option<Stamp>, Reply<Result<Vec<usize>, CommandError>>),
     Pause(Reply<()>),
     Resume(Reply<()>),
     End(Reply<()>),
@@ -51,9 +55,9 @@ impl Command {
     pub fn bytes(&self) -> usize {
         use std::mem::size_of_val;
         match self {
-            Command::Goals(goals, _) => size_of_val(goals.as_slice()),
-            Command::Tasks(tasks, _) => tasks.iter().map(|t| size_of_val(t) + size_of_val(t.as_slice())).sum(),
-            Command::Positions(reports, _) => size_of_val(reports.as_slice()),
+            Command::Goals(goals, ..) => size_of_val(goals.as_slice()),
+            Command::Tasks(tasks, ..) => tasks.iter().map(|t| size_of_val(t) + size_of_val(t.as_slice())).sum(),
+            Command::Positions(reports, ..) => size_of_val(reports.as_slice()),
             Command::Pause(_) | Command::Resume(_) | Command::End(_) | Command::Run(_) => 0,
         }
     }
@@ -192,23 +196,23 @@ impl Actor {
             // the command), so that a client reading the state once answered
             // sees what its command did, and a crash cannot take back a
             // command that was answered.
-            Command::Goals(goals, reply) => {
+            Command::Goals(goals, key, reply) => {
                 let result = self.session.set_goals(&goals).map_err(CommandError::from);
-                let entry = result.is_ok().then(|| Entry::goals(&goals));
+                let entry = result.is_ok().then(|| Entry::goals(&goals, key));
                 self.commit(entry, Vec::new(), move || {
                     let _ = reply.send(result);
                 });
             }
-            Command::Tasks(tasks, reply) => {
-                let entry = Entry::tasks(&tasks);
+            Command::Tasks(tasks, key, reply) => {
+                let entry = Entry::tasks(&tasks, key);
                 let result = self.post_tasks(tasks);
                 self.commit(result.is_ok().then_some(entry), Vec::new(), move || {
                     let _ = reply.send(result);
                 });
             }
-            Command::Positions(reports, reply) => {
+            Command::Positions(reports, key, reply) => {
                 let (result, reported) = self.report_positions(&reports);
-                let entry = result.is_ok().then(|| Entry::positions(&reports));
+                let entry = result.is_ok().then(|| Entry::positions(&reports, key));
                 self.commit(entry, reported, move || {
                     let _ = reply.send(result);
                 });
@@ -362,23 +366,28 @@ impl Actor {
                 (report.seconds, report.overran) = (seconds, overran);
                 self.settle_step(&report);
             }
-            Entry::Goals { goals } => {
+            // A keyed command's answer is kept for its key again: a retry
+            // sent to this process gets it and is not applied twice.
+            Entry::Goals { goals, key } => {
                 let goals: Vec<(usize, Option<Cell>)> = goals.into_iter().map(|(r, g)| (r, g.map(cell))).collect();
-                self.session.set_goals(&goals).map_err(|e| e.to_string())?;
+                let released = self.session.set_goals(&goals).map_err(|e| e.to_string())?;
+                self.remember(key, replies::goals(&released));
                 self.commit(None, Vec::new(), || {});
             }
-            Entry::Tasks { tasks } => {
+            Entry::Tasks { tasks, key } => {
                 let tasks = tasks.into_iter().map(|t| t.into_iter().map(cell).collect()).collect();
-                self.post_tasks(tasks).map_err(|e| e.to_string())?;
+                let ids = self.post_tasks(tasks).map_err(|e| e.to_string())?;
+                self.remember(key, replies::tasks(ids));
                 self.commit(None, Vec::new(), || {});
             }
-            Entry::Positions { reports } => {
+            Entry::Positions { reports, key } => {
                 let reports: Vec<PositionReport> = reports
                     .into_iter()
                     .map(|(robot, at, by_hand)| PositionReport { robot, at: cell(at), by_hand })
                     .collect();
                 let (result, reported) = self.report_positions(&reports);
-                result.map_err(|e| e.to_string())?;
+                let dropped = result.map_err(|e| e.to_string())?;
+                self.remember(key, replies::positions(reports.len(), &dropped, &self.handle.robots));
                 self.commit(None, reported, || {});
             }
             Entry::Paused => {
@@ -391,6 +400,12 @@ impl Actor {
             }
         }
         Ok(())
+    }
+
+    fn remember(&self, key: Option<Stamp>, answer: serde_json::Value) {
+        if let Some(key) = key {
+            self.handle.answers.remember(&key, answer);
+        }
     }
 
     /// What the store keeps of the session now (after what was committed).

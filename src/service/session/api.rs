@@ -11,7 +11,8 @@ use crate::policy::observation::{ObservationSpec, NO_OBSERVATION};
 use crate::service::error::{ApiError, Refusal};
 use crate::service::session::actor::{Command, CommandError};
 use crate::service::session::journal::{self, Entry, Kept};
-use crate::service::session::once::{self, Answer, Claim};
+use crate::service::session::once::{self, Answer, Claim, Stamp};
+use crate::service::session::replies;
 use crate::service::session::session_events::Snapshot;
 use crate::service::session::session_request::{self as parse, describe};
 use crate::service::session::store::{Creation, Stored};
@@ -312,12 +313,12 @@ async fn command<F, Fut>(
     apply: F,
 ) -> Answer
 where
-    F: FnOnce(Arc<AppState>, Arc<SessionHandle>, Bytes) -> Fut,
+    F: FnOnce(Arc<AppState>, Arc<SessionHandle>, Bytes, Option<Stamp>) -> Fut,
     Fut: std::future::Future<Output = Answer> + Send + 'static,
 {
     let Some(key) = key else {
         refuse_if_ended(handle)?;
-        return apply(state.clone(), handle.clone(), body).await;
+        return apply(state.clone(), handle.clone(), body, None).await;
     };
     match handle.answers.claim(&key, what, &body) {
         Claim::Reused => Err(ApiError::unprocessable(
@@ -332,7 +333,8 @@ where
                 return Err(e);
             }
             let answer = sender.subscribe();
-            let applying = apply(state.clone(), handle.clone(), body);
+            let stamp = Stamp { digest: once::digest(what, &body), key: key.clone() };
+            let applying = apply(state.clone(), handle.clone(), body, Some(stamp));
             let handle = handle.clone();
             tokio::spawn(async move {
                 let answered = applying.await;
@@ -345,40 +347,39 @@ where
 
 /// `POST /sessions/{id}/goals`: `{released_tasks}`.
 pub async fn goals(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
-    command(state, handle, key, "goals", body, |state, handle, bytes| async move {
+    command(state, handle, key, "goals", body, |state, handle, bytes, stamp| async move {
         let goals = parse::parse_goals(&bytes, &handle.grid, &handle.robots)?;
         drop(bytes); // The parsed command waits in the queue, not its body.
         let robots: Vec<usize> = goals.iter().map(|&(r, _)| r).collect();
-        let released = handle.ask(|r| Command::Goals(goals, r)).await.map_err(|e| not_asked(&state, e))?;
+        let released = handle.ask(|r| Command::Goals(goals, stamp, r)).await.map_err(|e| not_asked(&state, e))?;
         let released = released.map_err(|e| command_error(&handle, e, "goals", &robots))?;
-        Ok(json!({"released_tasks": released}))
+        Ok(replies::goals(&released))
     })
     .await
 }
 
 /// `POST /sessions/{id}/tasks`: `{task_ids}`.
 pub async fn tasks(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
-    command(state, handle, key, "tasks", body, |state, handle, bytes| async move {
+    command(state, handle, key, "tasks", body, |state, handle, bytes, stamp| async move {
         let tasks = parse::parse_tasks(&bytes, &handle.grid, &state.settings.sessions)?;
         drop(bytes);
-        let ids = handle.ask(|r| Command::Tasks(tasks, r)).await.map_err(|e| not_asked(&state, e))?;
+        let ids = handle.ask(|r| Command::Tasks(tasks, stamp, r)).await.map_err(|e| not_asked(&state, e))?;
         let ids = ids.map_err(|e| command_error(&handle, e, "tasks", &[]))?;
-        Ok(json!({"task_ids": ids.collect::<Vec<_>>()}))
+        Ok(replies::tasks(ids))
     })
     .await
 }
 
 /// `POST /sessions/{id}/positions`: `{accepted, dropped_work}`.
 pub async fn positions(state: &Arc<AppState>, handle: &Arc<SessionHandle>, key: Option<String>, body: Bytes) -> Answer {
-    command(state, handle, key, "positions", body, |state, handle, bytes| async move {
+    command(state, handle, key, "positions", body, |state, handle, bytes, stamp| async move {
         let reports = parse::parse_positions(&bytes, &handle.grid, &handle.robots)?;
         drop(bytes);
         let robots: Vec<usize> = reports.iter().map(|r| r.robot).collect();
         let accepted = reports.len();
-        let result = handle.ask(|r| Command::Positions(reports, r)).await.map_err(|e| not_asked(&state, e))?;
+        let result = handle.ask(|r| Command::Positions(reports, stamp, r)).await.map_err(|e| not_asked(&state, e))?;
         let dropped = result.map_err(|e| command_error(&handle, e, "positions", &robots))?;
-        let dropped: Vec<&str> = dropped.into_iter().map(|r| handle.robots.id(r)).collect();
-        Ok(json!({"accepted": accepted, "dropped_work": dropped}))
+        Ok(replies::positions(accepted, &dropped, &handle.robots))
     })
     .await
 }

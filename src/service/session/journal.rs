@@ -21,6 +21,7 @@ use crate::core::motion::Heading;
 use crate::planner::lifelong::resume::SessionState;
 use crate::planner::lifelong::tasks::Errands;
 use crate::planner::lifelong::PositionReport;
+use crate::service::session::once::Stamp;
 use crate::service::session::store::writer::StoreWriter;
 use crate::service::session::store::Write;
 use serde::{Deserialize, Serialize};
@@ -46,30 +47,37 @@ pub enum Entry {
         headings: Option<Vec<u8>>,
         assigned: Vec<(usize, usize)>,
     },
+    /// A command carries its idempotency key, if it came with one.
     Goals {
         goals: Vec<(usize, Option<u32>)>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        key: Option<Stamp>,
     },
     Tasks {
         tasks: Vec<Vec<u32>>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        key: Option<Stamp>,
     },
     Positions {
         reports: Vec<(usize, u32, bool)>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        key: Option<Stamp>,
     },
     Paused,
     Resumed,
 }
 
 impl Entry {
-    pub fn goals(goals: &[(usize, Option<Cell>)]) -> Entry {
-        Entry::Goals { goals: goals.iter().map(|&(r, g)| (r, g.map(|c| c.0))).collect() }
+    pub fn goals(goals: &[(usize, Option<Cell>)], key: Option<Stamp>) -> Entry {
+        Entry::Goals { goals: goals.iter().map(|&(r, g)| (r, g.map(|c| c.0))).collect(), key }
     }
 
-    pub fn tasks(tasks: &[Errands]) -> Entry {
-        Entry::Tasks { tasks: tasks.iter().map(|t| t.iter().map(|c| c.0).collect()).collect() }
+    pub fn tasks(tasks: &[Errands], key: Option<Stamp>) -> Entry {
+        Entry::Tasks { tasks: tasks.iter().map(|t| t.iter().map(|c| c.0).collect()).collect(), key }
     }
 
-    pub fn positions(reports: &[PositionReport]) -> Entry {
-        Entry::Positions { reports: reports.iter().map(|p| (p.robot, p.at.0, p.by_hand)).collect() }
+    pub fn positions(reports: &[PositionReport], key: Option<Stamp>) -> Entry {
+        Entry::Positions { reports: reports.iter().map(|p| (p.robot, p.at.0, p.by_hand)).collect(), key }
     }
 
     pub fn step(
@@ -212,9 +220,9 @@ mod tests {
         let entries = [
             Entry::Prepared { assigned: vec![(0, 3)] },
             Entry::step(4, 0.25, true, &[(1, Cell(9))], Some(&[Heading::West]), &[(2, 5)]),
-            Entry::goals(&[(0, Some(Cell(4))), (1, None)]),
-            Entry::tasks(&[vec![Cell(1), Cell(2)]]),
-            Entry::positions(&[PositionReport { robot: 3, at: Cell(8), by_hand: true }]),
+            Entry::goals(&[(0, Some(Cell(4))), (1, None)], None),
+            Entry::tasks(&[vec![Cell(1), Cell(2)]], Some(Stamp { key: "k".into(), digest: 9 })),
+            Entry::positions(&[PositionReport { robot: 3, at: Cell(8), by_hand: true }], None),
             Entry::Paused,
             Entry::Resumed,
         ];

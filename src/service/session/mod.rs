@@ -14,6 +14,7 @@ pub mod api;
 pub mod journal;
 pub mod log;
 pub mod once;
+pub mod replies;
 pub mod session_events;
 pub mod session_request;
 pub mod session_sse;

@@ -19,14 +19,21 @@ use crate::service::error::ApiError;
 use crate::service::lock;
 use axum::http::StatusCode;
 use serde_json::Value;
-use std::collections::hash_map::DefaultHasher;
 use std::collections::{HashMap, VecDeque};
-use std::hash::{Hash, Hasher};
 use std::sync::Mutex;
 use tokio::sync::watch;
 
 /// What a command answered.
 pub type Answer = Result<Value, ApiError>;
+
+/// A keyed command's key and its body's digest, journaled with the command
+/// so that the next process knows the key's answer too (a retry sent there
+/// after a crash gets it, and is not applied again).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Stamp {
+    pub key: String,
+    pub digest: u64,
+}
 
 /// The longest key accepted, in bytes.
 pub const MAX_KEY_LEN: usize = 128;
@@ -69,7 +76,10 @@ impl Answers {
 
     /// Claims `key` for the command `what` (its kind) with `body`.
     pub fn claim(&self, key: &str, what: &str, body: &[u8]) -> Claim {
-        let body = digest(what, body);
+        self.claim_digest(key, digest(what, body))
+    }
+
+    fn claim_digest(&self, key: &str, body: u64) -> Claim {
         let mut inner = lock(&self.inner);
         if let Some(kept) = inner.by_key.get(key) {
             return if kept.body == body { Claim::Replay(kept.answer.clone()) } else { Claim::Reused };
@@ -104,6 +114,15 @@ impl Answers {
         sender.send_replace(Some(answer));
     }
 
+    /// Keeps `answer` for `stamp`'s key, as if its command had just been
+    /// answered (a session taken up from its journal); a key already kept
+    /// stays as it is.
+    pub fn remember(&self, stamp: &Stamp, answer: Value) {
+        if let Claim::First(sender) = self.claim_digest(&stamp.key, stamp.digest) {
+            self.settle(&stamp.key, &sender, Ok(answer));
+        }
+    }
+
     /// Answers kept now, in bytes.
     pub fn bytes(&self) -> usize {
         lock(&self.inner).bytes
@@ -119,11 +138,15 @@ impl Answers {
     }
 }
 
-fn digest(what: &str, body: &[u8]) -> u64 {
-    let mut h = DefaultHasher::new();
-    what.hash(&mut h);
-    body.hash(&mut h);
-    h.finish()
+/// The command's kind and body as one number, the same in every process and
+/// build (it is journaled): FNV-1a over the kind, a zero byte, the body.
+pub fn digest(what: &str, body: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in what.as_bytes().iter().chain([0u8].iter()).chain(body) {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
 }
 
 /// Waits for the answer of a claimed key (the recording task always settles
@@ -153,6 +176,18 @@ mod tests {
         answers.settle("k", &tx, Ok(json!({"task_ids": [7]})));
         assert_eq!(pending.borrow().clone().unwrap().unwrap(), json!({"task_ids": [7]}));
         assert!(matches!(answers.claim("k", "tasks", b"other"), Claim::Reused));
+    }
+
+    #[test]
+    fn a_remembered_key_answers_a_retry_and_the_digest_is_fixed() {
+        let answers = Answers::new(8, 1 << 20);
+        let stamp = Stamp { key: "k".into(), digest: digest("tasks", b"body") };
+        answers.remember(&stamp, json!({"task_ids": [3]}));
+        let Claim::Replay(kept) = answers.claim("k", "tasks", b"body") else { panic!("remembered") };
+        assert_eq!(kept.borrow().clone().unwrap().unwrap(), json!({"task_ids": [3]}));
+        assert!(matches!(answers.claim("k", "goals", b"body"), Claim::Reused), "another kind, another digest");
+        // Journaled: it must not change between builds.
+        assert_eq!(digest("tasks", b"body"), 0xa8b7b30d2ab8bc0f);
     }
 
     #[test]
