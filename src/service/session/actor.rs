@@ -93,6 +93,9 @@ pub struct Actor {
     pub journal: Journal,
     /// The last event's number once what was committed is published.
     pub seq: u64,
+    /// The answers of the last keyed commands applied (at most
+    /// `sessions.idempotency_keys`), for the states the journal writes.
+    pub keyed: std::collections::VecDeque<(Stamp, serde_json::Value)>,
 }
 
 /// How a session's thread stops.
@@ -198,20 +201,30 @@ impl Actor {
             // command that was answered.
             Command::Goals(goals, key, reply) => {
                 let result = self.session.set_goals(&goals).map_err(CommandError::from);
+                if let Ok(released) = &result {
+                    self.remember(key.clone(), || replies::goals(released));
+                }
                 let entry = result.is_ok().then(|| Entry::goals(&goals, key));
                 self.commit(entry, Vec::new(), move || {
                     let _ = reply.send(result);
                 });
             }
             Command::Tasks(tasks, key, reply) => {
-                let entry = Entry::tasks(&tasks, key);
+                let entry = Entry::tasks(&tasks, key.clone());
                 let result = self.post_tasks(tasks);
+                if let Ok(ids) = &result {
+                    self.remember(key, || replies::tasks(ids.clone()));
+                }
                 self.commit(result.is_ok().then_some(entry), Vec::new(), move || {
                     let _ = reply.send(result);
                 });
             }
             Command::Positions(reports, key, reply) => {
                 let (result, reported) = self.report_positions(&reports);
+                if let Ok(dropped) = &result {
+                    let answer = replies::positions(reports.len(), dropped, &self.handle.robots);
+                    self.remember(key.clone(), || answer);
+                }
                 let entry = result.is_ok().then(|| Entry::positions(&reports, key));
                 self.commit(entry, reported, move || {
                     let _ = reply.send(result);
@@ -371,13 +384,13 @@ impl Actor {
             Entry::Goals { goals, key } => {
                 let goals: Vec<(usize, Option<Cell>)> = goals.into_iter().map(|(r, g)| (r, g.map(cell))).collect();
                 let released = self.session.set_goals(&goals).map_err(|e| e.to_string())?;
-                self.remember(key, replies::goals(&released));
+                self.remember(key, || replies::goals(&released));
                 self.commit(None, Vec::new(), || {});
             }
             Entry::Tasks { tasks, key } => {
                 let tasks = tasks.into_iter().map(|t| t.into_iter().map(cell).collect()).collect();
                 let ids = self.post_tasks(tasks).map_err(|e| e.to_string())?;
-                self.remember(key, replies::tasks(ids));
+                self.remember(key, || replies::tasks(ids));
                 self.commit(None, Vec::new(), || {});
             }
             Entry::Positions { reports, key } => {
@@ -387,7 +400,9 @@ impl Actor {
                     .collect();
                 let (result, reported) = self.report_positions(&reports);
                 let dropped = result.map_err(|e| e.to_string())?;
-                self.remember(key, replies::positions(reports.len(), &dropped, &self.handle.robots));
+                let robots = &self.handle.robots;
+                let answer = replies::positions(reports.len(), &dropped, robots);
+                self.remember(key, || answer);
                 self.commit(None, reported, || {});
             }
             Entry::Paused => {
@@ -402,9 +417,18 @@ impl Actor {
         Ok(())
     }
 
-    fn remember(&self, key: Option<Stamp>, answer: serde_json::Value) {
-        if let Some(key) = key {
-            self.handle.answers.remember(&key, answer);
+    /// Keeps a keyed command's answer for its key: in the handle's answers
+    /// (taking a session up; a live command's own try has claimed it) and
+    /// in the actor's list that goes into each state, so that a key whose
+    /// entry a state has dropped is still answered after a restart.
+    fn remember(&mut self, key: Option<Stamp>, answer: impl FnOnce() -> serde_json::Value) {
+        let Some(key) = key else { return };
+        let answer = answer();
+        self.handle.answers.remember(&key, answer.clone());
+        self.keyed.push_back((key, answer));
+        let limits = &self.server.limits;
+        while self.keyed.len() > limits.idempotency_keys.max(1) {
+            self.keyed.pop_front();
         }
     }
 
@@ -416,6 +440,7 @@ impl Actor {
             paused: self.status == Status::Paused,
             goals_reached: self.goals_reached,
             overruns: self.overruns,
+            answers: self.keyed.iter().cloned().collect(),
         }
     }
 

@@ -109,6 +109,11 @@ pub struct Kept {
     pub paused: bool,
     pub goals_reached: u64,
     pub overruns: u64,
+    /// The answers of the last keyed commands, by key: a retry after a
+    /// restart gets its first answer even when the state has dropped the
+    /// command's entry.
+    #[serde(default)]
+    pub answers: Vec<(Stamp, serde_json::Value)>,
 }
 
 /// The session thread's side of the journal.

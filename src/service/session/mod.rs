@@ -428,6 +428,11 @@ fn build(
     let first = actor::snapshot_of(&session, status, goals_reached, overruns);
     let log = Arc::new(EventLog::after(seq, first, limits.event_window_steps, limits.event_window_kb << 10));
     let answers = once::Answers::new(limits.idempotency_keys, limits.idempotency_kb << 10);
+    let keyed: std::collections::VecDeque<_> =
+        kept.map(|(_, k)| k.answers.iter().cloned().collect()).unwrap_or_default();
+    for (stamp, answer) in &keyed {
+        answers.remember(stamp, answer.clone());
+    }
     let final_run = Mutex::new(None);
     let queued = QueuedBytes::new(limits.command_queue_kb << 10);
     let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, final_run, commands, queued });
@@ -452,6 +457,7 @@ fn build(
         recorder,
         journal,
         seq,
+        keyed,
     };
     match stored {
         Err(creation) => {
