@@ -10,6 +10,13 @@ metadata:
     prometheus.io/path: /metrics
 spec:
   type: ClusterIP
+  # A session lives in the pod that created it (its store is that pod's, until
+  # the PostgreSQL store lets every replica answer every session): a
+  # controller's requests stay on one pod. Plans need no affinity.
+  sessionAffinity: ClientIP
+  sessionAffinityConfig:
+    clientIP:
+      timeoutSeconds: 28800
   selector:
     app.kubernetes.io/name: himap
   ports:

@@ -6,7 +6,7 @@ use crate::service::metrics::Metrics;
 use crate::service::plan::engine_source::EngineSource;
 use crate::service::plan::store::PlanStore;
 use crate::service::routes;
-use crate::service::session::store::{self, writer::StoreWriter};
+use crate::service::session::store::{self, writer::StoreWriter, SessionStore};
 use crate::service::session::SessionServer;
 use crate::service::shutdown::Shutdown;
 use crate::service::source::PlanSource;
@@ -32,19 +32,27 @@ pub enum StartupError {
     Grpc(#[from] tonic::transport::Error),
 }
 
-/// Opens `sessions.store` and starts its writer (None for `memory`), or
-/// says why it could not: the server then starts for plans and refuses
-/// sessions, rather than not start at all.
-async fn open_session_store(settings: &Settings, metrics: &Arc<Metrics>) -> (Option<Arc<StoreWriter>>, Option<String>) {
+/// Opens `sessions.store`, or says why it could not: the server then
+/// starts for plans and refuses sessions, rather than not start at all.
+async fn open_session_store(settings: &Settings) -> Result<Arc<dyn SessionStore>, String> {
     let (kind, dir) = (settings.sessions.store.clone(), settings.sessions.data_dir.clone());
-    let opened = tokio::task::spawn_blocking(move || store::open(&kind, &dir)).await;
-    let store = match opened {
-        Ok(Ok(store)) => store,
-        Ok(Err(e)) => {
+    match tokio::task::spawn_blocking(move || store::open(&kind, &dir)).await {
+        Ok(opened) => opened.map_err(|e| e.to_string()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// Starts the store's writer (None for a store that keeps nothing).
+fn start_writer(
+    store: Result<Arc<dyn SessionStore>, String>,
+    metrics: &Arc<Metrics>,
+) -> (Option<Arc<StoreWriter>>, Option<String>) {
+    let store = match store {
+        Ok(store) => store,
+        Err(e) => {
             tracing::error!(error = %e, "the session store could not be opened; sessions are refused until a restart");
-            return (None, Some(e.to_string()));
+            return (None, Some(e));
         }
-        Err(e) => return (None, Some(e.to_string())),
     };
     if !store.is_durable() {
         return (None, None);
@@ -102,6 +110,17 @@ impl Application {
         settings: Settings,
         source: Arc<dyn PlanSource>,
     ) -> Result<Application, StartupError> {
+        let store = open_session_store(&settings).await;
+        Application::build_with_store(settings, source, store).await
+    }
+
+    /// Builds the application on a plan source and a session store that are
+    /// already open (`Err`: why the store could not be opened).
+    pub async fn build_with_store(
+        settings: Settings,
+        source: Arc<dyn PlanSource>,
+        store: Result<Arc<dyn SessionStore>, String>,
+    ) -> Result<Application, StartupError> {
         let addr = settings.listen_addr()?;
         let api = TcpListener::bind(addr).await.map_err(|source| StartupError::Bind { addr, source })?;
         let ops = bind(settings.ops_addr()?).await?;
@@ -110,7 +129,7 @@ impl Application {
         let (ops_addr, grpc_addr) = (local(&ops)?, local(&grpc)?);
         let metrics = Arc::new(Metrics::new(source.clone()));
         let shutdown = Shutdown::new();
-        let (writer, store_error) = open_session_store(&settings, &metrics).await;
+        let (writer, store_error) = start_writer(store, &metrics);
         let state = Arc::new(AppState {
             store: PlanStore::new(
                 settings.retention(),
@@ -227,7 +246,11 @@ impl Application {
             tokio::time::sleep(std::time::Duration::from_millis(20)).await;
         }
         let flushing = state.clone();
-        let _ = tokio::task::spawn_blocking(move || flushing.sessions.flush()).await;
+        let flushed =
+            tokio::task::spawn_blocking(move || flushing.sessions.flush(std::time::Duration::from_secs(5))).await;
+        if !matches!(flushed, Ok(true)) {
+            tracing::error!("the session store did not take the sessions' last writes before the process stopped");
+        }
         tracing::info!("stopped");
         result
     }

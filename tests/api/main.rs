@@ -24,4 +24,5 @@ mod session_inputs;
 mod session_memory;
 mod sessions;
 mod shutdown;
+mod store_faults;
 mod view;

@@ -142,6 +142,7 @@ pub struct SessionSettings {
     pub store: String,
     pub data_dir: PathBuf,
     pub snapshot_steps: usize,
+    pub store_buffer_steps: usize,
 }
 
 #[derive(Clone, Debug, Deserialize)]

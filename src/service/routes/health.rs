@@ -18,6 +18,8 @@ pub async fn readyz(State(state): State<Arc<AppState>>) -> (StatusCode, Json<Val
     let model = state.source.ready();
     let draining = state.shutdown.is_begun();
     let ready = model && !draining;
+    // Not opened, or refusing writes now.
+    let store_refusal = state.sessions.store_refusal();
     let status = if ready { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE };
     let body = json!({
         "status": if ready { "ready" } else { "not_ready" },
@@ -27,8 +29,8 @@ pub async fn readyz(State(state): State<Arc<AppState>>) -> (StatusCode, Json<Val
         "live_plans": state.metrics.live_plans.get(),
         "session_store": {
             "kind": state.settings.sessions.store,
-            "available": state.sessions.store_unavailable().is_none(),
-            "error": state.sessions.store_unavailable(),
+            "available": store_refusal.is_none(),
+            "error": store_refusal,
         },
     });
     (status, Json(body))

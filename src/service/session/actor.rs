@@ -16,7 +16,9 @@ use crate::service::session::journal::{Entry, Journal, Kept};
 use crate::service::session::log::EventLog;
 use crate::service::session::once::Stamp;
 use crate::service::session::replies;
-use crate::service::session::session_events::{EndReason, SessionEvent, Snapshot, Status};
+use crate::service::session::session_events::{
+    EndReason, SessionEvent, Snapshot, Status, STORE_AVAILABLE, STORE_UNAVAILABLE,
+};
 use crate::service::session::session_request::{Clock, SessionSpec};
 use crate::service::session::SessionHandle;
 use crate::service::session::SessionServer;
@@ -96,6 +98,11 @@ pub struct Actor {
     /// The answers of the last keyed commands applied (at most
     /// `sessions.idempotency_keys`), for the states the journal writes.
     pub keyed: std::collections::VecDeque<(Stamp, serde_json::Value)>,
+    /// Paused by the server because the store refused writes (it resumes
+    /// the session when the store is back).
+    pub paused_for_store: bool,
+    /// Steps taken since the store began refusing writes.
+    pub unstored_steps: usize,
 }
 
 /// How a session's thread stops.
@@ -138,6 +145,7 @@ impl Actor {
             if idle_limit > 0.0 && self.log().idle_seconds() > idle_limit {
                 break Stop::Ended(EndReason::Idle);
             }
+            self.watch_store();
             // The commands waiting now, a bounded number, so that a flood of
             // them cannot hold the next step back.
             for _ in 0..COMMANDS_PER_STEP {
@@ -284,20 +292,65 @@ impl Actor {
         (result, reported.into_iter().collect())
     }
 
-    /// The `paused` event, if the session was running.
+    /// A client's pause: the `paused` event, if the session was running
+    /// (or paused by the server for its store: then it stays paused when
+    /// the store is back).
     fn pause(&mut self) -> Option<SessionEvent> {
-        (self.status == Status::Running).then(|| {
+        (self.status == Status::Running || self.paused_for_store).then(|| {
             self.status = Status::Paused;
-            SessionEvent::Paused { t: self.session.t() }
+            self.paused_for_store = false;
+            SessionEvent::Paused { t: self.session.t(), reason: None }
         })
     }
 
-    /// The `resumed` event, if the session was paused.
+    /// A client's resume: the `resumed` event, if the session was paused.
     fn resume(&mut self) -> Option<SessionEvent> {
         (self.status == Status::Paused).then(|| {
             self.status = Status::Running;
-            SessionEvent::Resumed { t: self.session.t() }
+            self.paused_for_store = false;
+            self.unstored_steps = 0;
+            SessionEvent::Resumed { t: self.session.t(), reason: None }
         })
+    }
+
+    /// The server's own pause, once the store has refused writes for
+    /// `sessions.store_buffer_steps` steps: the session waits rather than
+    /// run on with nothing durable (its `paused` event goes out with what
+    /// waits, once the store takes it).
+    fn pause_for_store(&mut self) -> Option<SessionEvent> {
+        (self.status == Status::Running).then(|| {
+            self.status = Status::Paused;
+            self.paused_for_store = true;
+            SessionEvent::Paused { t: self.session.t(), reason: Some(STORE_UNAVAILABLE) }
+        })
+    }
+
+    /// The server's own resume, of a session it paused, once the store is back.
+    fn resume_for_store(&mut self) -> Option<SessionEvent> {
+        (self.paused_for_store && self.status == Status::Paused).then(|| {
+            self.status = Status::Running;
+            self.paused_for_store = false;
+            self.unstored_steps = 0;
+            SessionEvent::Resumed { t: self.session.t(), reason: Some(STORE_AVAILABLE) }
+        })
+    }
+
+    /// Pauses or resumes the session as its store refuses or takes writes.
+    fn watch_store(&mut self) {
+        if self.journal.store_down() {
+            if self.unstored_steps >= self.server.limits.store_buffer_steps {
+                if let Some(paused) = self.pause_for_store() {
+                    tracing::warn!(session = %self.handle.id, t = self.session.t(), "the session store refuses writes: session paused");
+                    self.commit(Some(Entry::StorePaused), vec![paused], || {});
+                }
+            }
+        } else {
+            self.unstored_steps = 0;
+            if let Some(resumed) = self.resume_for_store() {
+                tracing::info!(session = %self.handle.id, t = self.session.t(), "the session store takes writes again: session resumed");
+                self.commit(Some(Entry::StoreResumed), vec![resumed], || {});
+            }
+        }
     }
 
     /// One step; Some when the session ends with it.
@@ -326,6 +379,9 @@ impl Actor {
             metrics.session_overruns.inc();
         }
         self.settle_step(&report);
+        if self.journal.store_down() {
+            self.unstored_steps += 1;
+        }
         let horizon = self.spec().horizon;
         (horizon.is_some_and(|h| t as u64 >= h)).then_some(EndReason::Horizon)
     }
@@ -413,6 +469,14 @@ impl Actor {
                 let resumed = self.resume();
                 self.commit(None, resumed.into_iter().collect(), || {});
             }
+            Entry::StorePaused => {
+                let paused = self.pause_for_store();
+                self.commit(None, paused.into_iter().collect(), || {});
+            }
+            Entry::StoreResumed => {
+                let resumed = self.resume_for_store();
+                self.commit(None, resumed.into_iter().collect(), || {});
+            }
         }
         Ok(())
     }
@@ -438,6 +502,7 @@ impl Actor {
             session: self.session.state(),
             seq: self.seq,
             paused: self.status == Status::Paused,
+            paused_for_store: self.paused_for_store,
             goals_reached: self.goals_reached,
             overruns: self.overruns,
             answers: self.keyed.iter().cloned().collect(),

@@ -37,7 +37,7 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
         e.body.message = "the server runs as many sessions as it is configured for; retry later".into();
         ("overloaded", e)
     };
-    if let Some(why) = state.sessions.store_unavailable() {
+    if let Some(why) = state.sessions.store_refusal() {
         let message = format!("sessions are not taken while the session store is unavailable: {why}");
         return Err(("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "store_unavailable", message)));
     }
@@ -65,6 +65,9 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
     };
     let (handle, first) = state.sessions.start(request, creation, policy, permit).await.map_err(|e| match e {
         StartError::Overloaded => overloaded(),
+        StartError::StoreUnavailable(why) => {
+            ("unavailable", ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "store_unavailable", why))
+        }
         // Tasks the parser cannot judge (which parts of the map join); the
         // rest it refuses before the session would, so those are bugs.
         StartError::Session(e) => ("invalid", task_error(&e, "tasks").unwrap_or_else(|| internal(&e))),

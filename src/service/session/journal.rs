@@ -65,6 +65,10 @@ pub enum Entry {
     },
     Paused,
     Resumed,
+    /// The server paused the session: its store refused writes.
+    StorePaused,
+    /// The server resumed the session it paused: the store took them.
+    StoreResumed,
 }
 
 impl Entry {
@@ -107,6 +111,9 @@ pub struct Kept {
     /// The last event published with this state (the next is `seq + 1`).
     pub seq: u64,
     pub paused: bool,
+    /// Paused by the server for its store (resumed once the store is back).
+    #[serde(default)]
+    pub paused_for_store: bool,
     pub goals_reached: u64,
     pub overruns: u64,
     /// The answers of the last keyed commands, by key: a retry after a
@@ -157,12 +164,15 @@ impl Journal {
         }
     }
 
-    /// Waits until everything recorded so far is durable and published
-    /// (a new session is answered only then).
-    pub fn wait(&self) {
-        if let Some(writer) = &self.writer {
-            writer.flush();
-        }
+    /// Waits until everything recorded so far is durable and published (a
+    /// new session is answered only then), for `within` at most; whether it was.
+    pub fn wait(&self, within: std::time::Duration) -> bool {
+        self.writer.as_ref().is_none_or(|writer| writer.flush(within))
+    }
+
+    /// Whether the store refuses writes now (what is recorded waits).
+    pub fn store_down(&self) -> bool {
+        self.writer.as_ref().is_some_and(|w| w.is_down())
     }
 
     /// Records `entry` (None: nothing changed; `then` still waits for what

@@ -141,6 +141,8 @@ pub enum StartError {
     Session(#[from] SessionError),
     #[error("the session thread could not start: {0}")]
     Thread(String),
+    #[error("{0}")]
+    StoreUnavailable(String),
 }
 
 /// A started session and its state before the first step, or why it did not start.
@@ -268,10 +270,17 @@ impl SessionHub {
 
     /// Waits until everything the sessions wrote is committed (at the end
     /// of a shutdown, after their threads have stopped).
-    pub fn flush(&self) {
-        if let Some(writer) = &self.server.writer {
-            writer.flush();
+    pub fn flush(&self, within: Duration) -> bool {
+        self.server.writer.as_ref().is_none_or(|writer| writer.flush(within))
+    }
+
+    /// Why sessions cannot be created now: the store could not be opened,
+    /// or it refuses writes.
+    pub fn store_refusal(&self) -> Option<String> {
+        if let Some(why) = self.store_unavailable() {
+            return Some(why.to_owned());
         }
+        self.writer().filter(|w| w.is_down()).map(|_| "it refuses writes".to_owned())
     }
 
     /// Sessions whose threads still run.
@@ -350,6 +359,10 @@ fn run_thread(
     // unwinding: the client gets a 500 from `start`.
     if let Ok(handle) = built_rx.try_recv() {
         actor::fail_after_panic(&server, &handle);
+    }
+    // Not taken up again by the next process (it would fail the same way).
+    if let Some(writer) = &server.writer {
+        writer.submit(vec![Write::End { id, reason: "failed".into() }], Box::new(|| {}));
     }
 }
 
@@ -458,6 +471,8 @@ fn build(
         journal,
         seq,
         keyed,
+        paused_for_store: kept.is_some_and(|(_, k)| k.paused_for_store),
+        unstored_steps: 0,
     };
     match stored {
         Err(creation) => {
@@ -466,7 +481,11 @@ fn build(
             let events =
                 assigned.iter().map(|&(robot, task)| SessionEvent::TaskAssigned { t: 0, robot, task }).collect();
             actor.commit(Some(Entry::Prepared { assigned }), events, || {});
-            actor.journal.wait();
+            if !actor.journal.wait(Duration::from_secs_f64(limits.prepare_seconds)) {
+                let message = "the session store did not take the new session in time".to_owned();
+                let _ = built.send(Err(StartError::StoreUnavailable(message)));
+                return None;
+            }
         }
         Ok(taken_up) => {
             if let Err(e) = actor.replay(taken_up.entries) {

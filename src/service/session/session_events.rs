@@ -16,6 +16,13 @@ use crate::service::session::session_request::RobotIndex;
 use serde_json::{json, Value};
 use std::sync::Arc;
 
+/// Why the server paused a session itself: its store stopped taking writes
+/// (it steps on for `sessions.store_buffer_steps`, then waits, rather than
+/// run on with nothing durable).
+pub const STORE_UNAVAILABLE: &str = "store_unavailable";
+/// Why it resumed it: the store took the writes that waited.
+pub const STORE_AVAILABLE: &str = "store_available";
+
 /// Why a session ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EndReason {
@@ -97,11 +104,15 @@ pub enum SessionEvent {
         seconds: f64,
         budget: f64,
     },
+    /// `reason`: None when a client asked; the server's own reason else
+    /// ([`STORE_UNAVAILABLE`], [`STORE_AVAILABLE`]).
     Paused {
         t: usize,
+        reason: Option<&'static str>,
     },
     Resumed {
         t: usize,
+        reason: Option<&'static str>,
     },
     Ended {
         t: usize,
@@ -135,8 +146,8 @@ impl SessionEvent {
             | SessionEvent::TaskDone { t, .. }
             | SessionEvent::GoalReached { t, .. }
             | SessionEvent::Overrun { t, .. }
-            | SessionEvent::Paused { t }
-            | SessionEvent::Resumed { t }
+            | SessionEvent::Paused { t, .. }
+            | SessionEvent::Resumed { t, .. }
             | SessionEvent::Ended { t, .. } => t,
         }
     }
@@ -156,7 +167,10 @@ impl SessionEvent {
             }
             SessionEvent::GoalReached { t, robot, at } => json!({"t": t, "robot": id(*robot), "at": xy(grid, *at)}),
             SessionEvent::Overrun { t, seconds, budget } => json!({"t": t, "seconds": seconds, "budget": budget}),
-            SessionEvent::Paused { t } | SessionEvent::Resumed { t } => json!({"t": t}),
+            SessionEvent::Paused { t, reason } | SessionEvent::Resumed { t, reason } => match reason {
+                Some(reason) => json!({"t": t, "reason": reason}),
+                None => json!({"t": t}),
+            },
             SessionEvent::Ended { t, reason, tasks_done, message } => {
                 json!({"t": t, "reason": reason.as_str(), "tasks_done": tasks_done, "message": message})
             }

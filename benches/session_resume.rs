@@ -1,0 +1,163 @@
+//! How long a fleet session takes to come back after its server is killed
+//! (issue 41): `himap serve` (the release binary) on the sqlite store runs a
+//! LoRR problem as a realtime session, is killed with SIGKILL after
+//! `--steps` steps, and is started again on the same data directory. The
+//! bench reports the time from the restart to the server listening (model
+//! load and the session taken up), the server's own resume time
+//! (`himap_session_resume_seconds`), the time to the first new step, how
+//! many steps the restart gave back against the last state read before the
+//! kill, and the store's size.
+//!
+//! ```text
+//! cargo bench --bench session_resume -- [--problem P.json] [--steps 150] [--step-seconds 1.0] [--snapshot-steps 300]
+//! ```
+//!
+//! Traffic goes to 127.0.0.1 only; every wait is bounded.
+
+#[path = "common/server.rs"]
+mod server;
+
+use himap::core::formats::lorr::LorrProblem;
+use himap::core::Grid;
+use himap::service::plan::plan_view::MapRows;
+use serde_json::{json, Value};
+use server::Server;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+struct Opts {
+    problem: PathBuf,
+    steps: u64,
+    step_seconds: f64,
+    snapshot_steps: u64,
+}
+
+fn parse_args() -> Opts {
+    let mut o = Opts {
+        problem: PathBuf::from(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../shared/lifelong/lorr-2024/warehouse_large_10000.json"
+        )),
+        steps: 150,
+        step_seconds: 1.0,
+        snapshot_steps: 300,
+    };
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut i = 0;
+    while i < args.len() {
+        let value = || args.get(i + 1).cloned().unwrap_or_else(|| panic!("{} needs a value", args[i]));
+        let num = || value().parse::<f64>().unwrap_or_else(|_| panic!("{} needs a number", args[i]));
+        match args[i].as_str() {
+            "--problem" => o.problem = PathBuf::from(value()),
+            "--steps" => o.steps = num() as u64,
+            "--step-seconds" => o.step_seconds = num(),
+            "--snapshot-steps" => o.snapshot_steps = num() as u64,
+            _ => {
+                i += 1;
+                continue;
+            }
+        }
+        i += 2;
+    }
+    o
+}
+
+fn xy(grid: &Grid, cell: himap::core::Cell) -> Value {
+    let c = grid.coord(cell);
+    json!({"x": c.x, "y": c.y})
+}
+
+fn start(dir: &Path, o: &Opts) -> (Server, f64) {
+    let started = Instant::now();
+    let server = Server::start(&[
+        ("HIMAP_SESSIONS__STORE", "sqlite".into()),
+        ("HIMAP_SESSIONS__DATA_DIR", dir.display().to_string()),
+        ("HIMAP_SESSIONS__SNAPSHOT_STEPS", o.snapshot_steps.to_string()),
+    ]);
+    (server, started.elapsed().as_secs_f64())
+}
+
+async fn state(client: &reqwest::Client, server: &Server, id: &str) -> Value {
+    let r = client.get(format!("http://{}/sessions/{id}", server.addr)).send().await.expect("state");
+    assert_eq!(r.status(), 200);
+    r.json().await.expect("JSON")
+}
+
+fn metric(text: &str, series: &str) -> f64 {
+    text.lines().find_map(|l| l.strip_prefix(series).and_then(|v| v.trim().parse().ok())).unwrap_or(f64::NAN)
+}
+
+fn dir_mib(dir: &Path) -> f64 {
+    let bytes: u64 = std::fs::read_dir(dir)
+        .map(|d| d.flatten().filter_map(|e| e.metadata().ok()).map(|m| m.len()).sum())
+        .unwrap_or(0);
+    bytes as f64 / (1 << 20) as f64
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() {
+    let o = parse_args();
+    let problem = LorrProblem::load(&o.problem).expect("a LoRR problem");
+    let grid = problem.grid.clone();
+    let pool = problem.pool_size();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("session-resume-{}", std::process::id()));
+    println!(
+        "session_resume: {} ({} robots), killed after {} steps at {} s, a state every {} steps",
+        problem.name,
+        problem.starts.len(),
+        o.steps,
+        o.step_seconds,
+        o.snapshot_steps
+    );
+    let client = reqwest::Client::builder().no_proxy().build().expect("client");
+    let (first, cold) = start(&dir, &o);
+    println!("first start: listening after {cold:.2} s");
+    let robots: Vec<Value> =
+        problem.starts.iter().enumerate().map(|(i, &c)| json!({"id": format!("r{i}"), "at": xy(&grid, c)})).collect();
+    let tasks: Vec<Value> = problem.tasks[..pool]
+        .iter()
+        .map(|t| json!({"errands": t.iter().map(|&c| xy(&grid, c)).collect::<Vec<_>>()}))
+        .collect();
+    let body = json!({"map": {"rows": MapRows::of(&grid).rows}, "robots": robots, "tasks": tasks,
+        "options": {"clock": "realtime", "step_seconds": o.step_seconds, "seed": 0}});
+    let r = client.post(format!("http://{}/sessions", first.addr)).json(&body).send().await.expect("create");
+    assert_eq!(r.status(), 201, "{}", r.text().await.unwrap_or_default());
+    let id = r.json::<Value>().await.expect("state")["id"].as_str().expect("id").to_owned();
+    let deadline = Instant::now() + Duration::from_secs_f64(o.steps as f64 * o.step_seconds * 3.0 + 120.0);
+    let seen = loop {
+        let s = state(&client, &first, &id).await;
+        if s["t"].as_u64() >= Some(o.steps) {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "the session did not reach step {}", o.steps);
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    let t_seen = seen["t"].as_u64().unwrap();
+    let store_mib = dir_mib(&dir);
+    drop(first); // SIGKILL
+    println!("killed at step {t_seen} or later (the last state read); store {store_mib:.1} MiB");
+
+    let (second, listening) = start(&dir, &o);
+    let taken_up = state(&client, &second, &id).await;
+    let t_up = taken_up["t"].as_u64().unwrap();
+    let metrics = client.get(format!("http://{}/metrics", second.addr)).send().await.expect("metrics");
+    let metrics = metrics.text().await.unwrap_or_default();
+    let resume = metric(&metrics, "himap_session_resume_seconds_sum");
+    let restarted = Instant::now();
+    let next = loop {
+        let s = state(&client, &second, &id).await;
+        if s["t"].as_u64() > Some(t_up) {
+            break restarted.elapsed().as_secs_f64();
+        }
+        assert!(restarted.elapsed() < Duration::from_secs(60), "no step after the restart");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert!(t_up >= t_seen, "the restart took back step {t_seen} that a client had seen (it is at {t_up})");
+    println!(
+        "restart: listening after {listening:.2} s (first start: {cold:.2} s), the session taken up in {resume:.3} s at step {t_up} ({} steps past the last read; {} steps replayed after its last state), first new step {next:.2} s after",
+        t_up - t_seen,
+        t_up % o.snapshot_steps
+    );
+    drop(second);
+    let _ = std::fs::remove_dir_all(&dir);
+}
