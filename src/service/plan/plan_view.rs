@@ -7,14 +7,41 @@
 use crate::core::grid::{Cell, Coord, Grid};
 use crate::service::plan::plan_request::PlanRequest;
 use serde::Serialize;
-use std::sync::Arc;
 use uuid::Uuid;
 
-/// A plan's instance. The grid is the request's, shared, not copied; the
-/// instance's distance tables are not kept (they are the planner's, and large).
+/// A plan's instance, as a retained plan keeps it: the map's free cells one
+/// bit each (the grid itself, with its step table, is 17 bytes a cell: a
+/// 40 × 40 map 27 KB, kept by every retained plan) and the agents' ends.
 pub struct PlanInstance {
-    grid: Arc<Grid>,
+    map: MapBits,
     agents: Vec<AgentEnds>,
+}
+
+/// Which cells of a `width` × `height` map are free, a bit each, row-major.
+struct MapBits {
+    width: u32,
+    height: u32,
+    bits: Box<[u64]>,
+}
+
+impl MapBits {
+    fn of(g: &Grid) -> MapBits {
+        let mut bits = vec![0u64; g.num_cells().div_ceil(64)];
+        for c in g.passable_cells() {
+            bits[c.index() / 64] |= 1 << (c.index() % 64);
+        }
+        MapBits { width: g.width(), height: g.height(), bits: bits.into() }
+    }
+
+    fn is_free(&self, x: u32, y: u32) -> bool {
+        let i = (y * self.width + x) as usize;
+        self.bits[i / 64] >> (i % 64) & 1 == 1
+    }
+
+    fn rows(&self) -> MapRows {
+        let row = |y| (0..self.width).map(|x| if self.is_free(x, y) { '.' } else { '@' }).collect();
+        MapRows { width: self.width, height: self.height, rows: (0..self.height).map(row).collect() }
+    }
 }
 
 /// `GET /plans/{id}/instance`: the shape of a `POST /plan` body's `map` (as
@@ -51,21 +78,22 @@ impl PlanInstance {
             .zip(instance.starts().iter().zip(instance.goals()))
             .map(|(id, (&s, &g))| AgentEnds { id: id.clone(), start: grid.coord(s), goal: grid.coord(g) })
             .collect();
-        PlanInstance { grid: instance.shared_grid().clone(), agents }
+        PlanInstance { map: MapBits::of(grid), agents }
     }
 
     pub fn num_agents(&self) -> usize {
         self.agents.len()
     }
 
-    /// What the instance holds on the heap, roughly: the map (once the plan
-    /// has ended, the store holds its only copy) and the agents' ends.
+    /// What the instance holds on the heap, roughly: the map's bits and the
+    /// agents' ends.
     pub fn heap_bytes(&self) -> usize {
-        self.grid.num_cells() + self.agents.iter().map(|a| a.id.len() + std::mem::size_of::<AgentEnds>()).sum::<usize>()
+        let agents = self.agents.iter().map(|a| a.id.len() + std::mem::size_of::<AgentEnds>()).sum::<usize>();
+        self.map.bits.len() * 8 + agents
     }
 
     pub fn document(&self, plan_id: Uuid) -> InstanceDocument<'_> {
-        InstanceDocument { plan_id, map: MapRows::of(&self.grid), agents: &self.agents }
+        InstanceDocument { plan_id, map: self.map.rows(), agents: &self.agents }
     }
 }
 

@@ -292,6 +292,9 @@ async fn run(state: Arc<AppState>, job: PlanJob) {
     metrics.plans.with_label_values(&[model_id.as_str(), opts.mode.as_str(), label.label(), transport.label()]).inc();
     metrics.plan_duration.with_label_values(&by_model).observe(wall);
     drop(live);
+    // Packed before the store counts it, so its retention is counted packed.
+    let packing = entry.clone();
+    let _ = tokio::task::spawn_blocking(move || packing.pack()).await;
     state.store.finished(entry.id);
     drop(permit);
     // The last live plan of a burst: what the burst's tasks freed goes back

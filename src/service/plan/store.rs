@@ -6,11 +6,18 @@
 //! A plan is cancelled when its last watcher goes away while it runs (the
 //! client that posted it, or any client following it): that is how a
 //! disconnect stops a plan within one step.
+//!
+//! A finished plan's events are packed ([`PlanEntry::pack`]): its JSON
+//! document, gzip-compressed, a few kilobytes where its events held tens
+//! (each step's positions, each event its own allocations), so a thousand
+//! retained plans cost what their documents compress to. Reading one back
+//! (`GET /plans/{id}`, a stream resumed after it ended) unpacks it.
 
 use crate::service::lock;
 use crate::service::plan::plan_events::{PlanDocument, PlanEvent};
 use crate::service::plan::plan_view::{PlanInstance, PlanListing};
 use std::collections::{HashMap, VecDeque};
+use std::io::{Read, Write};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -23,7 +30,7 @@ pub struct PlanEntry {
     /// The map, starts and goals, for the viewer (the events carry positions only).
     pub instance: PlanInstance,
     created: Instant,
-    events: Mutex<Vec<Arc<PlanEvent>>>,
+    events: Mutex<Record>,
     /// What the instance and the events hold on the heap, roughly.
     bytes: AtomicUsize,
     /// The number of events so far; followers wait on it.
@@ -39,7 +46,7 @@ impl PlanEntry {
         PlanEntry {
             id,
             created: Instant::now(),
-            events: Mutex::new(Vec::new()),
+            events: Mutex::new(Record::Live(Vec::new())),
             bytes: AtomicUsize::new(instance.heap_bytes()),
             instance,
             count: watch::channel(0).0,
@@ -56,7 +63,11 @@ impl PlanEntry {
         let size = std::mem::size_of::<PlanEvent>() + event.heap_bytes();
         self.bytes.fetch_add(size, Ordering::Relaxed);
         let n = {
-            let mut events = lock(&self.events);
+            let mut record = lock(&self.events);
+            let Record::Live(events) = &mut *record else {
+                // Packed once finished: nothing comes after the final event.
+                return;
+            };
             events.push(Arc::new(event));
             events.len()
         };
@@ -76,7 +87,35 @@ impl PlanEntry {
     }
 
     pub fn events_from(&self, index: usize) -> Vec<Arc<PlanEvent>> {
-        lock(&self.events).get(index..).map(|s| s.to_vec()).unwrap_or_default()
+        let packed = match &*lock(&self.events) {
+            Record::Live(events) => return events.get(index..).map(|s| s.to_vec()).unwrap_or_default(),
+            Record::Packed(packed) => packed.gzip.clone(),
+        };
+        let events = unpack(&packed).map(|d| events_of(d)).unwrap_or_default();
+        events.get(index..).map(|s| s.to_vec()).unwrap_or_default()
+    }
+
+    /// Packs a finished plan's events (nothing once it runs, or twice):
+    /// its document compressed, off the async runtime (a large plan takes
+    /// a while). Its record's size is then what the pack holds.
+    pub fn pack(&self) {
+        let events = match &*lock(&self.events) {
+            Record::Live(events) if events.last().is_some_and(|e| e.is_final()) => events.clone(),
+            _ => return,
+        };
+        let Some(document) = document_of(self.id, &events) else { return };
+        let listing = listing_of(&events, self.instance.num_agents());
+        let json = match serde_json::to_vec(&document) {
+            Ok(json) => json,
+            Err(e) => return tracing::error!(plan_id = %self.id, error = %e, "a finished plan could not be packed"),
+        };
+        // The fastest level: a retained plan is written once and read rarely.
+        let mut gz = flate2::write::GzEncoder::new(Vec::with_capacity(json.len() / 8), flate2::Compression::fast());
+        let Ok(gzip) = gz.write_all(&json).and_then(|()| gz.finish()) else { return };
+        let packed = Packed { gzip: Arc::from(gzip), listing };
+        let bytes = self.instance.heap_bytes() + std::mem::size_of::<Packed>() + packed.heap_bytes();
+        *lock(&self.events) = Record::Packed(packed);
+        self.bytes.store(bytes, Ordering::Relaxed);
     }
 
     pub fn is_cancelled(&self) -> bool {
@@ -109,50 +148,115 @@ impl PlanEntry {
     /// The plan in one line: from its first and last events only, so listing
     /// many long plans stays cheap.
     pub fn listing(&self) -> PlanListing {
-        let events = lock(&self.events);
-        let (mode, agents) = match events.first().map(|e| e.as_ref()) {
-            Some(PlanEvent::Accepted(a)) => (a.mode.clone(), a.agent_ids.len()),
-            _ => (String::new(), self.instance.num_agents()),
+        let Listed { mode, agents, steps, state } = match &*lock(&self.events) {
+            Record::Live(events) => listing_of(events, self.instance.num_agents()),
+            Record::Packed(packed) => packed.listing.clone(),
         };
-        let last_step = events.iter().rev().take(2).find_map(|e| match e.as_ref() {
-            PlanEvent::Step(s) => Some(s.step),
-            _ => None,
-        });
-        let state = match events.last().map(|e| e.as_ref()) {
-            Some(PlanEvent::Done(_)) => "done",
-            Some(PlanEvent::Error(_)) => "error",
-            _ => "running",
-        };
-        PlanListing {
-            plan_id: self.id,
-            state,
-            mode,
-            agents,
-            steps: last_step.unwrap_or(0),
-            age_seconds: self.created.elapsed().as_secs_f64(),
-        }
+        PlanListing { plan_id: self.id, state, mode, agents, steps, age_seconds: self.created.elapsed().as_secs_f64() }
     }
 
     /// The plan so far, as one document.
     pub fn document(&self) -> Option<PlanDocument> {
-        let events = lock(&self.events);
-        let mut accepted = None;
-        let mut steps = Vec::new();
-        let (mut summary, mut error) = (None, None);
-        for e in events.iter() {
-            match e.as_ref() {
-                PlanEvent::Accepted(a) => accepted = Some(a.clone()),
-                PlanEvent::Step(s) => steps.push(s.clone()),
-                PlanEvent::Done(d) => summary = Some(d.clone()),
-                PlanEvent::Error(b) => error = Some(b.clone()),
-            }
-        }
-        let state = match (&summary, &error) {
-            (Some(_), _) => "done",
-            (None, Some(_)) => "error",
-            _ => "running",
+        let packed = match &*lock(&self.events) {
+            Record::Live(events) => return document_of(self.id, events),
+            Record::Packed(packed) => packed.gzip.clone(),
         };
-        Some(PlanDocument { plan_id: self.id, state: state.into(), accepted: accepted?, steps, summary, error })
+        unpack(&packed)
+    }
+}
+
+/// A plan's events: as they come while it runs, packed once it has ended.
+enum Record {
+    Live(Vec<Arc<PlanEvent>>),
+    Packed(Packed),
+}
+
+/// A finished plan: its document as gzip-compressed JSON, and what its
+/// listing shows.
+struct Packed {
+    gzip: Arc<[u8]>,
+    listing: Listed,
+}
+
+impl Packed {
+    fn heap_bytes(&self) -> usize {
+        self.gzip.len() + self.listing.mode.len()
+    }
+}
+
+/// A plan's one line in `GET /plans`, but for what changes with time.
+#[derive(Clone)]
+struct Listed {
+    mode: String,
+    agents: usize,
+    /// The last step recorded.
+    steps: u32,
+    state: &'static str,
+}
+
+/// From the first and last events only, so listing many long plans stays cheap.
+fn listing_of(events: &[Arc<PlanEvent>], agents: usize) -> Listed {
+    let (mode, agents) = match events.first().map(|e| e.as_ref()) {
+        Some(PlanEvent::Accepted(a)) => (a.mode.clone(), a.agent_ids.len()),
+        _ => (String::new(), agents),
+    };
+    let steps = events
+        .iter()
+        .rev()
+        .take(2)
+        .find_map(|e| match e.as_ref() {
+            PlanEvent::Step(s) => Some(s.step),
+            _ => None,
+        })
+        .unwrap_or(0);
+    let state = match events.last().map(|e| e.as_ref()) {
+        Some(PlanEvent::Done(_)) => "done",
+        Some(PlanEvent::Error(_)) => "error",
+        _ => "running",
+    };
+    Listed { mode, agents, steps, state }
+}
+
+/// The events as one document (None before the first event).
+fn document_of(plan_id: Uuid, events: &[Arc<PlanEvent>]) -> Option<PlanDocument> {
+    let mut accepted = None;
+    let mut steps = Vec::new();
+    let (mut summary, mut error) = (None, None);
+    for e in events {
+        match e.as_ref() {
+            PlanEvent::Accepted(a) => accepted = Some(a.clone()),
+            PlanEvent::Step(s) => steps.push(s.clone()),
+            PlanEvent::Done(d) => summary = Some(d.clone()),
+            PlanEvent::Error(b) => error = Some(b.clone()),
+        }
+    }
+    let state = match (&summary, &error) {
+        (Some(_), _) => "done",
+        (None, Some(_)) => "error",
+        _ => "running",
+    };
+    Some(PlanDocument { plan_id, state: state.into(), accepted: accepted?, steps, summary, error })
+}
+
+/// A document's events, in the order they came: accepted, the steps, and
+/// the summary or the error.
+fn events_of(document: PlanDocument) -> Vec<Arc<PlanEvent>> {
+    let PlanDocument { accepted, steps, summary, error, .. } = document;
+    let last = summary.map(PlanEvent::Done).or(error.map(PlanEvent::Error));
+    let all = std::iter::once(PlanEvent::Accepted(accepted)).chain(steps.into_iter().map(PlanEvent::Step)).chain(last);
+    all.map(Arc::new).collect()
+}
+
+/// A packed document read back (None, logged, if it does not read: a bug).
+fn unpack(gzip: &[u8]) -> Option<PlanDocument> {
+    let mut json = Vec::new();
+    let read = flate2::read::GzDecoder::new(gzip).read_to_end(&mut json).map_err(|e| e.to_string());
+    match read.and_then(|_| serde_json::from_slice(&json).map_err(|e| e.to_string())) {
+        Ok(document) => Some(document),
+        Err(e) => {
+            tracing::error!(error = %e, "a packed plan did not read back");
+            None
+        }
     }
 }
 
@@ -302,5 +406,36 @@ mod tests {
         assert!(store.retained_bytes() <= 3 * one, "{} bytes kept, bound {}", store.retained_bytes(), 3 * one);
         assert!(store.get(&ids[9]).is_some(), "the newest plan is kept");
         assert!(store.get(&ids[0]).is_none(), "the oldest went first");
+    }
+
+    #[test]
+    fn a_packed_plan_reads_back_as_it_was_and_holds_a_fraction() {
+        let store = PlanStore::new(Duration::from_secs(600), 1000, usize::MAX);
+        let entry = store.create(instance());
+        let accepted = crate::service::plan::plan_events::Accepted {
+            plan_id: entry.id,
+            model_id: "m".into(),
+            seed: 1,
+            step_limit: 60,
+            agent_ids: (0..100).map(|i| format!("a{i}")).collect(),
+            mode: "pibt".into(),
+        };
+        entry.push(PlanEvent::Accepted(accepted));
+        for t in 0..50u32 {
+            let positions = (0..100).map(|a| crate::core::grid::Coord::new((a + t as i32) % 7, a % 5)).collect();
+            entry.push(PlanEvent::Step(Step { step: t, positions, at_goal: vec![t % 3 == 0; 100] }));
+        }
+        entry.push(PlanEvent::Error(ErrorBody { code: "cancelled".into(), message: "gone".into(), field: None }));
+        let (events, document, listing, live_bytes) =
+            (entry.events_from(0), entry.document(), entry.listing(), entry.bytes());
+        entry.pack();
+        let json = |e: &[Arc<PlanEvent>]| e.iter().map(|e| (e.name(), e.to_json())).collect::<Vec<_>>();
+        assert_eq!(json(&entry.events_from(0)), json(&events), "every event as it was");
+        assert_eq!(json(&entry.events_from(49)), json(&events[49..]), "from any event on");
+        let as_json = |d: Option<PlanDocument>| serde_json::to_value(d).unwrap();
+        assert_eq!(as_json(entry.document()), as_json(document));
+        let l = entry.listing();
+        assert_eq!((l.state, l.mode, l.agents, l.steps), (listing.state, listing.mode, listing.agents, listing.steps));
+        assert!(entry.bytes() * 2 < live_bytes, "packed {} bytes against {live_bytes}", entry.bytes());
     }
 }
