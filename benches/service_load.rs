@@ -17,6 +17,9 @@
 //! cut by the time limit count for the steps they made); plans/s counts
 //! finished plans only.
 
+#[path = "common/args.rs"]
+mod args;
+
 use eventsource_stream::Eventsource;
 use futures_util::StreamExt;
 use himap::core::formats::map::write_map;
@@ -56,30 +59,22 @@ fn parse_args() -> Opts {
         max_seconds: 120.0,
         precision: "f32".into(),
     };
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let mut i = 0;
-    while i < args.len() {
-        let v = args.get(i + 1).cloned().unwrap_or_default();
-        let num = |s: &str| s.parse::<f64>().unwrap_or_else(|_| panic!("{} needs a number", args[i]));
-        match args[i].as_str() {
-            "--plans" => o.plans = num(&v) as usize,
-            "--concurrency" => o.concurrency = num(&v) as usize,
-            "--agents" => o.agents = num(&v) as usize,
-            "--size" => o.size = num(&v) as u32,
-            "--step-limit" => o.step_limit = num(&v) as usize,
-            "--hidden" => o.hidden = num(&v) as usize,
-            "--view" => o.view = num(&v) as usize,
-            "--torch-threads" => o.torch_threads = num(&v) as usize,
-            "--max-seconds" => o.max_seconds = num(&v),
-            "--precision" => o.precision = v.clone(),
-            // `cargo bench` passes --bench; ignore flags we do not know.
-            _ => {
-                i += 1;
-                continue;
-            }
+    args::each(|flag, value| {
+        match flag {
+            "--plans" => o.plans = args::number(flag, value),
+            "--concurrency" => o.concurrency = args::number(flag, value),
+            "--agents" => o.agents = args::number(flag, value),
+            "--size" => o.size = args::number(flag, value),
+            "--step-limit" => o.step_limit = args::number(flag, value),
+            "--hidden" => o.hidden = args::number(flag, value),
+            "--view" => o.view = args::number(flag, value),
+            "--torch-threads" => o.torch_threads = args::number(flag, value),
+            "--max-seconds" => o.max_seconds = args::number(flag, value),
+            "--precision" => o.precision = value.to_owned(),
+            _ => return 1,
         }
-        i += 2;
-    }
+        2
+    });
     o
 }
 

@@ -25,6 +25,8 @@
 //! mode (the documents are sampled from these), on a pool of channels: `--concurrency 400` keeps about 200 gRPC
 //! plans live beside about 200 HTTP ones.
 
+#[path = "common/args.rs"]
+mod args;
 #[path = "common/server.rs"]
 mod server;
 
@@ -51,29 +53,20 @@ struct Opts {
 
 fn parse_args() -> Opts {
     let mut o = Opts { plans: 2000, concurrency: 8, retained: 1000, max_seconds: 1500.0, grpc: false };
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let mut i = 0;
-    while i < args.len() {
-        let num = || {
-            args.get(i + 1).and_then(|v| v.parse::<f64>().ok()).unwrap_or_else(|| panic!("{} needs a number", args[i]))
-        };
-        match args[i].as_str() {
-            "--plans" => o.plans = num() as usize,
-            "--concurrency" => o.concurrency = num() as usize,
-            "--retained" => o.retained = num() as usize,
-            "--max-seconds" => o.max_seconds = num(),
+    args::each(|flag, value| {
+        match flag {
+            "--plans" => o.plans = args::number(flag, value),
+            "--concurrency" => o.concurrency = args::number(flag, value),
+            "--retained" => o.retained = args::number(flag, value),
+            "--max-seconds" => o.max_seconds = args::number(flag, value),
             "--grpc" => {
                 o.grpc = true;
-                i += 1;
-                continue;
+                return 1;
             }
-            _ => {
-                i += 1;
-                continue;
-            }
+            _ => return 1,
         }
-        i += 2;
-    }
+        2
+    });
     o
 }
 

@@ -25,6 +25,8 @@
 //! Traffic goes to 127.0.0.1 only; every loop is bounded by the step count
 //! and a wall-clock limit.
 
+#[path = "common/args.rs"]
+mod args;
 #[path = "common/server.rs"]
 mod server;
 
@@ -56,21 +58,15 @@ fn parse_args() -> Opts {
         steps: 3000,
         step_seconds: 1.0,
     };
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let mut i = 0;
-    while i < args.len() {
-        let value = || args.get(i + 1).cloned().unwrap_or_else(|| panic!("{} needs a value", args[i]));
-        match args[i].as_str() {
-            "--problem" => o.problem = PathBuf::from(value()),
-            "--steps" => o.steps = value().parse().expect("--steps N"),
-            "--step-seconds" => o.step_seconds = value().parse().expect("--step-seconds S"),
-            _ => {
-                i += 1;
-                continue;
-            }
+    args::each(|flag, value| {
+        match flag {
+            "--problem" => o.problem = PathBuf::from(value),
+            "--steps" => o.steps = args::number(flag, value),
+            "--step-seconds" => o.step_seconds = args::number(flag, value),
+            _ => return 1,
         }
-        i += 2;
-    }
+        2
+    });
     o
 }
 

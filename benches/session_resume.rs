@@ -14,6 +14,8 @@
 //!
 //! Traffic goes to 127.0.0.1 only; every wait is bounded.
 
+#[path = "common/args.rs"]
+mod args;
 #[path = "common/server.rs"]
 mod server;
 
@@ -42,23 +44,16 @@ fn parse_args() -> Opts {
         step_seconds: 1.0,
         snapshot_steps: 300,
     };
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let mut i = 0;
-    while i < args.len() {
-        let value = || args.get(i + 1).cloned().unwrap_or_else(|| panic!("{} needs a value", args[i]));
-        let num = || value().parse::<f64>().unwrap_or_else(|_| panic!("{} needs a number", args[i]));
-        match args[i].as_str() {
-            "--problem" => o.problem = PathBuf::from(value()),
-            "--steps" => o.steps = num() as u64,
-            "--step-seconds" => o.step_seconds = num(),
-            "--snapshot-steps" => o.snapshot_steps = num() as u64,
-            _ => {
-                i += 1;
-                continue;
-            }
+    args::each(|flag, value| {
+        match flag {
+            "--problem" => o.problem = PathBuf::from(value),
+            "--steps" => o.steps = args::number(flag, value),
+            "--step-seconds" => o.step_seconds = args::number(flag, value),
+            "--snapshot-steps" => o.snapshot_steps = args::number(flag, value),
+            _ => return 1,
         }
-        i += 2;
-    }
+        2
+    });
     o
 }
 

@@ -18,6 +18,8 @@
 //! stays the kit's size. Traffic goes to 127.0.0.1 only; every loop is
 //! bounded by the step count and a wall-clock limit.
 
+#[path = "common/args.rs"]
+mod args;
 #[path = "common/server.rs"]
 mod server;
 
@@ -55,25 +57,18 @@ fn parse_args() -> Opts {
         clock: "realtime".into(),
         store: "memory".into(),
     };
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let mut i = 0;
-    while i < args.len() {
-        let value = || args.get(i + 1).cloned().unwrap_or_else(|| panic!("{} needs a value", args[i]));
-        let num = || value().parse::<f64>().unwrap_or_else(|_| panic!("{} needs a number", args[i]));
-        match args[i].as_str() {
-            "--problem" => o.problem = PathBuf::from(value()),
-            "--steps" => o.steps = num() as usize,
-            "--clients" => o.clients = num() as usize,
-            "--step-seconds" => o.step_seconds = num(),
-            "--clock" => o.clock = value(),
-            "--store" => o.store = value(),
-            _ => {
-                i += 1;
-                continue;
-            }
+    args::each(|flag, value| {
+        match flag {
+            "--problem" => o.problem = PathBuf::from(value),
+            "--steps" => o.steps = args::number(flag, value),
+            "--clients" => o.clients = args::number(flag, value),
+            "--step-seconds" => o.step_seconds = args::number(flag, value),
+            "--clock" => o.clock = value.to_owned(),
+            "--store" => o.store = value.to_owned(),
+            _ => return 1,
         }
-        i += 2;
-    }
+        2
+    });
     o
 }
 
