@@ -50,14 +50,7 @@ struct Opts {
 }
 
 fn parse_args() -> Opts {
-    let mut o = Opts {
-        problem: PathBuf::from(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../shared/lifelong/lorr-2024/warehouse_large_5000.json"
-        )),
-        steps: 3000,
-        step_seconds: 1.0,
-    };
+    let mut o = Opts { problem: args::lorr_problem("warehouse_large_5000"), steps: 3000, step_seconds: 1.0 };
     args::each(|flag, value| {
         match flag {
             "--problem" => o.problem = PathBuf::from(value),

@@ -36,10 +36,7 @@ struct Opts {
 
 fn parse_args() -> Opts {
     let mut o = Opts {
-        problem: PathBuf::from(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../shared/lifelong/lorr-2024/warehouse_large_10000.json"
-        )),
+        problem: args::lorr_problem("warehouse_large_10000"),
         steps: 150,
         step_seconds: 1.0,
         snapshot_steps: 300,

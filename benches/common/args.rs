@@ -18,3 +18,9 @@ pub fn each(mut take: impl FnMut(&str, &str) -> usize) {
 pub fn number<T: std::str::FromStr>(flag: &str, value: &str) -> T {
     value.parse().unwrap_or_else(|_| panic!("{flag} needs a number, got {value:?}"))
 }
+
+/// The shared LoRR 2024 problem `name` (a default for `--problem`).
+#[allow(dead_code)] // Not every bench runs a LoRR problem.
+pub fn lorr_problem(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/lifelong/lorr-2024").join(format!("{name}.json"))
+}
