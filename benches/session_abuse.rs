@@ -203,7 +203,7 @@ async fn main() {
                             }
                             let key = format!("post-{from}");
                             let body = json!({"tasks": batch});
-                            let tries = if from % 5 == 0 { 2 } else { 1 };
+                            let tries = if from.is_multiple_of(5) { 2 } else { 1 };
                             for _ in 0..tries {
                                 let (client, url, body, key) =
                                     (client.clone(), format!("{session}/tasks"), body.clone(), key.clone());

@@ -145,7 +145,7 @@ fn the_shipped_model_widened_to_the_traffic_observation_keeps_its_logits() {
     let others_moves = (0..batch.rows()).any(|row| {
         use himap::policy::observation::CH_OTHERS_MOVES;
         let plane = batch.view() * batch.view();
-        batch.map(row)[CH_OTHERS_MOVES * plane..].iter().any(|&x| x == 1.0)
+        batch.map(row)[CH_OTHERS_MOVES * plane..].contains(&1.0)
     });
     assert!(others_moves, "the example shows some robot another's wanted moves");
     assert_eq!(narrow.len(), widened.len());

@@ -176,7 +176,7 @@ mod tests {
 
     /// Rows of 400 cells joined at alternate ends through gaps in the walls between.
     fn winding_free(x: usize, y: usize) -> bool {
-        y % 2 == 0 || x == if (y / 2) % 2 == 0 { 399 } else { 0 }
+        y.is_multiple_of(2) || x == if (y / 2).is_multiple_of(2) { 399 } else { 0 }
     }
 
     #[test]

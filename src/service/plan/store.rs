@@ -91,7 +91,7 @@ impl PlanEntry {
             Record::Live(events) => return events.get(index..).map(|s| s.to_vec()).unwrap_or_default(),
             Record::Packed(packed) => packed.gzip.clone(),
         };
-        let events = unpack(&packed).map(|d| events_of(d)).unwrap_or_default();
+        let events = unpack(&packed).map(events_of).unwrap_or_default();
         events.get(index..).map(|s| s.to_vec()).unwrap_or_default()
     }
 

@@ -67,7 +67,7 @@ pub fn api_router(state: Arc<AppState>, with_ops: bool) -> Router {
     let session_streams = Router::new()
         .route("/sessions", post(sessions::create))
         .route("/sessions/{id}/events", get(sessions::events))
-        .route_layer(session_limit.clone());
+        .route_layer(session_limit);
     let session_commands = Router::new()
         .route("/sessions/{id}", get(sessions::read).delete(sessions::end))
         .route("/sessions/{id}/map", get(sessions::map))

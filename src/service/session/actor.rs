@@ -36,6 +36,10 @@ const COMMANDS_PER_STEP: usize = 64;
 
 type Reply<T> = oneshot::Sender<T>;
 
+/// Robots that moved (or turned) and where to, with their headings in the
+/// rotation model.
+type Moves = (Vec<(usize, Cell)>, Option<Vec<Heading>>);
+
 /// What a client asks of a running session.
 pub enum Command {
     /// Per robot, its goal or None; the reply lists the tasks given back.
@@ -392,7 +396,7 @@ impl Actor {
         self.recorder.record(&self.session, report);
         self.goals_reached += report.reached.len() as u64;
         self.overruns += report.overran as u64;
-        let (events, moved, headings) = self.events_of(report);
+        let (events, (moved, headings)) = self.events_of(report);
         let entry =
             Entry::step(report.t, report.seconds, report.overran, &moved, headings.as_deref(), &report.assigned);
         self.commit(Some(entry), events, || {});
@@ -537,7 +541,7 @@ impl Actor {
     /// The robots that moved (or turned) since the last event that moved
     /// robots, with their headings in the rotation model; from now on the
     /// published positions.
-    fn moves_since_published(&mut self) -> (Vec<(usize, Cell)>, Option<Vec<Heading>>) {
+    fn moves_since_published(&mut self) -> Moves {
         let positions = self.session.positions();
         let headings = self.session.headings();
         // A robot that turned has moved too, in the rotation model.
@@ -555,7 +559,7 @@ impl Actor {
     }
 
     /// The step's events, and its moves (with their headings) for the journal.
-    fn events_of(&mut self, report: &StepReport) -> (Vec<SessionEvent>, Vec<(usize, Cell)>, Option<Vec<Heading>>) {
+    fn events_of(&mut self, report: &StepReport) -> (Vec<SessionEvent>, Moves) {
         let t = report.t;
         let (moved, headings) = self.moves_since_published();
         let positions = self.session.positions();
@@ -567,7 +571,7 @@ impl Actor {
         if report.overran {
             events.push(SessionEvent::Overrun { t, seconds: report.seconds, budget: self.spec().plan.step_seconds });
         }
-        (events, moved, headings)
+        (events, (moved, headings))
     }
 
     fn end(&mut self, reason: EndReason, message: Option<String>) {
