@@ -181,7 +181,12 @@ impl ChildServer {
         });
         let deadline = std::time::Instant::now() + Duration::from_secs(30);
         let (addr, grpc_addr) = loop {
-            assert!(std::time::Instant::now() < deadline, "the server did not log its address");
+            if std::time::Instant::now() >= deadline {
+                // Not left running (no ChildServer owns it yet to kill it).
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("the server did not log its address");
+            }
             let Ok(line) = lines.recv_timeout(Duration::from_secs(1)) else { continue };
             let v: serde_json::Value = serde_json::from_str(&line).unwrap_or_default();
             if v["fields"]["message"] == "listening" {
