@@ -4,8 +4,9 @@
 //! (the whole fleet; its id is the last event it includes); a client within
 //! the window gets exactly the events it missed. The stream ends after the
 //! `ended` event, or once the session is left to the next process (a server
-//! shutting down with a durable store; the client reconnects there); its connect and disconnect count as requests for the idle
-//! timeout, its following does not (`log::EventLog::idle_seconds`).
+//! shutting down with a durable store; the client reconnects there). Its
+//! connect and disconnect count as requests for the idle timeout, its
+//! following does not (`log::EventLog::idle_seconds`).
 //! [`events`] is that stream whatever the transport (gRPC's `OpenSession`
 //! relays it too); [`response`] writes it as SSE.
 
