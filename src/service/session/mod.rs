@@ -225,8 +225,7 @@ impl SessionHub {
         permit: OwnedSemaphorePermit,
     ) -> Started {
         let id = Uuid::new_v4();
-        let (handle, first) = self.spawn(id, Origin::New(request, creation), policy, permit).await?;
-        Ok((handle, first))
+        self.spawn(id, request, Origin::New(creation), policy, permit).await
     }
 
     /// Takes up a session the store kept (built from its creation request,
@@ -239,12 +238,13 @@ impl SessionHub {
         policy: Option<SessionPolicy>,
         permit: OwnedSemaphorePermit,
     ) -> Started {
-        self.spawn(id, Origin::Stored(request, taken_up), policy, permit).await
+        self.spawn(id, request, Origin::Stored(taken_up), policy, permit).await
     }
 
     async fn spawn(
         &self,
         id: Uuid,
+        request: CreateSession,
         origin: Origin,
         policy: Option<SessionPolicy>,
         permit: OwnedSemaphorePermit,
@@ -256,7 +256,7 @@ impl SessionHub {
             // Linux keeps 15 bytes of a thread's name: `session-` and the
             // id's first seven digits, so `top -H` tells sessions apart.
             .name(format!("session-{}", &id.simple().to_string()[..7]))
-            .spawn(move || run_thread(server, id, origin, policy, (commands, receiver), permit, built_tx))
+            .spawn(move || run_thread(server, id, (request, origin), policy, (commands, receiver), permit, built_tx))
             .map_err(|e| StartError::Thread(e.to_string()))?;
         let (handle, first) = built_rx.await.map_err(|_| StartError::Thread("it stopped while building".into()))??;
         lock(&self.sessions).insert(id, handle.clone());
@@ -336,7 +336,7 @@ pub fn service_bytes(limits: &SessionSettings, robots: usize) -> u64 {
 fn run_thread(
     server: Arc<SessionServer>,
     id: Uuid,
-    origin: Origin,
+    origin: (CreateSession, Origin),
     policy: Option<SessionPolicy>,
     channel: (SyncSender<Command>, mpsc::Receiver<Command>),
     permit: OwnedSemaphorePermit,
@@ -366,10 +366,11 @@ fn run_thread(
     }
 }
 
-/// Where a session comes from: a creation request, or the store.
+/// Where a session comes from (beside its creation request): a new one, with
+/// what the store is to keep of its creation, or the store.
 enum Origin {
-    New(CreateSession, Creation),
-    Stored(CreateSession, TakenUp),
+    New(Creation),
+    Stored(TakenUp),
 }
 
 /// What the store kept of a session after its creation request.
@@ -387,15 +388,11 @@ pub struct TakenUp {
 fn build(
     server: &Arc<SessionServer>,
     id: Uuid,
-    origin: Origin,
+    (request, origin): (CreateSession, Origin),
     policy: Option<SessionPolicy>,
     (commands, receiver): (SyncSender<Command>, mpsc::Receiver<Command>),
     built: oneshot::Sender<Started>,
 ) -> Option<Actor> {
-    let (request, stored) = match origin {
-        Origin::New(request, creation) => (request, Err(creation)),
-        Origin::Stored(request, taken_up) => (request, Ok(taken_up)),
-    };
     let CreateSession { grid, robots, starts, tasks, spec } = request;
     let observation = policy.as_ref().map_or(NO_OBSERVATION, |p| p.spec());
     let limits = &server.limits;
@@ -405,7 +402,10 @@ fn build(
         return None;
     };
     let pool = tasks.len();
-    let kept = stored.as_ref().ok().and_then(|s| s.state.as_ref());
+    let kept = match &origin {
+        Origin::Stored(taken_up) => taken_up.state.as_ref(),
+        Origin::New(_) => None,
+    };
     let made = match kept {
         Some((_, kept)) => Session::restore(grid.clone(), tasks, pool, options, kept.session.clone())
             .map_err(|e| StartError::Thread(format!("its stored state does not fit it: {e}"))),
@@ -418,7 +418,7 @@ fn build(
             return None;
         }
     };
-    if stored.is_err() {
+    if matches!(origin, Origin::New(_)) {
         // The first tables within `prepare_seconds` (a pod's grace outlasts
         // it); robots still without theirs get them on the first steps, as
         // any robot given a new goal does.
@@ -450,9 +450,11 @@ fn build(
     let queued = QueuedBytes::new(limits.command_queue_kb << 10);
     let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, final_run, commands, queued });
     let recorder = RunRecorder::new(&session, limits.run_window_steps);
-    let next_index = match &stored {
-        Ok(s) => s.entries.last().map(|(i, _)| i + 1).or(s.state.as_ref().map(|(after, _)| after + 1)).unwrap_or(1),
-        Err(_) => 1,
+    let next_index = match &origin {
+        Origin::Stored(s) => {
+            s.entries.last().map(|(i, _)| i + 1).or(s.state.as_ref().map(|(after, _)| after + 1)).unwrap_or(1)
+        }
+        Origin::New(_) => 1,
     };
     let journal = Journal::new(id, server.writer.clone(), limits.snapshot_steps, next_index);
     let mut actor = Actor {
@@ -474,8 +476,8 @@ fn build(
         paused_for_store: kept.is_some_and(|(_, k)| k.paused_for_store),
         unstored_steps: 0,
     };
-    match stored {
-        Err(creation) => {
+    match origin {
+        Origin::New(creation) => {
             actor.journal.create(vec![Write::Create { id, creation }]);
             let assigned = actor.session.initial_assignments();
             let events =
@@ -487,7 +489,7 @@ fn build(
                 return None;
             }
         }
-        Ok(taken_up) => {
+        Origin::Stored(taken_up) => {
             if let Err(e) = actor.replay(taken_up.entries) {
                 let _ = built.send(Err(StartError::Thread(format!("its journal does not fit it: {e}"))));
                 return None;
