@@ -24,10 +24,6 @@ struct Flaky {
 }
 
 impl SessionStore for Flaky {
-    fn kind(&self) -> &'static str {
-        "sqlite"
-    }
-
     fn is_durable(&self) -> bool {
         true
     }
@@ -117,8 +113,11 @@ async fn a_store_that_stops_taking_writes_pauses_the_session_and_nothing_undurab
     // first refused commit.
     assert!(t_paused > frozen && t_paused <= frozen + 8, "it stepped on about its buffer: {frozen} -> {t_paused}");
     let t_after = t_of(&app, &id).await;
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    assert!(t_of(&app, &id).await > t_after, "it steps on once the store is back");
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while t_of(&app, &id).await <= t_after {
+        assert!(tokio::time::Instant::now() < deadline, "it steps on once the store is back");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
 
     // What the store holds is the whole session: it is taken up again.
     let stored = store.live().unwrap();

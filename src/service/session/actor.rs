@@ -212,10 +212,7 @@ impl Actor {
             // sees what its command did, and a crash cannot take back a
             // command that was answered.
             Command::Goals(goals, key, reply) => {
-                let result = self.session.set_goals(&goals).map_err(CommandError::from);
-                if let Ok(released) = &result {
-                    self.remember(key.clone(), || replies::goals(released));
-                }
+                let result = self.apply_goals(&goals, key.clone());
                 let entry = result.is_ok().then(|| Entry::goals(&goals, key));
                 self.commit(entry, Vec::new(), move || {
                     let _ = reply.send(result);
@@ -223,20 +220,13 @@ impl Actor {
             }
             Command::Tasks(tasks, key, reply) => {
                 let entry = Entry::tasks(&tasks, key.clone());
-                let result = self.post_tasks(tasks);
-                if let Ok(ids) = &result {
-                    self.remember(key, || replies::tasks(ids.clone()));
-                }
+                let result = self.apply_tasks(tasks, key);
                 self.commit(result.is_ok().then_some(entry), Vec::new(), move || {
                     let _ = reply.send(result);
                 });
             }
             Command::Positions(reports, key, reply) => {
-                let (result, reported) = self.report_positions(&reports);
-                if let Ok(dropped) = &result {
-                    let answer = replies::positions(reports.len(), dropped, &self.handle.robots);
-                    self.remember(key.clone(), || answer);
-                }
+                let (result, reported) = self.apply_positions(&reports, key.clone());
                 let entry = result.is_ok().then(|| Entry::positions(&reports, key));
                 self.commit(entry, reported, move || {
                     let _ = reply.send(result);
@@ -266,6 +256,34 @@ impl Actor {
             }
         }
         None
+    }
+
+    // The commands that change the fleet, the same live and replayed: each
+    // keeps its answer for its idempotency key (`remember`).
+
+    fn apply_goals(&mut self, goals: &[(usize, Option<Cell>)], key: Option<Stamp>) -> Result<Vec<usize>, CommandError> {
+        let released = self.session.set_goals(goals)?;
+        self.remember(key, || replies::goals(&released));
+        Ok(released)
+    }
+
+    fn apply_tasks(&mut self, tasks: Vec<Errands>, key: Option<Stamp>) -> Result<std::ops::Range<usize>, CommandError> {
+        let ids = self.post_tasks(tasks)?;
+        self.remember(key, || replies::tasks(ids.clone()));
+        Ok(ids)
+    }
+
+    fn apply_positions(
+        &mut self,
+        reports: &[PositionReport],
+        key: Option<Stamp>,
+    ) -> (Result<Vec<usize>, CommandError>, Vec<SessionEvent>) {
+        let (result, reported) = self.report_positions(reports);
+        if let Ok(dropped) = &result {
+            let handle = self.handle.clone();
+            self.remember(key, || replies::positions(reports.len(), dropped, &handle.robots));
+        }
+        (result, reported)
     }
 
     /// Posts tasks within the session's limits on open tasks and errands.
@@ -396,10 +414,17 @@ impl Actor {
         self.recorder.record(&self.session, report);
         self.goals_reached += report.reached.len() as u64;
         self.overruns += report.overran as u64;
-        let (events, (moved, headings)) = self.events_of(report);
-        let entry =
-            Entry::step(report.t, report.seconds, report.overran, &moved, headings.as_deref(), &report.assigned);
-        self.commit(Some(entry), events, || {});
+        let events = self.events_of(report);
+        // The entry is made from the `step` event's moves, and only when
+        // the journal writes it (not with the `memory` store, nor replaying).
+        let entry = match (&events[0], self.journal.records()) {
+            (SessionEvent::Step { moved, headings, .. }, true) => {
+                let (t, seconds, overran) = (report.t, report.seconds, report.overran);
+                Some(Entry::step(t, seconds, overran, moved, headings.as_deref(), &report.assigned))
+            }
+            _ => None,
+        };
+        self.commit(entry, events, || {});
     }
 
     /// Takes the session up from its journal's entries after its state:
@@ -443,14 +468,12 @@ impl Actor {
             // sent to this process gets it and is not applied twice.
             Entry::Goals { goals, key } => {
                 let goals: Vec<(usize, Option<Cell>)> = goals.into_iter().map(|(r, g)| (r, g.map(cell))).collect();
-                let released = self.session.set_goals(&goals).map_err(|e| e.to_string())?;
-                self.remember(key, || replies::goals(&released));
+                self.apply_goals(&goals, key).map_err(|e| e.to_string())?;
                 self.commit(None, Vec::new(), || {});
             }
             Entry::Tasks { tasks, key } => {
                 let tasks = tasks.into_iter().map(|t| t.into_iter().map(cell).collect()).collect();
-                let ids = self.post_tasks(tasks).map_err(|e| e.to_string())?;
-                self.remember(key, || replies::tasks(ids));
+                self.apply_tasks(tasks, key).map_err(|e| e.to_string())?;
                 self.commit(None, Vec::new(), || {});
             }
             Entry::Positions { reports, key } => {
@@ -458,11 +481,8 @@ impl Actor {
                     .into_iter()
                     .map(|(robot, at, by_hand)| PositionReport { robot, at: cell(at), by_hand })
                     .collect();
-                let (result, reported) = self.report_positions(&reports);
-                let dropped = result.map_err(|e| e.to_string())?;
-                let robots = &self.handle.robots;
-                let answer = replies::positions(reports.len(), &dropped, robots);
-                self.remember(key, || answer);
+                let (result, reported) = self.apply_positions(&reports, key);
+                result.map_err(|e| e.to_string())?;
                 self.commit(None, reported, || {});
             }
             Entry::Paused => {
@@ -559,19 +579,19 @@ impl Actor {
     }
 
     /// The step's events, and its moves (with their headings) for the journal.
-    fn events_of(&mut self, report: &StepReport) -> (Vec<SessionEvent>, Moves) {
+    /// The step's events, its `step` (the robots that moved) first.
+    fn events_of(&mut self, report: &StepReport) -> Vec<SessionEvent> {
         let t = report.t;
         let (moved, headings) = self.moves_since_published();
         let positions = self.session.positions();
-        let step = SessionEvent::Step { t, seconds: report.seconds, moved: moved.clone(), headings: headings.clone() };
-        let mut events = vec![step];
+        let mut events = vec![SessionEvent::Step { t, seconds: report.seconds, moved, headings }];
         events.extend(report.reached.iter().map(|&robot| SessionEvent::GoalReached { t, robot, at: positions[robot] }));
         events.extend(report.finished.iter().map(|&(robot, task)| SessionEvent::TaskDone { t, robot, task }));
         events.extend(report.assigned.iter().map(|&(robot, task)| SessionEvent::TaskAssigned { t, robot, task }));
         if report.overran {
             events.push(SessionEvent::Overrun { t, seconds: report.seconds, budget: self.spec().plan.step_seconds });
         }
-        (events, (moved, headings))
+        events
     }
 
     fn end(&mut self, reason: EndReason, message: Option<String>) {
@@ -585,7 +605,7 @@ impl Actor {
         let tasks_done = self.session.tasks_finished();
         self.server.metrics.sessions_ended.with_label_values(&[reason.as_str()]).inc();
         self.commit(None, vec![SessionEvent::Ended { t, reason, tasks_done, message }], || {});
-        self.journal.end(reason.as_str(), || {});
+        self.journal.end(|| {});
         tracing::info!(session = %self.handle.id, reason = reason.as_str(), t, tasks_done, "session ended");
     }
 

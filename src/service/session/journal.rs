@@ -152,6 +152,12 @@ impl Journal {
         self.writer.is_some()
     }
 
+    /// Whether what is recorded now is written (a durable store, not
+    /// replaying): an entry is worth making only then.
+    pub fn records(&self) -> bool {
+        self.is_durable() && !self.replaying
+    }
+
     /// Whether a step recorded now should carry the session's state.
     pub fn state_due(&self) -> bool {
         self.is_durable() && self.steps_since_state + 1 >= self.state_every
@@ -210,9 +216,9 @@ impl Journal {
     }
 
     /// The session has ended: it is dropped from the store.
-    pub fn end(&mut self, reason: &str, then: impl FnOnce() + Send + 'static) {
+    pub fn end(&mut self, then: impl FnOnce() + Send + 'static) {
         let Some(writer) = self.writer.as_ref().filter(|_| !self.replaying) else { return then() };
-        writer.submit(vec![Write::End { id: self.id, reason: reason.to_owned() }], Box::new(then));
+        writer.submit(vec![Write::End { id: self.id }], Box::new(then));
     }
 }
 

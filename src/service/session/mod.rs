@@ -263,11 +263,6 @@ impl SessionHub {
         Ok((handle, first))
     }
 
-    /// Whether sessions outlive the process (a durable store).
-    pub fn is_durable(&self) -> bool {
-        self.server.writer.is_some()
-    }
-
     /// Waits until everything the sessions wrote is committed (at the end
     /// of a shutdown, after their threads have stopped).
     pub fn flush(&self, within: Duration) -> bool {
@@ -362,7 +357,7 @@ fn run_thread(
     }
     // Not taken up again by the next process (it would fail the same way).
     if let Some(writer) = &server.writer {
-        writer.submit(vec![Write::End { id, reason: "failed".into() }], Box::new(|| {}));
+        writer.submit(vec![Write::End { id }], Box::new(|| {}));
     }
 }
 

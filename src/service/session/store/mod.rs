@@ -65,7 +65,6 @@ pub enum Write {
     /// The session has ended: it is not taken up again, and its journal goes.
     End {
         id: Uuid,
-        reason: String,
     },
 }
 
@@ -93,9 +92,6 @@ pub struct Stored {
 }
 
 pub trait SessionStore: Send + Sync {
-    /// `sqlite` or `memory`, for logs and metrics.
-    fn kind(&self) -> &'static str;
-
     /// Whether what is written outlives the process (a `memory` store's does not).
     fn is_durable(&self) -> bool;
 
@@ -110,10 +106,6 @@ pub trait SessionStore: Send + Sync {
 pub struct MemoryStore;
 
 impl SessionStore for MemoryStore {
-    fn kind(&self) -> &'static str {
-        "memory"
-    }
-
     fn is_durable(&self) -> bool {
         false
     }

@@ -61,10 +61,6 @@ fn migrate(connection: &mut Connection) -> Result<(), String> {
 }
 
 impl SessionStore for SqliteStore {
-    fn kind(&self) -> &'static str {
-        "sqlite"
-    }
-
     fn is_durable(&self) -> bool {
         true
     }
@@ -198,7 +194,7 @@ mod tests {
         assert_eq!(sa.creation, creation());
         assert_eq!(sa.state, Some((2, b"s2".to_vec())));
         assert_eq!(sa.entries, vec![(3, vec![3]), (4, vec![4])]);
-        store.write(&[Write::End { id: b, reason: "ended".into() }]).unwrap();
+        store.write(&[Write::End { id: b }]).unwrap();
         assert_eq!(store.live().unwrap().iter().map(|s| s.id).collect::<Vec<_>>(), vec![a]);
     }
 
