@@ -203,6 +203,11 @@ impl TaskBoard {
         let id = self.known;
         self.known += 1;
         self.errands += errands.len();
+        self.task(id, errands)
+    }
+
+    /// Task `id` of `errands` (not empty), in its part of the map, not measured yet.
+    fn task(&self, id: usize, errands: Errands) -> Task {
         Task { id, region: self.regions.of_cell(errands[0]), inner: 0, errands }
     }
 
@@ -375,8 +380,10 @@ impl TaskBoard {
         }
         let held = state.holding.iter().flatten().map(|(id, errands, done)| (*id, errands, Some(*done)));
         for (id, errands, done) in state.open.iter().map(|(id, e)| (*id, e, None)).chain(held) {
+            // The session's own rule for a task's errands (`check_tasks`).
             let off = errands.is_empty()
-                || errands.iter().any(|&c| c.index() >= self.grid.num_cells() || !self.grid.is_passable(c));
+                || !errands.iter().all(|&c| super::is_free(&self.grid, c))
+                || !self.regions.connected(errands);
             if id >= state.known || off || done.is_some_and(|d| d >= errands.len()) {
                 return Err(BoardStateError::Task { task: id });
             }
@@ -389,13 +396,13 @@ impl TaskBoard {
         // Open tasks are measured again by the next assignments.
         for (id, errands) in state.open {
             self.errands += errands.len();
-            let task = Task { id, region: self.regions.of_cell(errands[0]), inner: 0, errands };
+            let task = self.task(id, errands);
             self.unmeasured.push_back(task);
         }
         for (robot, held) in state.holding.into_iter().enumerate() {
             self.holding[robot] = held.map(|(id, errands, done)| {
                 self.errands += errands.len();
-                (Task { id, region: self.regions.of_cell(errands[0]), inner: 0, errands }, done)
+                (self.task(id, errands), done)
             });
         }
         self.next_robot = state.next_robot.min(robots);
