@@ -83,6 +83,8 @@ pub struct Metrics {
     pub store_state_bytes: Histogram,
     /// Sessions taken up again from the store at start-up, and how long each took.
     pub sessions_resumed: IntCounter,
+    pub session_takeovers: IntCounter,
+    pub session_leases: IntGauge,
     pub session_resume_seconds: Histogram,
 }
 
@@ -205,6 +207,13 @@ impl Metrics {
             exp_buckets(1024.0, 4.0, 10),
         );
         let sessions_resumed = counter("himap_sessions_resumed_total", "Sessions taken up again from the store");
+        let session_takeovers = counter(
+            "himap_session_takeovers_total",
+            "Sessions taken over from a replica that died or stopped (a store replicas share)",
+        );
+        let session_leases =
+            IntGauge::new("himap_session_leases", "Session leases this replica holds in a store replicas share")
+                .expect("metric");
         let session_resume_seconds = histogram(
             "himap_session_resume_seconds",
             "Wall time to take one session up again from the store",
@@ -240,6 +249,8 @@ impl Metrics {
             Box::new(store_errors.clone()),
             Box::new(store_state_bytes.clone()),
             Box::new(sessions_resumed.clone()),
+            Box::new(session_takeovers.clone()),
+            Box::new(session_leases.clone()),
             Box::new(session_resume_seconds.clone()),
         ] {
             registry.register(c).expect("metric names are unique");
@@ -270,6 +281,8 @@ impl Metrics {
             store_errors,
             store_state_bytes,
             sessions_resumed,
+            session_takeovers,
+            session_leases,
             session_resume_seconds,
         }
     }

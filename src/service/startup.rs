@@ -6,7 +6,7 @@ use crate::service::metrics::Metrics;
 use crate::service::plan::engine_source::EngineSource;
 use crate::service::plan::store::PlanStore;
 use crate::service::routes;
-use crate::service::session::store::{self, writer::StoreWriter, SessionStore};
+use crate::service::session::store::{self, writer::StoreWriter, Replica, SessionStore};
 use crate::service::session::SessionServer;
 use crate::service::shutdown::Shutdown;
 use crate::service::source::PlanSource;
@@ -34,12 +34,34 @@ pub enum StartupError {
 
 /// Opens `sessions.store`, or says why it could not: the server then
 /// starts for plans and refuses sessions, rather than not start at all.
-async fn open_session_store(settings: &Settings) -> Result<Arc<dyn SessionStore>, String> {
+async fn open_session_store(settings: &Settings, replica: Replica) -> Result<Arc<dyn SessionStore>, String> {
     let (kind, dir) = (settings.sessions.store.clone(), settings.sessions.data_dir.clone());
-    match tokio::task::spawn_blocking(move || store::open(&kind, &dir)).await {
+    match tokio::task::spawn_blocking(move || store::open(&kind, &dir, &replica)).await {
         Ok(opened) => opened.map_err(|e| e.to_string()),
         Err(e) => Err(e.to_string()),
     }
+}
+
+/// This process as the replicas sharing a store know it: a name of its own
+/// (the host's, and a random part: a restarted replica is a new holder) and
+/// where its API listens for them (`sessions.advertise`, or the bound address).
+pub fn replica(settings: &Settings, api: SocketAddr) -> Replica {
+    let host = std::env::var("HOSTNAME").unwrap_or_else(|_| "himap".into());
+    let id = format!("{host}-{}", &uuid::Uuid::new_v4().simple().to_string()[..12]);
+    let address = match settings.sessions.advertise.trim_end_matches('/') {
+        "" => {
+            let mut api = api;
+            if api.ip().is_unspecified() {
+                api.set_ip(std::net::Ipv4Addr::LOCALHOST.into());
+                if store::is_postgres(&settings.sessions.store) {
+                    tracing::warn!(%api, "sessions.advertise is not set: other replicas reach this one at its loopback address, right only on one host");
+                }
+            }
+            format!("http://{api}")
+        }
+        set => set.to_owned(),
+    };
+    Replica { id, address, lease: std::time::Duration::from_secs_f64(settings.sessions.lease_seconds) }
 }
 
 /// Starts the store's writer (None for a store that keeps nothing).
@@ -60,6 +82,29 @@ fn start_writer(
     match StoreWriter::start(store, metrics.clone()) {
         Ok(writer) => (Some(Arc::new(writer)), None),
         Err(e) => (None, Some(format!("its writer thread did not start: {e}"))),
+    }
+}
+
+/// The server's listeners, bound (port 0 in tests) before anything else, so
+/// that the store learns where this replica answers.
+struct Listeners {
+    api: TcpListener,
+    ops: Option<TcpListener>,
+    grpc: Option<TcpListener>,
+    api_addr: SocketAddr,
+    ops_addr: Option<SocketAddr>,
+    grpc_addr: Option<SocketAddr>,
+}
+
+impl Listeners {
+    async fn bind(settings: &Settings) -> Result<Listeners, StartupError> {
+        let addr = settings.listen_addr()?;
+        let api = TcpListener::bind(addr).await.map_err(|source| StartupError::Bind { addr, source })?;
+        let ops = bind(settings.ops_addr()?).await?;
+        let grpc = bind(settings.grpc_addr()?).await?;
+        let api_addr = api.local_addr().map_err(StartupError::Serve)?;
+        let (ops_addr, grpc_addr) = (local(&ops)?, local(&grpc)?);
+        Ok(Listeners { api, ops, grpc, api_addr, ops_addr, grpc_addr })
     }
 }
 
@@ -110,8 +155,9 @@ impl Application {
         settings: Settings,
         source: Arc<dyn PlanSource>,
     ) -> Result<Application, StartupError> {
-        let store = open_session_store(&settings).await;
-        Application::build_with_store(settings, source, store).await
+        let listeners = Listeners::bind(&settings).await?;
+        let store = open_session_store(&settings, replica(&settings, listeners.api_addr)).await;
+        Application::assemble(settings, source, store, listeners).await
     }
 
     /// Builds the application on a plan source and a session store that are
@@ -121,12 +167,17 @@ impl Application {
         source: Arc<dyn PlanSource>,
         store: Result<Arc<dyn SessionStore>, String>,
     ) -> Result<Application, StartupError> {
-        let addr = settings.listen_addr()?;
-        let api = TcpListener::bind(addr).await.map_err(|source| StartupError::Bind { addr, source })?;
-        let ops = bind(settings.ops_addr()?).await?;
-        let grpc = bind(settings.grpc_addr()?).await?;
-        let api_addr = api.local_addr().map_err(StartupError::Serve)?;
-        let (ops_addr, grpc_addr) = (local(&ops)?, local(&grpc)?);
+        let listeners = Listeners::bind(&settings).await?;
+        Application::assemble(settings, source, store, listeners).await
+    }
+
+    async fn assemble(
+        settings: Settings,
+        source: Arc<dyn PlanSource>,
+        store: Result<Arc<dyn SessionStore>, String>,
+        listeners: Listeners,
+    ) -> Result<Application, StartupError> {
+        let Listeners { api, ops, grpc, api_addr, ops_addr, grpc_addr } = listeners;
         let metrics = Arc::new(Metrics::new(source.clone()));
         let shutdown = Shutdown::new();
         let (writer, store_error) = start_writer(store, &metrics);
@@ -155,6 +206,7 @@ impl Application {
         if resumed > 0 {
             tracing::info!(sessions = resumed, "sessions taken up from the store");
         }
+        crate::service::session::api::sweep_for_takeovers(&state);
         Ok(Application { state, api, ops, grpc, api_addr, ops_addr, grpc_addr })
     }
 

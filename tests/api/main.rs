@@ -19,6 +19,7 @@ mod models;
 mod ops;
 mod plan;
 mod proto;
+mod replicas;
 mod search;
 mod session_inputs;
 mod session_memory;

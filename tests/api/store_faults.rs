@@ -28,15 +28,15 @@ impl SessionStore for Flaky {
         true
     }
 
-    fn write(&self, writes: &[Write]) -> Result<(), StoreError> {
+    fn write(&self, writes: &[Write]) -> Result<Vec<uuid::Uuid>, StoreError> {
         match self.down.load(Ordering::SeqCst) {
             true => Err(StoreError::Io("the disk is full (injected)".into())),
             false => self.inner.write(writes),
         }
     }
 
-    fn live(&self) -> Result<Vec<Stored>, StoreError> {
-        self.inner.live()
+    fn take_up(&self, most: usize) -> Result<Vec<Stored>, StoreError> {
+        self.inner.take_up(most)
     }
 }
 
@@ -120,7 +120,7 @@ async fn a_store_that_stops_taking_writes_pauses_the_session_and_nothing_undurab
     }
 
     // What the store holds is the whole session: it is taken up again.
-    let stored = store.live().unwrap();
+    let stored = store.take_up(usize::MAX).unwrap();
     assert_eq!(stored.len(), 1);
     assert_eq!(stored[0].id.to_string(), id);
 }

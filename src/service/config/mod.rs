@@ -138,9 +138,13 @@ pub struct SessionSettings {
     pub max_session_memory_mb: usize,
     pub run_window_steps: usize,
     pub prepare_seconds: f64,
-    /// `sqlite` or `memory` ([`crate::service::session::store`]).
+    /// `sqlite`, `memory` or a `postgres://` URL ([`crate::service::session::store`]).
     pub store: String,
     pub data_dir: PathBuf,
+    /// With a store replicas share: how long a replica's hold on a session
+    /// lasts unrenewed, and where the other replicas reach this one.
+    pub lease_seconds: f64,
+    pub advertise: String,
     pub snapshot_steps: usize,
     pub store_buffer_steps: usize,
 }
@@ -309,8 +313,17 @@ impl Settings {
                 return invalid(key, "must be at least 1");
             }
         }
-        if !crate::service::session::store::KINDS.contains(&ss.store.as_str()) {
-            return invalid("sessions.store", "must be \"sqlite\" or \"memory\"");
+        let store = &ss.store;
+        if !crate::service::session::store::KINDS.contains(&store.as_str())
+            && !crate::service::session::store::is_postgres(store)
+        {
+            return invalid("sessions.store", "must be \"sqlite\", \"memory\" or a postgres:// URL");
+        }
+        if !(ss.lease_seconds >= 1.0 && ss.lease_seconds <= 600.0) {
+            return invalid("sessions.lease_seconds", "must be from 1 to 600");
+        }
+        if !(ss.advertise.is_empty() || ss.advertise.starts_with("http://") || ss.advertise.starts_with("https://")) {
+            return invalid("sessions.advertise", "must be empty or an http:// URL other replicas reach this one at");
         }
         if ss.store == "sqlite" && ss.data_dir.as_os_str().is_empty() {
             return invalid("sessions.data_dir", "must name a directory for the sqlite store");

@@ -63,10 +63,14 @@ pub fn api_router(state: Arc<AppState>, with_ops: bool) -> Router {
     // Session commands carry up to a fleet's worth of tasks: their own limit.
     // Creation (distance tables for a large map) and the event stream are
     // not cut by the request timeout.
+    // A session another replica holds is passed to it (a store replicas
+    // share; `session::forward`), inside the body limit and the timeout.
     let session_limit = RequestBodyLimitLayer::new(state.settings.sessions.body_limit_bytes);
+    let to_holder = || axum::middleware::from_fn_with_state(state.clone(), crate::service::session::forward::to_holder);
     let session_streams = Router::new()
         .route("/sessions", post(sessions::create))
         .route("/sessions/{id}/events", get(sessions::events))
+        .route_layer(to_holder())
         .route_layer(session_limit);
     let session_commands = Router::new()
         .route("/sessions/{id}", get(sessions::read).delete(sessions::end))
@@ -77,6 +81,7 @@ pub fn api_router(state: Arc<AppState>, with_ops: bool) -> Router {
         .route("/sessions/{id}/positions", post(sessions::positions))
         .route("/sessions/{id}/pause", post(sessions::pause))
         .route("/sessions/{id}/resume", post(sessions::resume))
+        .route_layer(to_holder())
         .route_layer(session_limit)
         .route_layer(timeout());
     let documents = Router::new()

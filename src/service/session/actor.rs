@@ -113,8 +113,11 @@ pub struct Actor {
 enum Stop {
     Ended(EndReason),
     /// The server is shutting down and the store keeps the session: it is
-    /// taken up again by the next process, not ended.
+    /// taken up again by the next process (or another replica), not ended.
     Suspended,
+    /// Another replica has taken the session over (this one's lease ran
+    /// out): it steps the session from what was durable; this one stops.
+    Lost,
 }
 
 impl Actor {
@@ -140,6 +143,9 @@ impl Actor {
             return self.end(EndReason::Horizon, None);
         }
         let reason = 'run: loop {
+            if self.journal.lost() {
+                break Stop::Lost;
+            }
             if self.server.shutdown.is_begun() {
                 break match self.journal.is_durable() {
                     true => Stop::Suspended,
@@ -188,18 +194,24 @@ impl Actor {
         match reason {
             Stop::Ended(reason) => self.end(reason, None),
             Stop::Suspended => self.suspend(),
+            Stop::Lost => {
+                tracing::warn!(session = %self.handle.id, t = self.session.t(), "session taken over by another replica; stopped here");
+                self.handle.log.suspend();
+            }
         }
     }
 
-    /// Leaves the session to the next process: its state written (so that
-    /// taking it up replays nothing), then its streams closed without an
-    /// `ended` event, so that their clients reconnect with `Last-Event-ID`.
+    /// Leaves the session to the next process or replica: its state written
+    /// (so that taking it up replays nothing) and its lease let go, then its
+    /// streams closed without an `ended` event, so that their clients
+    /// reconnect with `Last-Event-ID` (to whichever replica holds it next).
     fn suspend(&mut self) {
         let kept = self.kept();
-        let log = self.handle.log.clone();
-        let bytes = self.journal.record(None, Some(&kept), move || log.suspend());
+        let bytes = self.journal.record(None, Some(&kept), || {});
         self.count_state(bytes);
-        tracing::info!(session = %self.handle.id, t = self.session.t(), "session left to the store for the next process");
+        let log = self.handle.log.clone();
+        self.journal.release(move || log.suspend());
+        tracing::info!(session = %self.handle.id, t = self.session.t(), "session left to the store for the next holder");
     }
 
     /// Applies a command between steps; Some when it ends the session.

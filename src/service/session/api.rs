@@ -79,15 +79,54 @@ pub async fn create(state: &Arc<AppState>, body: Bytes) -> Result<(Arc<SessionHa
     Ok((handle, document))
 }
 
-/// Takes up every session the store kept (at start-up, before serving):
-/// each built again from its creation request, its latest state and its
-/// journal. A session that cannot be taken up (its model is gone, its state
-/// or journal does not fit it) is left in the store, named in the log, and
-/// the rest go on. Returns how many were taken up.
+/// Takes up the sessions the store kept that no live replica holds (at
+/// start-up, before serving: every one, with a store one process holds), as
+/// many as this server has room for: each built again from its creation
+/// request, its latest state and its journal. A session that cannot be
+/// taken up (its model is gone, its state or journal does not fit it) is
+/// left in the store, named in the log, and the rest go on. Returns how many
+/// were taken up.
 pub async fn resume_all(state: &Arc<AppState>) -> usize {
+    take_up(state, false).await
+}
+
+/// With a store replicas share: looks for sessions no live replica holds
+/// (their holder died, or let them go as it stopped) every second (or third
+/// of a lease, if less), and takes up those this server has room for, until
+/// it shuts down. A session let go is taken within a sweep; one whose
+/// holder died, within its lease and a sweep.
+pub fn sweep_for_takeovers(state: &Arc<AppState>) {
+    let Some(renew) = state.sessions.writer().and_then(|w| w.store().renew_every()) else { return };
+    let every = renew.min(SWEEP_EVERY);
+    let state = state.clone();
+    tokio::spawn(async move {
+        let mut ticks = tokio::time::interval(every);
+        ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            ticks.tick().await;
+            if state.shutdown.is_begun() {
+                return;
+            }
+            take_up(&state, true).await;
+            if let Some(writer) = state.sessions.writer() {
+                state.metrics.session_leases.set(writer.store().leases() as i64);
+            }
+        }
+    });
+}
+
+/// The takeover sweep's longest period: one indexed query a second per replica.
+pub const SWEEP_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+
+async fn take_up(state: &Arc<AppState>, takeover: bool) -> usize {
     let Some(writer) = state.sessions.writer() else { return 0 };
     let store = writer.store().clone();
-    let stored = match tokio::task::spawn_blocking(move || store.live()).await {
+    let most = state.sessions.room();
+    if most == 0 {
+        return 0;
+    }
+    let taking = store.clone();
+    let stored = match tokio::task::spawn_blocking(move || taking.take_up(most)).await {
         Ok(Ok(stored)) => stored,
         Ok(Err(e)) => {
             tracing::error!(error = %e, "could not read the sessions the store kept; none taken up");
@@ -106,11 +145,17 @@ pub async fn resume_all(state: &Arc<AppState>) -> usize {
             Ok(t) => {
                 resumed += 1;
                 let seconds = started.elapsed().as_secs_f64();
-                state.metrics.sessions_resumed.inc();
+                match takeover {
+                    true => state.metrics.session_takeovers.inc(),
+                    false => state.metrics.sessions_resumed.inc(),
+                }
                 state.metrics.session_resume_seconds.observe(seconds);
-                tracing::info!(session = %id, t, seconds, "session taken up from the store");
+                tracing::info!(session = %id, t, seconds, takeover, "session taken up from the store");
             }
             Err(message) => {
+                // Its lease runs out unrenewed: it is tried again then (here
+                // or by another replica), and named each time.
+                store.forget(id);
                 tracing::error!(session = %id, error = %message, "a stored session could not be taken up; left in the store")
             }
         }
@@ -220,9 +265,13 @@ fn check_footprint(
     Ok(())
 }
 
-/// The session `id` names (404 naming `field` when there is none).
+/// The session `id` names (404 naming `field` when there is none; 503 to
+/// retry when this replica has just left it to the store, stopping).
 pub fn find(state: &AppState, id: &Uuid, field: &str) -> Result<Arc<SessionHandle>, ApiError> {
     state.sessions.get(id).ok_or_else(|| {
+        if state.sessions.is_left(id) {
+            return ApiError::shutting_down();
+        }
         ApiError::not_found(format!("no session {id} (unknown, or past its retention time)")).with_field(field)
     })
 }

@@ -176,6 +176,19 @@ impl Journal {
         self.writer.as_ref().is_none_or(|writer| writer.flush(within))
     }
 
+    /// Whether another replica has taken the session over (its writes here
+    /// are refused: this replica must stop it).
+    pub fn lost(&self) -> bool {
+        self.writer.as_ref().is_some_and(|w| w.lost(self.id))
+    }
+
+    /// Lets the session go to another replica, after what is recorded
+    /// (nothing for a store one process holds); `then` once it is done.
+    pub fn release(&mut self, then: impl FnOnce() + Send + 'static) {
+        let Some(writer) = self.writer.as_ref().filter(|_| !self.replaying) else { return then() };
+        writer.submit(vec![Write::Release { id: self.id }], Box::new(then));
+    }
+
     /// Whether the store refuses writes now (what is recorded waits).
     pub fn store_down(&self) -> bool {
         self.writer.as_ref().is_some_and(|w| w.is_down())

@@ -11,6 +11,7 @@
 
 pub mod actor;
 pub mod api;
+pub mod forward;
 pub mod journal;
 pub mod log;
 pub mod once;
@@ -197,13 +198,21 @@ impl SessionHub {
         self.server.writer.as_ref()
     }
 
+    /// The session, if this replica holds it (a session left to another
+    /// replica, or to the next process, is not held here any more).
     pub fn get(&self, id: &Uuid) -> Option<Arc<SessionHandle>> {
         self.purge();
-        let handle = lock(&self.sessions).get(id).cloned();
+        let handle = lock(&self.sessions).get(id).filter(|h| !h.log.is_suspended()).cloned();
         if let Some(h) = &handle {
             h.log.touch();
         }
         handle
+    }
+
+    /// Whether this replica held `id` and has left it to the store (it is
+    /// stopping): the next holder answers for it.
+    pub fn is_left(&self, id: &Uuid) -> bool {
+        lock(&self.sessions).get(id).is_some_and(|h| h.log.is_suspended())
     }
 
     /// Starts a session: its planner session is built (first tables
@@ -278,6 +287,11 @@ impl SessionHub {
         self.writer().filter(|w| w.is_down()).map(|_| "it refuses writes".to_owned())
     }
 
+    /// How many more sessions this server may run now.
+    pub fn room(&self) -> usize {
+        self.live.available_permits()
+    }
+
     /// Sessions whose threads still run.
     pub fn live(&self) -> usize {
         self.server.limits.max_live - self.live.available_permits()
@@ -289,6 +303,10 @@ impl SessionHub {
         let (retention, max_retained) = (self.retention, self.server.limits.max_retained);
         let mut sessions = lock(&self.sessions);
         sessions.retain(|_, h| h.log.ended_at().is_none_or(|at| at.elapsed() < retention));
+        // A session taken over by another replica is that replica's to answer.
+        if !self.server.shutdown.is_begun() {
+            sessions.retain(|_, h| !h.log.is_suspended());
+        }
         let mut ended: Vec<(Instant, Uuid)> =
             sessions.iter().filter_map(|(&id, h)| Some((h.log.ended_at()?, id))).collect();
         if ended.len() > max_retained {

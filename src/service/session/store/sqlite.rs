@@ -65,7 +65,7 @@ impl SessionStore for SqliteStore {
         true
     }
 
-    fn write(&self, writes: &[Write]) -> Result<(), StoreError> {
+    fn write(&self, writes: &[Write]) -> Result<Vec<Uuid>, StoreError> {
         let mut connection = crate::service::lock(&self.connection);
         let tx = connection.transaction().map_err(io)?;
         for write in writes {
@@ -101,17 +101,21 @@ impl SessionStore for SqliteStore {
                 Write::End { id, .. } => {
                     tx.execute("DELETE FROM sessions WHERE id = ?1", params![id.to_string()]).map_err(io)?;
                 }
+                // One process holds the file: nobody else to hand it to.
+                Write::Release { .. } => {}
             }
         }
-        tx.commit().map_err(io)
+        tx.commit().map_err(io)?;
+        Ok(Vec::new())
     }
 
-    fn live(&self) -> Result<Vec<Stored>, StoreError> {
+    fn take_up(&self, most: usize) -> Result<Vec<Stored>, StoreError> {
         let connection = crate::service::lock(&self.connection);
-        let mut sessions =
-            connection.prepare("SELECT id, body, seed, model FROM sessions ORDER BY created_at, id").map_err(io)?;
+        let mut sessions = connection
+            .prepare("SELECT id, body, seed, model FROM sessions ORDER BY created_at, id LIMIT ?1")
+            .map_err(io)?;
         let rows = sessions
-            .query_map([], |r| {
+            .query_map(params![most.min(i64::MAX as usize) as i64], |r| {
                 Ok((
                     r.get::<_, String>(0)?,
                     r.get::<_, Vec<u8>>(1)?,
@@ -188,14 +192,14 @@ mod tests {
         store.write(&[Write::Create { id: a, creation: creation() }, entry(a, 1), entry(a, 2), entry(a, 3)]).unwrap();
         store.write(&[Write::Create { id: b, creation: creation() }, entry(b, 1)]).unwrap();
         store.write(&[Write::State { id: a, after: 2, state: b"s2".to_vec() }, entry(a, 4)]).unwrap();
-        let live = store.live().unwrap();
+        let live = store.take_up(usize::MAX).unwrap();
         assert_eq!(live.len(), 2);
         let sa = live.iter().find(|s| s.id == a).unwrap();
         assert_eq!(sa.creation, creation());
         assert_eq!(sa.state, Some((2, b"s2".to_vec())));
         assert_eq!(sa.entries, vec![(3, vec![3]), (4, vec![4])]);
         store.write(&[Write::End { id: b }]).unwrap();
-        assert_eq!(store.live().unwrap().iter().map(|s| s.id).collect::<Vec<_>>(), vec![a]);
+        assert_eq!(store.take_up(usize::MAX).unwrap().iter().map(|s| s.id).collect::<Vec<_>>(), vec![a]);
     }
 
     #[test]
@@ -206,7 +210,7 @@ mod tests {
         // The same entry twice breaks the batch's key: nothing of it stays.
         let entry = Write::Entry { id: a, index: 1, entry: vec![1] };
         assert!(store.write(&[entry.clone(), entry]).is_err());
-        assert!(store.live().unwrap()[0].entries.is_empty());
+        assert!(store.take_up(usize::MAX).unwrap()[0].entries.is_empty());
     }
 
     #[test]
@@ -215,7 +219,7 @@ mod tests {
         let path = dir.path().join(FILE_NAME);
         let a = Uuid::new_v4();
         SqliteStore::open(&path).unwrap().write(&[Write::Create { id: a, creation: creation() }]).unwrap();
-        assert_eq!(SqliteStore::open(&path).unwrap().live().unwrap()[0].id, a);
+        assert_eq!(SqliteStore::open(&path).unwrap().take_up(9).unwrap()[0].id, a);
         let c = Connection::open(&path).unwrap();
         c.pragma_update(None, "user_version", 99).unwrap();
         drop(c);

@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# A throwaway PostgreSQL for the tests and benchmarks: Debian's server, run
+# as its own user (it refuses root) in a fresh temporary directory, on a
+# loopback port, with trust authentication (nothing but this machine reaches
+# it). Prints the DSN on stdout; everything else goes to stderr.
+#
+#   dsn=$(scripts/postgres.sh start)     starts one (idempotent per directory)
+#   scripts/postgres.sh stop             stops it and removes its directory
+#
+# The directory is $HIMAP_PG_DIR (default /tmp/himap-pg); the port
+# $HIMAP_PG_PORT (default 55432).
+set -euo pipefail
+
+dir=${HIMAP_PG_DIR:-/tmp/himap-pg}
+port=${HIMAP_PG_PORT:-55432}
+user=postgres
+
+bin=""
+for candidate in /usr/lib/postgresql/*/bin; do
+  [ -x "$candidate/pg_ctl" ] && bin=$candidate
+done
+if [ -z "$bin" ]; then
+  bin=$(dirname "$(command -v pg_ctl 2>/dev/null || echo /nonexistent/pg_ctl)")
+fi
+[ -x "$bin/pg_ctl" ] || { echo "no PostgreSQL server found (Debian: apt-get install postgresql)" >&2; exit 1; }
+
+# Runs a server binary as the server's user (or as ourselves when not root).
+as_user() {
+  if [ "$(id -u)" -eq 0 ]; then
+    runuser -u "$user" -- "$@"
+  else
+    "$@"
+  fi
+}
+
+case "${1:-}" in
+  start)
+    if [ ! -f "$dir/data/PG_VERSION" ]; then
+      mkdir -p "$dir"
+      [ "$(id -u)" -eq 0 ] && chown "$user" "$dir"
+      as_user "$bin/initdb" -D "$dir/data" -U himap --auth=trust --encoding=UTF8 >"$dir/initdb.log" 2>&1 \
+        || { cat "$dir/initdb.log" >&2; exit 1; }
+    fi
+    if ! as_user "$bin/pg_ctl" -D "$dir/data" status >/dev/null 2>&1; then
+      as_user "$bin/pg_ctl" -D "$dir/data" -l "$dir/server.log" -w -t 60 \
+        -o "-p $port -k $dir -c listen_addresses=127.0.0.1 -c fsync=on -c max_connections=200" start >&2 \
+        || { cat "$dir/server.log" >&2; exit 1; }
+    fi
+    echo "postgres://himap@127.0.0.1:$port/postgres"
+    ;;
+  stop)
+    if [ -d "$dir/data" ]; then
+      as_user "$bin/pg_ctl" -D "$dir/data" -m fast -w stop >&2 || true
+    fi
+    rm -rf "$dir"
+    ;;
+  *)
+    echo "usage: $0 start|stop" >&2
+    exit 2
+    ;;
+esac
