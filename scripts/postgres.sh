@@ -8,12 +8,23 @@
 #   scripts/postgres.sh stop             stops it and removes its directory
 #
 # The directory is $HIMAP_PG_DIR (default /tmp/himap-pg); the port
-# $HIMAP_PG_PORT (default 55432).
+# $HIMAP_PG_PORT, or else the first free one from 55432 (kept in the
+# directory, so that a second `start` finds the same server).
 set -euo pipefail
 
 dir=${HIMAP_PG_DIR:-/tmp/himap-pg}
-port=${HIMAP_PG_PORT:-55432}
 user=postgres
+
+# Whether something listens on loopback port $1.
+in_use() { (exec 3<>"/dev/tcp/127.0.0.1/$1") 2>/dev/null; }
+free_port() {
+  local p
+  for p in $(seq 55432 55631); do
+    in_use "$p" || { echo "$p"; return; }
+  done
+  echo "no free port from 55432 to 55631" >&2
+  return 1
+}
 
 bin=""
 for candidate in /usr/lib/postgresql/*/bin; do
@@ -37,9 +48,15 @@ case "${1:-}" in
   start)
     if [ ! -f "$dir/data/PG_VERSION" ]; then
       mkdir -p "$dir"
-      [ "$(id -u)" -eq 0 ] && chown "$user" "$dir"
+      if [ "$(id -u)" -eq 0 ]; then chown "$user" "$dir"; fi
       as_user "$bin/initdb" -D "$dir/data" -U himap --auth=trust --encoding=UTF8 >"$dir/initdb.log" 2>&1 \
         || { cat "$dir/initdb.log" >&2; exit 1; }
+    fi
+    if [ -f "$dir/port" ]; then
+      port=$(cat "$dir/port")
+    else
+      port=${HIMAP_PG_PORT:-$(free_port)}
+      echo "$port" >"$dir/port"
     fi
     if ! as_user "$bin/pg_ctl" -D "$dir/data" status >/dev/null 2>&1; then
       as_user "$bin/pg_ctl" -D "$dir/data" -l "$dir/server.log" -w -t 60 \

@@ -54,6 +54,21 @@ if ! command -v chromium >/dev/null 2>&1 && [ -z "${HIMAP_CHROMIUM:-}" ]; then
   fi
 fi
 
+# The replica tests run a throwaway PostgreSQL (scripts/postgres.sh):
+# Debian's server. As with chromium, a failed install does not stop set-up.
+if ! ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1 && ! command -v pg_ctl >/dev/null 2>&1; then
+  echo "== installing postgresql (for the replica tests)"
+  started=$SECONDS
+  as_root=()
+  [ "$(id -u)" -ne 0 ] && as_root=(sudo)
+  if DEBIAN_FRONTEND=noninteractive "${as_root[@]}" apt-get install -y postgresql >/dev/null 2>&1 \
+    || { "${as_root[@]}" apt-get update >/dev/null && DEBIAN_FRONTEND=noninteractive "${as_root[@]}" apt-get install -y postgresql >/dev/null; }; then
+    echo "   postgresql installed in $((SECONDS - started))s"
+  else
+    echo "   WARNING: could not install postgresql (apt-get, as root or with sudo); the replica tests need it" >&2
+  fi
+fi
+
 # .cargo/config.toml points LIBTORCH at .venv; build.rs embeds the rpath.
 echo "== building (release)"
 started=$SECONDS

@@ -22,5 +22,21 @@ if [ ! -f .venv/.himap-torch ] || [ ! -x target/release/himap ] \
 fi
 
 cargo fmt --all -- --check
+
+# A throwaway PostgreSQL for the replica tests (tests/api/replicas.rs and the
+# durable tests' postgres runs), stopped and removed on exit. Without one
+# those tests fail under CI and skip elsewhere, saying so.
+if [ -z "${HIMAP_TEST_POSTGRES:-}" ]; then
+  export HIMAP_PG_DIR
+  HIMAP_PG_DIR=$(mktemp -d /tmp/himap-pg.XXXXXX)
+  if HIMAP_TEST_POSTGRES=$(scripts/postgres.sh start); then
+    export HIMAP_TEST_POSTGRES
+    trap 'scripts/postgres.sh stop' EXIT
+  else
+    echo "WARNING: could not start PostgreSQL (scripts/postgres.sh); the replica tests need it" >&2
+    rm -rf "$HIMAP_PG_DIR"
+  fi
+fi
+
 # Release profile: the same compiled dependencies as the binary setup.sh built.
 cargo test --release -- "${slow[@]}"

@@ -12,17 +12,40 @@ use futures_util::StreamExt;
 use himap::core::grid::Grid;
 use himap::core::validator::StepChecker;
 use serde_json::{json, Value};
-use std::path::Path;
 use std::time::Duration;
 
-fn start(dir: &Path, snapshot_steps: usize) -> ChildServer {
-    let dir = dir.to_str().expect("a UTF-8 path").to_owned();
+/// Where a test's sessions are kept: the embedded store's directory, and a
+/// PostgreSQL database when the test runs on one.
+struct Store {
+    dir: std::path::PathBuf,
+    postgres: Option<String>,
+}
+
+impl Store {
+    fn sqlite() -> Store {
+        Store { dir: fresh_data_dir(), postgres: None }
+    }
+
+    /// None: there is no test database (the test skips, saying so).
+    fn postgres() -> Option<Store> {
+        Some(Store { dir: fresh_data_dir(), postgres: Some(crate::replicas::fresh_database()?) })
+    }
+}
+
+fn start(store: &Store, snapshot_steps: usize) -> ChildServer {
+    let dir = store.dir.to_str().expect("a UTF-8 path").to_owned();
     let steps = snapshot_steps.to_string();
-    ChildServer::start(serve(&[
-        ("HIMAP_SESSIONS__DATA_DIR", &dir),
+    let mut env = vec![
+        ("HIMAP_SESSIONS__DATA_DIR", dir.as_str()),
         ("HIMAP_SESSIONS__SNAPSHOT_STEPS", &steps),
         ("HIMAP_LOG__FORMAT", "json"),
-    ]))
+    ];
+    if let Some(url) = &store.postgres {
+        // A killed holder's lease runs out before its successor takes the
+        // session: a short one keeps the test short.
+        env.extend([("HIMAP_SESSIONS__STORE", url.as_str()), ("HIMAP_SESSIONS__LEASE_SECONDS", "2")]);
+    }
+    ChildServer::start(serve(&env))
 }
 
 fn client() -> reqwest::Client {
@@ -34,8 +57,17 @@ async fn json_of(r: reqwest::Response, status: u16) -> Value {
     r.json().await.expect("JSON")
 }
 
+/// The session's state; while it changes hands (a killed holder's lease
+/// has not run out), the 503 is waited out.
 async fn state(s: &ChildServer, id: &str) -> Value {
-    json_of(client().get(s.url(&format!("/sessions/{id}"))).send().await.unwrap(), 200).await
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        let r = client().get(s.url(&format!("/sessions/{id}"))).send().await.unwrap();
+        if r.status() != 503 || tokio::time::Instant::now() >= deadline {
+            return json_of(r, 200).await;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }
 
 async fn wait_state(s: &ChildServer, id: &str, pred: impl Fn(&Value) -> bool) -> Value {
@@ -109,8 +141,7 @@ fn ids(events: &[Event]) -> Vec<u64> {
 /// A session run on one process, paused, the process killed, and the next
 /// one's view of it: the same lasting state, and the events after `from`
 /// exactly as the first process sent them.
-async fn killed_and_taken_up(snapshot_steps: usize) {
-    let dir = fresh_data_dir();
+async fn killed_and_taken_up(dir: Store, snapshot_steps: usize) {
     let first = start(&dir, snapshot_steps);
     let created = json_of(post_json(&first, "/sessions", &fleet()).await, 201).await;
     let id = created["id"].as_str().unwrap().to_owned();
@@ -186,17 +217,32 @@ async fn killed_and_taken_up(snapshot_steps: usize) {
 #[tokio::test]
 async fn a_killed_server_takes_its_session_up_from_the_journal_alone() {
     // No state is due before the kill: creation and every entry replayed.
-    killed_and_taken_up(1000).await;
+    killed_and_taken_up(Store::sqlite(), 1000).await;
 }
 
 #[tokio::test]
 async fn a_killed_server_takes_its_session_up_from_its_last_state_and_the_entries_after() {
-    killed_and_taken_up(7).await;
+    killed_and_taken_up(Store::sqlite(), 7).await;
+}
+
+#[tokio::test]
+async fn a_killed_server_on_postgres_takes_its_session_up_once_its_lease_runs_out() {
+    let Some(store) = Store::postgres() else { return };
+    killed_and_taken_up(store, 7).await;
 }
 
 #[tokio::test]
 async fn a_stopped_server_leaves_its_running_session_to_the_next_and_its_stream_ends_without_ended() {
-    let dir = fresh_data_dir();
+    stopped_and_taken_up(Store::sqlite()).await;
+}
+
+#[tokio::test]
+async fn a_stopped_server_on_postgres_leaves_its_running_session_to_the_next() {
+    let Some(store) = Store::postgres() else { return };
+    stopped_and_taken_up(store).await;
+}
+
+async fn stopped_and_taken_up(dir: Store) {
     let mut first = start(&dir, 300);
     let created = json_of(post_json(&first, "/sessions", &fleet()).await, 201).await;
     let id = created["id"].as_str().unwrap().to_owned();

@@ -21,7 +21,7 @@ use uuid::Uuid;
 
 /// A fresh database on the test server; None (the test says it skipped)
 /// where there is none and this is not CI.
-fn fresh_database() -> Option<String> {
+pub fn fresh_database() -> Option<String> {
     let Ok(base) = std::env::var("HIMAP_TEST_POSTGRES") else {
         assert!(
             std::env::var_os("CI").is_none(),
@@ -63,7 +63,7 @@ fn a_lapsed_lease_is_taken_over_the_stale_holders_writes_are_refused_and_a_relea
         assert!(a.write(&[Write::Create { id, creation: creation.clone() }, entry(1)]).unwrap().is_empty());
         assert!(b.take_up(10).unwrap().is_empty(), "a live lease is not taken");
         let held = b.holder(id).unwrap().unwrap();
-        assert!(held.live && !held.mine && held.address == "http://a.invalid", "{held:?}");
+        assert!(held.live && !held.mine && !held.at_this_address && held.address == "http://a.invalid", "{held:?}");
 
         // A stalls past its lease (no write renews it): B takes the session
         // over from what was durable.

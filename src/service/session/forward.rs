@@ -67,8 +67,14 @@ pub async fn to_holder(State(state): State<Arc<AppState>>, request: Request, nex
     let Some(renew) = store.renew_every() else { return next.run(request).await };
     let sweep = renew.min(super::api::SWEEP_EVERY);
     let Some(id) = session_of(request.uri().path()) else { return next.run(request).await };
-    if state.sessions.get(&id).is_some() || request.headers().contains_key(&FORWARDED) {
+    if state.sessions.get(&id).is_some() {
         return next.run(request).await;
+    }
+    if request.headers().contains_key(&FORWARDED) {
+        // Passed here by a replica that read the store before the session
+        // moved (or to a new process at a dead holder's address): the
+        // sender retries once the next holder has it.
+        return moving(id);
     }
     let (parts, body) = request.into_parts();
     // The body limit wraps this layer: what is read here is within it.
@@ -93,31 +99,27 @@ pub async fn to_holder(State(state): State<Arc<AppState>>, request: Request, nex
             Some(h) if h.mine && (h.ended || state.sessions.get(&id).is_some()) => {
                 return next.run(Request::from_parts(parts, Body::from(body))).await
             }
-            Some(h) if !h.mine && (h.live || h.ended) => match pass_on(&state, &h.address, &parts, &body).await {
-                Ok(answer) => return answer,
-                // Never reached it: the holder is gone, a takeover is due.
-                Err(e) if e.is_connect() => {
-                    if h.ended {
-                        return next.run(Request::from_parts(parts, Body::from(body))).await;
+            Some(h) if !h.mine && !h.at_this_address && (h.live || h.ended) => {
+                match pass_on(&state, &h.address, &parts, &body).await {
+                    Ok(answer) => return answer,
+                    // Never reached it: the holder is gone, a takeover is due.
+                    Err(e) if e.is_connect() => {
+                        if h.ended {
+                            return next.run(Request::from_parts(parts, Body::from(body))).await;
+                        }
+                        tracing::debug!(session = %id, holder = %h.address, error = %e, "the session's holder is unreachable; waiting for the next");
                     }
-                    tracing::debug!(session = %id, holder = %h.address, error = %e, "the session's holder is unreachable; waiting for the next");
+                    Err(e) => {
+                        let message = format!("the replica holding session {id} did not answer: {e}");
+                        return ApiError::new(StatusCode::BAD_GATEWAY, "holder_unreachable", message).into_response();
+                    }
                 }
-                Err(e) => {
-                    let message = format!("the replica holding session {id} did not answer: {e}");
-                    return ApiError::new(StatusCode::BAD_GATEWAY, "holder_unreachable", message).into_response();
-                }
-            },
+            }
             // Its lease ran out, or it is being taken up here: the next holder is due.
             Some(_) => {}
         }
         if Instant::now() >= give_up || state.shutdown.is_begun() {
-            let mut e = ApiError::new(
-                StatusCode::SERVICE_UNAVAILABLE,
-                "session_moving",
-                format!("session {id} is changing replicas; retry"),
-            );
-            e.retry_after = Some(1);
-            return e.into_response();
+            return moving(id);
         }
         tokio::time::sleep(LOOK_EVERY).await;
     }
@@ -157,6 +159,17 @@ fn without_hop_by_hop(headers: &HeaderMap) -> HeaderMap {
         kept.remove(name);
     }
     kept
+}
+
+/// 503 to retry: the session is changing replicas.
+fn moving(id: Uuid) -> Response {
+    let mut e = ApiError::new(
+        StatusCode::SERVICE_UNAVAILABLE,
+        "session_moving",
+        format!("session {id} is changing replicas; retry"),
+    );
+    e.retry_after = Some(1);
+    e.into_response()
 }
 
 fn store_unavailable(why: &str) -> Response {

@@ -106,6 +106,10 @@ pub struct Holder {
     pub address: String,
     /// This replica holds it.
     pub mine: bool,
+    /// Its holder's address is this replica's, yet it is not this replica:
+    /// a process that died at the address this one took over (a restarted
+    /// pod); its lease is about to run out.
+    pub at_this_address: bool,
     /// Its lease has not run out (false: its holder stopped renewing it,
     /// and a replica is about to take it over).
     pub live: bool,

@@ -288,6 +288,7 @@ impl SessionStore for PostgresStore {
         })?;
         Ok(row.map(|r| Holder {
             mine: r.get::<_, Option<String>>(0).as_deref() == Some(self.replica.id.as_str()),
+            at_this_address: r.get::<_, String>(1) == self.replica.address,
             address: r.get(1),
             live: r.get::<_, Option<String>>(0).is_some() && r.get(2),
             ended: r.get(3),
