@@ -8,8 +8,15 @@
 //! many steps the restart gave back against the last state read before the
 //! kill, and the store's size.
 //!
+//! With `--store postgres://…` and `--takeover`, a second replica runs on
+//! the same database from the start, and the first is killed under it: the
+//! bench reports the time from the kill to the session answered by the
+//! second (its lease run out, a sweep, the journal replayed) and to its
+//! first new step there.
+//!
 //! ```text
 //! cargo bench --bench session_resume -- [--problem P.json] [--steps 150] [--step-seconds 1.0] [--snapshot-steps 300]
+//!     [--store sqlite|postgres://…] [--takeover] [--lease-seconds 6]
 //! ```
 //!
 //! Traffic goes to 127.0.0.1 only; every wait is bounded.
@@ -32,6 +39,9 @@ struct Opts {
     steps: u64,
     step_seconds: f64,
     snapshot_steps: u64,
+    store: String,
+    takeover: bool,
+    lease_seconds: f64,
 }
 
 fn parse_args() -> Opts {
@@ -40,9 +50,18 @@ fn parse_args() -> Opts {
         steps: 150,
         step_seconds: 1.0,
         snapshot_steps: 300,
+        store: "sqlite".into(),
+        takeover: false,
+        lease_seconds: 6.0,
     };
     args::each(|flag, value| {
         match flag {
+            "--takeover" => {
+                o.takeover = true;
+                return 1;
+            }
+            "--store" => o.store = value.to_owned(),
+            "--lease-seconds" => o.lease_seconds = args::number(flag, value),
             "--problem" => o.problem = PathBuf::from(value),
             "--steps" => o.steps = args::number(flag, value),
             "--step-seconds" => o.step_seconds = args::number(flag, value),
@@ -62,21 +81,45 @@ fn xy(grid: &Grid, cell: himap::core::Cell) -> Value {
 fn start(dir: &Path, o: &Opts) -> (Server, f64) {
     let started = Instant::now();
     let server = Server::start(&[
-        ("HIMAP_SESSIONS__STORE", "sqlite".into()),
+        ("HIMAP_SESSIONS__STORE", o.store.clone()),
         ("HIMAP_SESSIONS__DATA_DIR", dir.display().to_string()),
         ("HIMAP_SESSIONS__SNAPSHOT_STEPS", o.snapshot_steps.to_string()),
+        ("HIMAP_SESSIONS__LEASE_SECONDS", o.lease_seconds.to_string()),
     ]);
     (server, started.elapsed().as_secs_f64())
 }
 
+/// The session's state; a 503 while it changes replicas is waited out.
 async fn state(client: &reqwest::Client, server: &Server, id: &str) -> Value {
-    let r = client.get(format!("http://{}/sessions/{id}", server.addr)).send().await.expect("state");
-    assert_eq!(r.status(), 200);
-    r.json().await.expect("JSON")
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let r = client.get(format!("http://{}/sessions/{id}", server.addr)).send().await.expect("state");
+        if r.status() == 200 {
+            return r.json().await.expect("JSON");
+        }
+        assert!(r.status() == 503 && Instant::now() < deadline, "{}", r.status());
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }
 
 fn metric(text: &str, series: &str) -> f64 {
     text.lines().find_map(|l| l.strip_prefix(series).and_then(|v| v.trim().parse().ok())).unwrap_or(f64::NAN)
+}
+
+/// The store's size: its files, or the PostgreSQL database's.
+fn store_mib(o: &Opts, dir: &Path) -> f64 {
+    if !o.store.starts_with("postgres") {
+        return dir_mib(dir);
+    }
+    let url = o.store.clone();
+    // The blocking client runs a runtime of its own: off this one.
+    std::thread::spawn(move || {
+        let mut db = postgres::Client::connect(&url, postgres::NoTls).expect("the database");
+        let row = db.query_one("SELECT pg_database_size(current_database())", &[]).expect("its size");
+        row.get::<_, i64>(0) as f64 / (1 << 20) as f64
+    })
+    .join()
+    .expect("the size query")
 }
 
 fn dir_mib(dir: &Path) -> f64 {
@@ -125,9 +168,12 @@ async fn main() {
         tokio::time::sleep(Duration::from_millis(200)).await;
     };
     let t_seen = seen["t"].as_u64().unwrap();
-    let store_mib = dir_mib(&dir);
+    let size = store_mib(&o, &dir);
+    if o.takeover {
+        return take_over(&o, &dir, &client, first, &id, t_seen, size).await;
+    }
     drop(first); // SIGKILL
-    println!("killed at step {t_seen} or later (the last state read); store {store_mib:.1} MiB");
+    println!("killed at step {t_seen} or later (the last state read); store {size:.1} MiB");
 
     let (second, listening) = start(&dir, &o);
     let taken_up = state(&client, &second, &id).await;
@@ -152,4 +198,35 @@ async fn main() {
     );
     drop(second);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A standby replica on the same database takes the session over from the
+/// first, killed under it.
+async fn take_over(o: &Opts, dir: &Path, client: &reqwest::Client, first: Server, id: &str, t_seen: u64, size: f64) {
+    let (standby, listening) = start(dir, o);
+    println!("standby replica listening after {listening:.2} s");
+    drop(first); // SIGKILL
+    let killed = Instant::now();
+    println!("killed at step {t_seen} or later (the last state read); database {size:.1} MiB");
+    let taken_up = state(client, &standby, id).await;
+    let answered = killed.elapsed().as_secs_f64();
+    let t_up = taken_up["t"].as_u64().unwrap();
+    let next = loop {
+        let s = state(client, &standby, id).await;
+        if s["t"].as_u64() > Some(t_up) {
+            break killed.elapsed().as_secs_f64();
+        }
+        assert!(killed.elapsed() < Duration::from_secs(120), "no step after the takeover");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    let metrics = client.get(format!("http://{}/metrics", standby.addr)).send().await.expect("metrics");
+    let metrics = metrics.text().await.unwrap_or_default();
+    let resume = metric(&metrics, "himap_session_resume_seconds_sum");
+    assert!(t_up >= t_seen, "the takeover took back step {t_seen} that a client had seen (it is at {t_up})");
+    println!(
+        "takeover (lease {} s): the standby answered {answered:.2} s after the kill at step {t_up} ({} steps past the last read), taken up in {resume:.3} s, first new step {next:.2} s after the kill",
+        o.lease_seconds,
+        t_up - t_seen
+    );
+    drop(standby);
 }

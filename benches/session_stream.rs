@@ -4,7 +4,7 @@
 //! the clients, and the server's RSS over the run.
 //!
 //! ```text
-//! cargo bench --bench session_stream -- [--problem P.json] [--steps 600] [--clients 4] [--step-seconds 1.0] [--clock realtime] [--store memory|sqlite]
+//! cargo bench --bench session_stream -- [--problem P.json] [--steps 600] [--clients 4] [--step-seconds 1.0] [--clock realtime] [--store memory|sqlite|postgres://…]
 //! ```
 //!
 //! `--store sqlite` runs the server on the embedded session store (in a
@@ -269,11 +269,14 @@ async fn main() {
         let written = value("himap_store_written_bytes_total");
         let commits = value("himap_store_write_seconds_count");
         let commit_seconds = value("himap_store_write_seconds_sum");
-        let file: u64 = std::fs::read_dir(&data_dir)
-            .map(|d| d.flatten().filter_map(|e| e.metadata().ok()).map(|m| m.len()).sum())
-            .unwrap_or(0);
+        let file: u64 = match o.store.starts_with("postgres") {
+            true => database_bytes(&o.store),
+            false => std::fs::read_dir(&data_dir)
+                .map(|d| d.flatten().filter_map(|e| e.metadata().ok()).map(|m| m.len()).sum())
+                .unwrap_or(0),
+        };
         println!(
-            "store: {:.1} KiB written per step ({:.1} MiB an hour at this step rate), {commits} commits of mean {:.2} ms, files {:.1} MiB at the end",
+            "store: {:.1} KiB written per step ({:.1} MiB an hour at this step rate), {commits} commits of mean {:.2} ms, store size {:.1} MiB at the end",
             written / steps.max(1) as f64 / 1024.0,
             written / steps.max(1) as f64 * 3600.0 / o.step_seconds / (1 << 20) as f64,
             commit_seconds / commits * 1e3,
@@ -281,4 +284,17 @@ async fn main() {
         );
     }
     let _ = std::fs::remove_dir_all(&data_dir);
+}
+
+/// The PostgreSQL database's size (the blocking client runs a runtime of
+/// its own: off this one).
+fn database_bytes(url: &str) -> u64 {
+    let url = url.to_owned();
+    std::thread::spawn(move || {
+        let mut db = postgres::Client::connect(&url, postgres::NoTls).expect("the database");
+        let row = db.query_one("SELECT pg_database_size(current_database())", &[]).expect("its size");
+        row.get::<_, i64>(0) as u64
+    })
+    .join()
+    .expect("the size query")
 }

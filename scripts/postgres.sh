@@ -5,6 +5,7 @@
 # it). Prints the DSN on stdout; everything else goes to stderr.
 #
 #   dsn=$(scripts/postgres.sh start)     starts one (idempotent per directory)
+#   scripts/postgres.sh halt             stops it, keeping its data (`start` again)
 #   scripts/postgres.sh stop             stops it and removes its directory
 #
 # The directory is $HIMAP_PG_DIR (default /tmp/himap-pg); the port
@@ -65,6 +66,9 @@ case "${1:-}" in
     fi
     echo "postgres://himap@127.0.0.1:$port/postgres"
     ;;
+  halt)
+    as_user "$bin/pg_ctl" -D "$dir/data" -m fast -w stop >&2
+    ;;
   stop)
     if [ -d "$dir/data" ]; then
       as_user "$bin/pg_ctl" -D "$dir/data" -m fast -w stop >&2 || true
@@ -72,7 +76,7 @@ case "${1:-}" in
     rm -rf "$dir"
     ;;
   *)
-    echo "usage: $0 start|stop" >&2
+    echo "usage: $0 start|halt|stop" >&2
     exit 2
     ;;
 esac

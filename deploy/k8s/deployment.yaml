@@ -64,13 +64,30 @@ spec:
             # *.safetensors on the himap-models volume (models-pvc.yaml).
             - name: HIMAP_MODELS__DIR
               value: /models
-            # The embedded session store (sessions.store = "sqlite"). An
-            # emptyDir outlives the container, not the pod: a container that
-            # crashes or is OOM-killed comes back with its sessions; a pod
-            # replaced by a rolling update starts without them (sessions
-            # shared across replicas need the PostgreSQL store, issue 41).
-            - name: HIMAP_SESSIONS__DATA_DIR
-              value: /var/lib/himap
+            # Sessions in PostgreSQL, shared by the replicas: each session is
+            # held by one pod under a lease; a pod that dies has its sessions
+            # taken over by another within sessions.lease_seconds (6), one
+            # stopped by a rolling update hands them over at once, and any
+            # pod answers for any session (no affinity needed). The URL
+            # (postgres://user:password@host:5432/db) comes from a Secret:
+            # an external database's, or the trial StatefulSet's
+            # (deploy/k8s/postgres/). Without it the pod does not start.
+            - name: HIMAP_SESSIONS__STORE
+              valueFrom:
+                secretKeyRef:
+                  name: himap-store
+                  key: url
+                  optional: false
+            # Where the other replicas reach this pod's session routes (HTTP
+            # and gRPC).
+            - name: POD_IP
+              valueFrom:
+                fieldRef:
+                  fieldPath: status.podIP
+            - name: HIMAP_SESSIONS__ADVERTISE
+              value: "http://$(POD_IP):8080"
+            - name: HIMAP_SESSIONS__ADVERTISE_GRPC
+              value: "http://$(POD_IP):50051"
             # Required: without the Secret the pod does not start (and were
             # the variable empty, himap refuses to serve on 0.0.0.0 without
             # a token; server.auth = "none" is the explicit way out).
@@ -87,8 +104,6 @@ spec:
             - name: models
               mountPath: /models
               readOnly: true
-            - name: sessions
-              mountPath: /var/lib/himap
           # Model loading happens before the listeners open.
           startupProbe:
             httpGet:
@@ -118,14 +133,22 @@ spec:
             preStop:
               exec:
                 command: ["sleep", "5"]
-          # Sized for the default model; each extra model has its own inference
-          # threads and weights, so raise memory (and CPU) with their number.
+          # The limit is what the configured plans and sessions may hold
+          # (configmap.yaml, each bounded at admission), with the model:
+          #   sessions: max_live 2 x max_session_memory_mb 2048   4096 MiB
+          #   plans: max_live_plans 4 x max_plan_memory_mb 512   2048 MiB
+          #   finished plans kept: plans.max_retained_mb           256 MiB
+          #   the default model and libtorch (measured 120-210)    256 MiB
+          #   total                                               6656 MiB
+          # (a search's own state, search_memory_mb, is within its plan's).
+          # Each extra model has its own inference threads and weights:
+          # raise the limit (and CPU) with their number.
           resources:
             requests:
               cpu: "2"
-              memory: 1Gi
+              memory: 2Gi
             limits:
-              memory: 3Gi
+              memory: 6656Mi
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true
@@ -139,6 +162,3 @@ spec:
           persistentVolumeClaim:
             claimName: himap-models
             readOnly: true
-        - name: sessions
-          emptyDir:
-            sizeLimit: 2Gi

@@ -10,13 +10,8 @@ metadata:
     prometheus.io/path: /metrics
 spec:
   type: ClusterIP
-  # A session lives in the pod that created it (its store is that pod's, until
-  # the PostgreSQL store lets every replica answer every session): a
-  # controller's requests stay on one pod. Plans need no affinity.
-  sessionAffinity: ClientIP
-  sessionAffinityConfig:
-    clientIP:
-      timeoutSeconds: 28800
+  # No affinity: any pod answers for any session (it passes the request to
+  # the pod that holds it, found in the session store), and plans need none.
   selector:
     app.kubernetes.io/name: himap
   ports:

@@ -11,11 +11,13 @@ CREATE TABLE sessions (
     created_at TIMESTAMPTZ NOT NULL DEFAULT now(),
     -- The replica that holds it (NULL: let go, to be taken up at once), how
     -- many times it has been taken (a write carries the epoch it holds: a
-    -- stale holder's is refused), until when, and where the holder answers.
+    -- stale holder's is refused), until when, and where the holder answers
+    -- (its HTTP API, and its gRPC listener when it has one).
     holder TEXT,
     epoch BIGINT NOT NULL DEFAULT 1,
     lease_until TIMESTAMPTZ NOT NULL,
     address TEXT NOT NULL,
+    grpc_address TEXT,
     -- Set when it ended: kept (without its journal) for its retention, so
     -- that any replica can send a reader to the one that keeps it readable.
     ended_at TIMESTAMPTZ

@@ -44,24 +44,32 @@ async fn open_session_store(settings: &Settings, replica: Replica) -> Result<Arc
 
 /// This process as the replicas sharing a store know it: a name of its own
 /// (the host's, and a random part: a restarted replica is a new holder) and
-/// where its API listens for them (`sessions.advertise`, or the bound address).
-pub fn replica(settings: &Settings, api: SocketAddr) -> Replica {
+/// where its API and its gRPC listener answer them (`sessions.advertise`,
+/// `sessions.advertise_grpc`, or else the bound addresses).
+pub fn replica(settings: &Settings, api: SocketAddr, grpc: Option<SocketAddr>) -> Replica {
     let host = std::env::var("HOSTNAME").unwrap_or_else(|_| "himap".into());
     let id = format!("{host}-{}", &uuid::Uuid::new_v4().simple().to_string()[..12]);
-    let address = match settings.sessions.advertise.trim_end_matches('/') {
+    let shared = store::is_postgres(&settings.sessions.store);
+    let advertised = |set: &str, bound: SocketAddr, key: &str| match set.trim_end_matches('/') {
         "" => {
-            let mut api = api;
-            if api.ip().is_unspecified() {
-                api.set_ip(std::net::Ipv4Addr::LOCALHOST.into());
-                if store::is_postgres(&settings.sessions.store) {
-                    tracing::warn!(%api, "sessions.advertise is not set: other replicas reach this one at its loopback address, right only on one host");
+            let mut bound = bound;
+            if bound.ip().is_unspecified() {
+                bound.set_ip(std::net::Ipv4Addr::LOCALHOST.into());
+                if shared {
+                    tracing::warn!(%bound, "sessions.{key} is not set: other replicas reach this one at its loopback address, right only on one host");
                 }
             }
-            format!("http://{api}")
+            format!("http://{bound}")
         }
         set => set.to_owned(),
     };
-    Replica { id, address, lease: std::time::Duration::from_secs_f64(settings.sessions.lease_seconds) }
+    let sessions = &settings.sessions;
+    Replica {
+        id,
+        address: advertised(&sessions.advertise, api, "advertise"),
+        grpc_address: grpc.map(|g| advertised(&sessions.advertise_grpc, g, "advertise_grpc")),
+        lease: std::time::Duration::from_secs_f64(sessions.lease_seconds),
+    }
 }
 
 /// Starts the store's writer (None for a store that keeps nothing).
@@ -156,7 +164,8 @@ impl Application {
         source: Arc<dyn PlanSource>,
     ) -> Result<Application, StartupError> {
         let listeners = Listeners::bind(&settings).await?;
-        let store = open_session_store(&settings, replica(&settings, listeners.api_addr)).await;
+        let replica = replica(&settings, listeners.api_addr, listeners.grpc_addr);
+        let store = open_session_store(&settings, replica).await;
         Application::assemble(settings, source, store, listeners).await
     }
 

@@ -43,7 +43,8 @@ pub fn fresh_database() -> Option<String> {
 }
 
 fn replica(name: &str, lease: Duration) -> Replica {
-    Replica { id: format!("{name}-{}", Uuid::new_v4().simple()), address: format!("http://{name}.invalid"), lease }
+    let address = format!("http://{name}.invalid");
+    Replica { id: format!("{name}-{}", Uuid::new_v4().simple()), address, grpc_address: None, lease }
 }
 
 fn blocking<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
@@ -118,6 +119,17 @@ fn fleet(side: i32, robots: i32, step_seconds: f64) -> Value {
         .collect();
     json!({"map": {"rows": rows}, "robots": starts, "tasks": tasks,
         "options": {"mode": "pibt", "step_seconds": step_seconds, "seed": 5}})
+}
+
+/// As [`fleet`], with every task a cell or two from a robot's start, so
+/// that tasks are done (and new ones taken) from the first steps on.
+fn busy_fleet(side: i32, robots: i32, step_seconds: f64) -> Value {
+    let mut body = fleet(side, robots, step_seconds);
+    let at = |k: i32| xy(k % side, k / side);
+    let tasks: Vec<Value> =
+        (0..3 * robots).map(|k| json!({"errands": [at((2 * k + 1 + (k / robots) * side) % (side * side))]})).collect();
+    body["tasks"] = json!(tasks);
+    body
 }
 
 async fn state_via(s: &ChildServer, id: &str) -> reqwest::Response {
@@ -248,7 +260,8 @@ async fn a_stopping_replica_hands_its_session_to_another_at_once() {
     assert_eq!(paused["status"], "paused");
     let stopping = Instant::now();
     a.terminate();
-    assert!(a.wait_exit(Duration::from_secs(30)).expect("A stops").success());
+    let exit = a.wait_exit(Duration::from_secs(30)).expect("A stops");
+    assert!(exit.success(), "A: {exit}; {:?}", a.log().iter().rev().take(5).collect::<Vec<_>>());
     let deadline = Instant::now() + Duration::from_secs(20);
     let taken = loop {
         let r = state_via(&b, &id).await;
@@ -273,5 +286,358 @@ async fn a_stopping_replica_hands_its_session_to_another_at_once() {
     while state_via(&b, &id).await.json::<Value>().await.unwrap()["t"].as_u64().unwrap() < t + 5 {
         assert!(Instant::now() < deadline, "B steps it on");
         tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// The replicas a rolling restart has up, by address: where the controller
+/// and the follower send their requests (any of them answers for the session).
+#[derive(Clone, Default)]
+struct Up(std::sync::Arc<std::sync::Mutex<Vec<String>>>);
+
+impl Up {
+    fn set(&self, addrs: &[&ChildServer]) {
+        *self.0.lock().unwrap() = addrs.iter().map(|s| s.addr.clone()).collect();
+    }
+
+    /// The `k`-th replica up, in turn.
+    fn pick(&self, k: usize) -> String {
+        let up = self.0.lock().unwrap();
+        up[k % up.len()].clone()
+    }
+}
+
+/// Posts one task under `key` until some replica answers it, trying the
+/// replicas up in turn (the same key each time, as a controller retries).
+async fn post_anywhere(up: &Up, id: &str, key: &str, task: &Value) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    for k in 0.. {
+        let sent = client()
+            .post(format!("http://{}/sessions/{id}/tasks", up.pick(k)))
+            .header("idempotency-key", key)
+            .json(&json!({"tasks": [task]}))
+            .send()
+            .await;
+        if let Ok(r) = sent {
+            if r.status() == 200 {
+                return r.json().await.unwrap();
+            }
+            assert!([502, 503].contains(&r.status().as_u16()), "{key}: {} {:?}", r.status(), r.text().await);
+        }
+        assert!(Instant::now() < deadline, "{key} was never answered");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    unreachable!()
+}
+
+/// Follows the session's stream through whichever replica is up,
+/// reconnecting with `Last-Event-ID` whenever a stream ends, until an event
+/// numbered `until` or later has come (`until` is read as it goes).
+async fn follow_anywhere(up: Up, id: String, until: std::sync::Arc<std::sync::atomic::AtomicU64>) -> Vec<Event> {
+    use std::sync::atomic::Ordering;
+    let mut seen: Vec<Event> = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(240);
+    for k in 0.. {
+        let last = seen.last().map_or(0, |e| e.id.parse::<u64>().unwrap());
+        if last >= until.load(Ordering::SeqCst) {
+            return seen;
+        }
+        assert!(Instant::now() < deadline, "the follower never got to the end (at {last})");
+        let sent = client()
+            .get(format!("http://{}/sessions/{id}/events", up.pick(k)))
+            .header("accept", "text/event-stream")
+            .header("last-event-id", last.to_string())
+            .send()
+            .await;
+        match sent {
+            Ok(r) if r.status() == 200 => {
+                let mut stream = events(r);
+                while let Ok(Some(e)) = tokio::time::timeout(Duration::from_secs(10), stream.next()).await {
+                    let n: u64 = e.id.parse().unwrap();
+                    seen.push(e);
+                    if n >= until.load(Ordering::SeqCst) {
+                        return seen;
+                    }
+                }
+            }
+            _ => tokio::time::sleep(Duration::from_millis(50)).await,
+        }
+    }
+    unreachable!()
+}
+
+/// Waits until `s` itself holds the session (it answers without passing
+/// the request on: its `himap_session_leases` counts it).
+async fn wait_holding(s: &ChildServer) {
+    s.wait_for_metric("himap_session_leases", Duration::from_secs(30), |n| n >= 1.0).await;
+}
+
+#[tokio::test]
+async fn a_rolling_restart_under_a_5000_robot_session_loses_no_task_and_applies_none_twice() {
+    let Some(url) = fresh_database() else { return };
+    let (mut a, mut b) = (start(&url, "3"), start(&url, "3"));
+    let side = 128;
+    let body = busy_fleet(side, 5000, 0.5);
+    let r = client().post(a.url("/sessions")).json(&body).send().await.unwrap();
+    assert_eq!(r.status(), 201, "{:?}", r.text().await);
+    let created: Value = r.json().await.unwrap();
+    let id = created["id"].as_str().unwrap().to_owned();
+    let known_at_start = created["tasks"]["known"].as_u64().unwrap();
+    let start_cells: Vec<_> = created["robots"].as_array().unwrap().iter().map(coord).collect();
+
+    let up = Up::default();
+    up.set(&[&a, &b]);
+    let until = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(u64::MAX));
+    let follower = tokio::spawn(follow_anywhere(up.clone(), id.clone(), until.clone()));
+    // The controller posts a task every 100 ms through the replicas in
+    // turn, all through the restart, until told to stop.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let controller = {
+        let (up, id, stop) = (up.clone(), id.clone(), stop.clone());
+        tokio::spawn(async move {
+            let mut answers = Vec::new();
+            let mut k = 0usize;
+            while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+                let task = json!({"errands": [xy((k * 17 % 128) as i32, (k * 29 % 128) as i32)]});
+                answers.push(post_anywhere(&up, &id, &format!("rolling-{k}"), &task).await);
+                k += 1;
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            answers
+        })
+    };
+    let steps_on = |s: &ChildServer, by: u64| {
+        let (url, id) = (s.url(&format!("/sessions/{id}")), id.clone());
+        async move {
+            // The step it is at, once it answers (a 503 while it moves is waited out).
+            let t_now = || async {
+                let r = client().get(&url).send().await.unwrap();
+                match r.status().as_u16() {
+                    200 => Some(r.json::<Value>().await.unwrap()["t"].as_u64().unwrap()),
+                    503 => None,
+                    other => panic!("{id}: {other}"),
+                }
+            };
+            let deadline = Instant::now() + Duration::from_secs(60);
+            let mut first = None;
+            loop {
+                match (first, t_now().await) {
+                    (None, t) => first = t,
+                    (Some(f), Some(t)) if t >= f + by => return,
+                    _ => {}
+                }
+                assert!(Instant::now() < deadline, "{id} does not step on");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        }
+    };
+    steps_on(&a, 6).await;
+
+    // A rolling update: A goes (SIGTERM), its replacement comes up, then B.
+    up.set(&[&b]);
+    a.terminate();
+    let exit = a.wait_exit(Duration::from_secs(30)).expect("A stops");
+    assert!(exit.success(), "A: {exit}; {:?}", a.log().iter().rev().take(5).collect::<Vec<_>>());
+    wait_holding(&b).await;
+    let a2 = start(&url, "3");
+    up.set(&[&a2, &b]);
+    steps_on(&b, 6).await;
+    up.set(&[&a2]);
+    b.terminate();
+    let exit = b.wait_exit(Duration::from_secs(30)).expect("B stops");
+    assert!(exit.success(), "B: {exit}; {:?}", b.log().iter().rev().take(5).collect::<Vec<_>>());
+    wait_holding(&a2).await;
+    let b2 = start(&url, "3");
+    up.set(&[&a2, &b2]);
+    steps_on(&b2, 6).await;
+
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let answers = controller.await.unwrap();
+    let r = client().post(b2.url(&format!("/sessions/{id}/pause"))).json(&json!({})).send().await.unwrap();
+    assert!(r.status().is_success());
+    let end: Value = client().get(b2.url(&format!("/sessions/{id}"))).send().await.unwrap().json().await.unwrap();
+    assert_eq!(end["status"], "paused");
+    until.store(end["last_event_id"].as_u64().unwrap(), std::sync::atomic::Ordering::SeqCst);
+    let seen = follower.await.unwrap();
+
+    // 0 lost, 0 duplicate tasks: every post known once, each its own id,
+    // and no task done twice.
+    assert!(answers.len() >= 20, "the controller posted through the restart: {}", answers.len());
+    assert_eq!(end["tasks"]["known"].as_u64().unwrap(), known_at_start + answers.len() as u64, "{}", end["tasks"]);
+    let mut posted: Vec<u64> = answers.iter().map(|a| a["task_ids"][0].as_u64().unwrap()).collect();
+    posted.sort_unstable();
+    posted.dedup();
+    assert_eq!(posted.len(), answers.len(), "each post its own task");
+    let mut done: Vec<u64> =
+        seen.iter().filter(|e| e.event == "task_done").map(|e| data(e)["task"].as_u64().unwrap()).collect();
+    let finished = done.len();
+    done.sort_unstable();
+    done.dedup();
+    assert_eq!(done.len(), finished, "no task done twice");
+    assert!(finished > 0);
+
+    // Every event once, in order, across both hand-overs; and the whole
+    // shift's moves, as the follower saw them, valid step after step.
+    let ids: Vec<u64> = seen.iter().map(|e| e.id.parse().unwrap()).collect();
+    assert_eq!(ids, (1..=*ids.last().unwrap()).collect::<Vec<_>>(), "every event once, in order");
+    let rows: Vec<String> = (0..side).map(|_| ".".repeat(side as usize)).collect();
+    let grid = himap::core::Grid::new(
+        side as u32,
+        side as u32,
+        rows.iter().flat_map(|r| r.chars().map(|c| c == '.')).collect(),
+    )
+    .unwrap();
+    let mut at: Vec<_> = start_cells.iter().map(|&c| grid.cell(c).unwrap()).collect();
+    let mut checker = himap::core::validator::StepChecker::new(&grid);
+    let mut t = 0u64;
+    for e in seen.iter().filter(|e| e.event == "step") {
+        let d = data(e);
+        t += 1;
+        assert_eq!(d["t"].as_u64(), Some(t), "each step once, in order");
+        let before = at.clone();
+        let moved = &d["moved"];
+        for (k, robot) in moved["robots"].as_array().unwrap().iter().enumerate() {
+            let r: usize = robot.as_str().unwrap().trim_start_matches('r').parse().unwrap();
+            let c = himap::core::grid::Coord::new(
+                moved["x"][k].as_i64().unwrap() as i32,
+                moved["y"][k].as_i64().unwrap() as i32,
+            );
+            at[r] = grid.cell(c).unwrap();
+        }
+        checker.check(&grid, t as usize, &before, &at).unwrap_or_else(|v| panic!("step {t}: {v}"));
+    }
+    assert_eq!(t, end["t"].as_u64().unwrap(), "the follower saw every step of the shift");
+    let last: Vec<_> = end["robots"].as_array().unwrap().iter().map(coord).collect();
+    assert_eq!(at.iter().map(|&c| grid.coord(c)).collect::<Vec<_>>(), last, "the shift ends where the session is");
+}
+
+/// A PostgreSQL of the test's own (scripts/postgres.sh in a directory of
+/// its own), to stop and start under a session; removed when dropped.
+struct OwnPostgres {
+    dir: std::path::PathBuf,
+}
+
+impl OwnPostgres {
+    fn script(&self, command: &str) -> String {
+        let out = std::process::Command::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/postgres.sh"))
+            .arg(command)
+            .env("HIMAP_PG_DIR", &self.dir)
+            .env_remove("HIMAP_PG_PORT")
+            .output()
+            .expect("scripts/postgres.sh runs");
+        assert!(out.status.success(), "postgres.sh {command}: {}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8(out.stdout).unwrap().trim().to_owned()
+    }
+}
+
+impl Drop for OwnPostgres {
+    fn drop(&mut self) {
+        let _ = self.script("stop");
+    }
+}
+
+#[tokio::test]
+async fn postgres_stopped_and_started_under_a_session_pauses_it_and_it_steps_on_after() {
+    // The shared test database says whether this machine runs PostgreSQL.
+    if fresh_database().is_none() {
+        return;
+    }
+    let pg = OwnPostgres { dir: std::env::temp_dir().join(format!("himap-pg-{}", Uuid::new_v4().simple())) };
+    let url = pg.script("start");
+    let s = ChildServer::start(serve(&[
+        ("HIMAP_SESSIONS__STORE", &url),
+        ("HIMAP_SESSIONS__LEASE_SECONDS", "2"),
+        ("HIMAP_SESSIONS__STORE_BUFFER_STEPS", "5"),
+        ("HIMAP_LOG__FORMAT", "json"),
+    ]));
+    let r = client().post(s.url("/sessions")).json(&fleet(16, 20, 0.05)).send().await.unwrap();
+    assert_eq!(r.status(), 201);
+    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+    let mut stream = follow(&s, &id, 0).await;
+    let mut seen = Vec::new();
+    read_until(&mut stream, 20, &mut seen).await;
+
+    pg.script("halt");
+    // Past the buffer and past the lease: the session pauses, and nothing
+    // it did after the last commit is published.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let r = client().post(s.url("/sessions")).json(&fleet(16, 20, 0.05)).send().await.unwrap();
+    assert_eq!(r.status(), 503, "no new session while the store is down");
+    let ready: Value = client().get(s.url("/readyz")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(ready["session_store"]["available"], false, "{ready}");
+
+    assert_eq!(pg.script("start"), url, "the same server again");
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while let Ok(Some(e)) = tokio::time::timeout_at(deadline, stream.next()).await {
+        let resumed = e.event == "resumed";
+        seen.push(e);
+        if resumed {
+            break;
+        }
+    }
+    let ids: Vec<u64> = seen.iter().map(|e| e.id.parse().unwrap()).collect();
+    assert_eq!(ids, (1..=ids.len() as u64).collect::<Vec<_>>(), "every event once, in order");
+    let paused = seen.iter().find(|e| e.event == "paused").expect("the session paused");
+    assert_eq!(data(paused)["reason"], "store_unavailable");
+    assert_eq!(data(seen.last().unwrap())["reason"], "store_available", "it resumed once the store was back");
+    // Its lease ran out while the store was down, but nobody took the
+    // session: this replica holds it still and steps it on.
+    let t = data(seen.last().unwrap())["t"].as_u64().unwrap();
+    read_until(&mut stream, ids.last().unwrap() + 30, &mut seen).await;
+    let steps = seen.iter().filter(|e| e.event == "step").map(|e| data(e)["t"].as_u64().unwrap());
+    assert!(steps.clone().any(|s| s > t + 5), "it steps on after the store came back");
+    let r = client().post(s.url("/sessions")).json(&fleet(16, 20, 0.05)).send().await.unwrap();
+    assert_eq!(r.status(), 201, "new sessions again");
+}
+
+#[tokio::test]
+async fn a_sessions_grpc_calls_through_another_replica_reach_its_holder() {
+    use himap::service::grpc::pb::{self, planner_client::PlannerClient, session_command, session_reply};
+    let Some(url) = fresh_database() else { return };
+    let a = start(&url, "2");
+    let b = start(&url, "2");
+    let r = client().post(a.url("/sessions")).json(&fleet(16, 20, 0.05)).send().await.unwrap();
+    assert_eq!(r.status(), 201);
+    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+    let grpc_b = format!("http://{}", b.grpc_addr.as_deref().expect("B's gRPC listener"));
+    let mut via_b = PlannerClient::connect(grpc_b).await.unwrap();
+
+    let state =
+        via_b.get_session(pb::GetSessionRequest { session_id: id.clone() }).await.expect("B answers").into_inner();
+    assert_eq!(state.id, id);
+    // Attached through B: A's state and events, and a command that reaches A.
+    let command = |c| pb::SessionCommand { command: Some(c), idempotency_key: None };
+    let attach =
+        command(session_command::Command::Attach(pb::AttachSession { session_id: id.clone(), after: Some(0) }));
+    let pause = command(session_command::Command::Pause(()));
+    let mut replies =
+        via_b.open_session(futures_util::stream::iter([attach, pause])).await.expect("attached via B").into_inner();
+    let first = replies.message().await.unwrap().unwrap();
+    assert!(matches!(first.reply, Some(session_reply::Reply::State(_))), "{first:?}");
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    let mut events = 0;
+    loop {
+        let reply = tokio::time::timeout_at(deadline, replies.message()).await.expect("replies come").unwrap().unwrap();
+        match reply.reply {
+            Some(session_reply::Reply::Event(_)) => events += 1,
+            Some(session_reply::Reply::Error(e)) => panic!("the pause was refused: {e:?}"),
+            // The pause's answer (command 1).
+            Some(_) if reply.command == Some(1) => break,
+            _ => {}
+        }
+    }
+    assert!(events > 0, "A's events came through B");
+    let on_a: Value = client().get(a.url(&format!("/sessions/{id}"))).send().await.unwrap().json().await.unwrap();
+    assert_eq!(on_a["status"], "paused", "the command through B was applied on A");
+    drop(replies);
+
+    // Once A is gone, B takes the session and answers it itself.
+    drop(a);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        match via_b.get_session(pb::GetSessionRequest { session_id: id.clone() }).await {
+            Ok(s) if s.get_ref().id == id => break,
+            other => assert!(Instant::now() < deadline, "B never answered for the session: {other:?}"),
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }

@@ -145,6 +145,7 @@ pub struct SessionSettings {
     /// lasts unrenewed, and where the other replicas reach this one.
     pub lease_seconds: f64,
     pub advertise: String,
+    pub advertise_grpc: String,
     pub snapshot_steps: usize,
     pub store_buffer_steps: usize,
 }
@@ -322,8 +323,10 @@ impl Settings {
         if !(ss.lease_seconds >= 1.0 && ss.lease_seconds <= 600.0) {
             return invalid("sessions.lease_seconds", "must be from 1 to 600");
         }
-        if !(ss.advertise.is_empty() || ss.advertise.starts_with("http://") || ss.advertise.starts_with("https://")) {
-            return invalid("sessions.advertise", "must be empty or an http:// URL other replicas reach this one at");
+        for (key, url) in [("sessions.advertise", &ss.advertise), ("sessions.advertise_grpc", &ss.advertise_grpc)] {
+            if !(url.is_empty() || url.starts_with("http://") || url.starts_with("https://")) {
+                return invalid(key, "must be empty or an http:// URL other replicas reach this one at");
+            }
         }
         if ss.store == "sqlite" && ss.data_dir.as_os_str().is_empty() {
             return invalid("sessions.data_dir", "must name a directory for the sqlite store");

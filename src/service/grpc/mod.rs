@@ -14,6 +14,7 @@
 mod call;
 mod convert;
 mod deadline;
+mod forward;
 mod planner;
 mod session_stream;
 pub mod status;

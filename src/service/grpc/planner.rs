@@ -6,7 +6,7 @@
 use super::call::{parse_id, Call};
 use super::convert::{self, from_json};
 use super::pb::planner_server::Planner;
-use super::{deadline, pb, session_stream, status};
+use super::{deadline, forward, pb, session_stream, status};
 use crate::service::error::ApiError;
 use crate::service::metrics::Transport;
 use crate::service::plan::plan_sse::{self, Resume};
@@ -72,14 +72,20 @@ impl Planner for PlannerService {
         request: Request<Streaming<pb::SessionCommand>>,
     ) -> Result<Response<Self::OpenSessionStream>, Status> {
         let call = Call::of(&request);
-        let replies = session_stream::open(self.state.clone(), &call, request.into_inner()).await?;
+        let forwarded = forward::was_forwarded(request.metadata());
+        let replies = session_stream::open(self.state.clone(), &call, forwarded, request.into_inner()).await?;
         Ok(Response::new(deadline::bounded(replies, call.deadline)))
     }
 
     async fn get_session(&self, request: Request<pb::GetSessionRequest>) -> Result<Response<pb::SessionState>, Status> {
-        let handle = parse_id(&request.get_ref().session_id, "session", "session_id")
-            .and_then(|id| api::find(&self.state, &id, "session_id"))
-            .map_err(|e| status::to_status(&e))?;
+        let id = parse_id(&request.get_ref().session_id, "session", "session_id").map_err(|e| status::to_status(&e))?;
+        if !forward::was_forwarded(request.metadata()) {
+            if let Some(mut holder) = forward::holder(&self.state, id).await? {
+                let answer = holder.get_session(forward::outgoing(&self.state, request.into_inner())).await?;
+                return Ok(Response::new(answer.into_inner()));
+            }
+        }
+        let handle = api::find(&self.state, &id, "session_id").map_err(|e| status::to_status(&e))?;
         Ok(Response::new(from_json("himap.v1.SessionState", api::latest_state(&handle))?))
     }
 }

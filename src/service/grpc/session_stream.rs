@@ -34,9 +34,12 @@ const REPLY_BUFFER: usize = 64;
 
 type Replies = mpsc::Sender<Result<SessionReply, Status>>;
 
+/// `forwarded`: the call was passed here by another replica (an `attach`
+/// to a session held elsewhere is not passed on again).
 pub async fn open(
     state: Arc<AppState>,
     call: &Call,
+    forwarded: bool,
     mut commands: Streaming<pb::SessionCommand>,
 ) -> Result<BoxStream<'static, Result<SessionReply, Status>>, Status> {
     let misplaced = || {
@@ -61,6 +64,13 @@ pub async fn open(
     let limit = state.settings.sessions.body_limit_bytes;
     if first.encoded_len() > limit {
         return Err(call.refuse(&state, ("too_large", ApiError::body_too_large(limit))));
+    }
+    // An attach to a session another replica holds goes on to it.
+    if let (Some(Command::Attach(attach)), false) = (&first.command, forwarded) {
+        let id = parse_id(&attach.session_id, "session", "attach.session_id").map_err(|e| status::to_status(&e))?;
+        if let Some(holder) = super::forward::holder(&state, id).await? {
+            return super::forward::open_session(&state, holder, first, commands).await;
+        }
     }
     let (handle, document, after) = match first.command {
         Some(Command::Create(request)) => {

@@ -12,6 +12,7 @@
 //! connection), so a command is never sent twice by this layer.
 
 use crate::service::error::ApiError;
+use crate::service::session::store::{Holder, SessionStore};
 use crate::service::state::AppState;
 use axum::body::{Body, Bytes};
 use axum::extract::{Request, State};
@@ -25,7 +26,8 @@ use uuid::Uuid;
 
 /// Marks a request one replica passed to another: it is answered where it
 /// lands, never passed on again (no loops between replicas that disagree).
-pub const FORWARDED: HeaderName = HeaderName::from_static("x-himap-forwarded");
+pub const FORWARDED: HeaderName = HeaderName::from_static(FORWARDED_NAME);
+pub const FORWARDED_NAME: &str = "x-himap-forwarded";
 
 /// How often a request waiting for a session's next holder looks again.
 const LOOK_EVERY: Duration = Duration::from_millis(200);
@@ -60,12 +62,84 @@ fn session_of(path: &str) -> Option<Uuid> {
     Uuid::parse_str(rest.split('/').next()?).ok()
 }
 
+/// Where a session is, for a request this replica cannot answer itself.
+pub enum Located {
+    /// This replica holds it (it was being taken up here), or kept it
+    /// readable after it ended here: the route answers.
+    Here,
+    /// The store has no such session: the route answers (404).
+    Unknown,
+    /// Another replica holds it (or keeps it readable, ended).
+    At(Holder),
+}
+
+/// Why a request for a session could not be sent anywhere.
+pub enum Unlocated {
+    /// It is still changing hands after the wait (or this server is stopping).
+    Moving,
+    /// The store cannot say who holds it.
+    StoreDown(String),
+}
+
+impl Unlocated {
+    pub fn error(&self, id: Uuid) -> ApiError {
+        match self {
+            Unlocated::Moving => {
+                let message = format!("session {id} is changing replicas; retry");
+                let mut e = ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "session_moving", message);
+                e.retry_after = Some(1);
+                e
+            }
+            Unlocated::StoreDown(why) => {
+                let message = format!("the session store cannot say which replica holds the session: {why}");
+                ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "store_unavailable", message)
+            }
+        }
+    }
+}
+
+/// How long a request waits for a session to change hands: a lease, two
+/// sweeps and a second.
+pub fn patience(state: &AppState, store: &dyn SessionStore) -> Option<Duration> {
+    let renew = store.renew_every()?;
+    let lease = Duration::from_secs_f64(state.settings.sessions.lease_seconds);
+    Some(lease + 2 * renew.min(super::api::SWEEP_EVERY) + Duration::from_secs(1))
+}
+
+/// Where session `id` is, waiting (until `give_up`) while it changes hands:
+/// its lease ran out and no replica has taken it yet, it is being taken up
+/// here, or its holder's address is this replica's (a restarted pod).
+pub async fn locate(
+    state: &AppState,
+    store: &Arc<dyn SessionStore>,
+    id: Uuid,
+    give_up: Instant,
+) -> Result<Located, Unlocated> {
+    loop {
+        let asking = store.clone();
+        let holder = match tokio::task::spawn_blocking(move || asking.holder(id)).await {
+            Ok(Ok(holder)) => holder,
+            Ok(Err(e)) => return Err(Unlocated::StoreDown(e.to_string())),
+            Err(e) => return Err(Unlocated::StoreDown(e.to_string())),
+        };
+        match holder {
+            None => return Ok(Located::Unknown),
+            Some(h) if h.mine && (h.ended || state.sessions.get(&id).is_some()) => return Ok(Located::Here),
+            Some(h) if !h.mine && !h.at_this_address && (h.live || h.ended) => return Ok(Located::At(h)),
+            Some(_) => {}
+        }
+        if Instant::now() >= give_up || state.shutdown.is_begun() {
+            return Err(Unlocated::Moving);
+        }
+        tokio::time::sleep(LOOK_EVERY).await;
+    }
+}
+
 /// The middleware on the session routes that name a session.
 pub async fn to_holder(State(state): State<Arc<AppState>>, request: Request, next: Next) -> Response {
     let Some(writer) = state.sessions.writer() else { return next.run(request).await };
     let store = writer.store().clone();
-    let Some(renew) = store.renew_every() else { return next.run(request).await };
-    let sweep = renew.min(super::api::SWEEP_EVERY);
+    let Some(patience) = patience(&state, &*store) else { return next.run(request).await };
     let Some(id) = session_of(request.uri().path()) else { return next.run(request).await };
     if state.sessions.get(&id).is_some() {
         return next.run(request).await;
@@ -74,7 +148,7 @@ pub async fn to_holder(State(state): State<Arc<AppState>>, request: Request, nex
         // Passed here by a replica that read the store before the session
         // moved (or to a new process at a dead holder's address): the
         // sender retries once the next holder has it.
-        return moving(id);
+        return Unlocated::Moving.error(id).into_response();
     }
     let (parts, body) = request.into_parts();
     // The body limit wraps this layer: what is read here is within it.
@@ -82,46 +156,31 @@ pub async fn to_holder(State(state): State<Arc<AppState>>, request: Request, nex
         Ok(body) => body,
         Err(_) => return ApiError::body_too_large(state.settings.sessions.body_limit_bytes).into_response(),
     };
-    let lease = Duration::from_secs_f64(state.settings.sessions.lease_seconds);
-    let give_up = Instant::now() + lease + 2 * sweep + Duration::from_secs(1);
+    let give_up = Instant::now() + patience;
     loop {
-        let asking = store.clone();
-        let holder = match tokio::task::spawn_blocking(move || asking.holder(id)).await {
-            Ok(Ok(holder)) => holder,
-            Ok(Err(e)) => return store_unavailable(&e.to_string()),
-            Err(e) => return store_unavailable(&e.to_string()),
+        let holder = match locate(&state, &store, id, give_up).await {
+            Ok(Located::At(holder)) => holder,
+            Ok(Located::Here | Located::Unknown) => {
+                return next.run(Request::from_parts(parts, Body::from(body))).await;
+            }
+            Err(why) => return why.error(id).into_response(),
         };
-        match holder {
-            // Unknown to the store: the route's own answer (404).
-            None => return next.run(Request::from_parts(parts, Body::from(body))).await,
-            // This replica holds it (it is being taken up here), or kept it
-            // readable after it ended here.
-            Some(h) if h.mine && (h.ended || state.sessions.get(&id).is_some()) => {
-                return next.run(Request::from_parts(parts, Body::from(body))).await
+        match pass_on(&state, &holder.address, &parts, &body).await {
+            Ok(answer) => return answer,
+            // Never reached it: the holder is gone, a takeover is due.
+            Err(e) if e.is_connect() && !holder.ended && Instant::now() < give_up => {
+                tracing::debug!(session = %id, holder = %holder.address, error = %e, "the session's holder is unreachable; waiting for the next");
+                tokio::time::sleep(LOOK_EVERY).await;
             }
-            Some(h) if !h.mine && !h.at_this_address && (h.live || h.ended) => {
-                match pass_on(&state, &h.address, &parts, &body).await {
-                    Ok(answer) => return answer,
-                    // Never reached it: the holder is gone, a takeover is due.
-                    Err(e) if e.is_connect() => {
-                        if h.ended {
-                            return next.run(Request::from_parts(parts, Body::from(body))).await;
-                        }
-                        tracing::debug!(session = %id, holder = %h.address, error = %e, "the session's holder is unreachable; waiting for the next");
-                    }
-                    Err(e) => {
-                        let message = format!("the replica holding session {id} did not answer: {e}");
-                        return ApiError::new(StatusCode::BAD_GATEWAY, "holder_unreachable", message).into_response();
-                    }
-                }
+            // An ended session's keeper is gone: so is what it kept.
+            Err(e) if e.is_connect() && holder.ended => {
+                return next.run(Request::from_parts(parts, Body::from(body))).await;
             }
-            // Its lease ran out, or it is being taken up here: the next holder is due.
-            Some(_) => {}
+            Err(e) => {
+                let message = format!("the replica holding session {id} did not answer: {e}");
+                return ApiError::new(StatusCode::BAD_GATEWAY, "holder_unreachable", message).into_response();
+            }
         }
-        if Instant::now() >= give_up || state.shutdown.is_begun() {
-            return moving(id);
-        }
-        tokio::time::sleep(LOOK_EVERY).await;
     }
 }
 
@@ -159,22 +218,6 @@ fn without_hop_by_hop(headers: &HeaderMap) -> HeaderMap {
         kept.remove(name);
     }
     kept
-}
-
-/// 503 to retry: the session is changing replicas.
-fn moving(id: Uuid) -> Response {
-    let mut e = ApiError::new(
-        StatusCode::SERVICE_UNAVAILABLE,
-        "session_moving",
-        format!("session {id} is changing replicas; retry"),
-    );
-    e.retry_after = Some(1);
-    e.into_response()
-}
-
-fn store_unavailable(why: &str) -> Response {
-    let message = format!("the session store cannot say which replica holds the session: {why}");
-    ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "store_unavailable", message).into_response()
 }
 
 #[cfg(test)]

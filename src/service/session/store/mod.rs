@@ -102,8 +102,10 @@ impl Write {
 /// Who holds a session in a store replicas share.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Holder {
-    /// Where its holder answers (`sessions.advertise`).
+    /// Where its holder answers (`sessions.advertise`), and its gRPC
+    /// listener (None: it runs none).
     pub address: String,
+    pub grpc_address: Option<String>,
     /// This replica holds it.
     pub mine: bool,
     /// Its holder's address is this replica's, yet it is not this replica:
@@ -194,8 +196,10 @@ pub fn is_postgres(store: &str) -> bool {
 pub struct Replica {
     /// Unique to this process (a replica that restarts is a new one).
     pub id: String,
-    /// Where the other replicas reach its session routes.
+    /// Where the other replicas reach its session routes, over HTTP and
+    /// over gRPC (None: no gRPC listener).
     pub address: String,
+    pub grpc_address: Option<String>,
     pub lease: std::time::Duration,
 }
 

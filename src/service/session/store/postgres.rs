@@ -146,7 +146,7 @@ impl SessionStore for PostgresStore {
 
     fn write(&self, writes: &[Write]) -> Result<Vec<Uuid>, StoreError> {
         let (ids, epochs): (Vec<Uuid>, Vec<i64>) = lock(&self.held).iter().map(|(&id, &e)| (id, e)).unzip();
-        let (me, address, seconds) = (&self.replica.id, &self.replica.address, self.lease_seconds());
+        let (me, seconds) = (&self.replica.id, self.lease_seconds());
         let outcome = self.with(&self.writing, |client| {
             let mut tx = client.transaction()?;
             let renewed = tx.query(
@@ -164,7 +164,7 @@ impl SessionStore for PostgresStore {
             for write in writes {
                 let id = write.session();
                 if let Write::Create { creation, .. } = write {
-                    create(&mut tx, id, creation, (me, address, seconds))?;
+                    create(&mut tx, id, creation, &self.replica)?;
                     holding.insert(id);
                     outcome.created.push(id);
                     continue;
@@ -225,6 +225,7 @@ impl SessionStore for PostgresStore {
         }
         let mine: Vec<Uuid> = lock(&self.held).keys().copied().collect();
         let (me, address, seconds) = (&self.replica.id, &self.replica.address, self.lease_seconds());
+        let grpc = &self.replica.grpc_address;
         let most = most.min(i64::MAX as usize) as i64;
         let taken = self.with(&self.reading, |client| {
             let mut tx = client.transaction()?;
@@ -235,12 +236,12 @@ impl SessionStore for PostgresStore {
             // SKIP LOCKED: replicas sweeping at once take different sessions.
             let rows = tx.query(
                 "UPDATE sessions SET holder = $1, epoch = epoch + 1, \
-                     lease_until = now() + make_interval(secs => $2), address = $3 \
+                     lease_until = now() + make_interval(secs => $2), address = $3, grpc_address = $6 \
                  WHERE id IN (SELECT id FROM sessions \
                      WHERE ended_at IS NULL AND (holder IS NULL OR lease_until < now()) AND NOT (id = ANY($4)) \
                      ORDER BY created_at, id LIMIT $5 FOR UPDATE SKIP LOCKED) \
                  RETURNING id, epoch, body, seed, model, created_at",
-                &[me, &seconds, address, &mine, &most],
+                &[me, &seconds, address, &mine, &most, grpc],
             )?;
             let mut taken = Vec::with_capacity(rows.len());
             for row in rows {
@@ -282,7 +283,8 @@ impl SessionStore for PostgresStore {
     fn holder(&self, id: Uuid) -> Result<Option<Holder>, StoreError> {
         let row = self.with(&self.reading, |client| {
             client.query_opt(
-                "SELECT holder, address, lease_until > now(), ended_at IS NOT NULL FROM sessions WHERE id = $1",
+                "SELECT holder, address, lease_until > now(), ended_at IS NOT NULL, grpc_address \
+                 FROM sessions WHERE id = $1",
                 &[&id],
             )
         })?;
@@ -292,21 +294,26 @@ impl SessionStore for PostgresStore {
             address: r.get(1),
             live: r.get::<_, Option<String>>(0).is_some() && r.get(2),
             ended: r.get(3),
+            grpc_address: r.get(4),
         }))
     }
 }
 
 /// A new session's row, held by this replica from its first epoch.
-fn create(
-    tx: &mut Transaction<'_>,
-    id: Uuid,
-    creation: &Creation,
-    (me, address, seconds): (&String, &String, f64),
-) -> Result<(), postgres::Error> {
+fn create(tx: &mut Transaction<'_>, id: Uuid, creation: &Creation, me: &Replica) -> Result<(), postgres::Error> {
     tx.execute(
-        "INSERT INTO sessions (id, body, seed, model, holder, epoch, lease_until, address) \
-         VALUES ($1, $2, $3, $4, $5, 1, now() + make_interval(secs => $6), $7)",
-        &[&id, &creation.body, &(creation.seed as i64), &creation.model, me, &seconds, address],
+        "INSERT INTO sessions (id, body, seed, model, holder, epoch, lease_until, address, grpc_address) \
+         VALUES ($1, $2, $3, $4, $5, 1, now() + make_interval(secs => $6), $7, $8)",
+        &[
+            &id,
+            &creation.body,
+            &(creation.seed as i64),
+            &creation.model,
+            &me.id,
+            &me.lease.as_secs_f64(),
+            &me.address,
+            &me.grpc_address,
+        ],
     )?;
     Ok(())
 }
