@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Validates what can be validated without a container engine or a cluster:
 #   - deploy/k8s/*.yaml against the Kubernetes OpenAPI schemas (kubernetes-validate, strict)
-#   - deploy/compose/docker-compose.yml with `docker compose config` (compose-go's binary)
+#   - deploy/compose/{docker-compose,replicas}.yml with `docker compose config` (compose-go's binary)
 #   - the Dockerfile with hadolint (settings in .hadolint.yaml)
 #   - every YAML file with yamllint (relaxed rules)
 #   - when promtool is installed (Debian's `prometheus` package): the compose
@@ -21,9 +21,11 @@ k8s_version=${K8S_VERSION:-1.33.0}
 echo "== kubernetes-validate --strict (Kubernetes $k8s_version)"
 "$venv/bin/kubernetes-validate" --strict -k "$k8s_version" \
   deploy/k8s/configmap.yaml deploy/k8s/models-pvc.yaml deploy/k8s/deployment.yaml deploy/k8s/service.yaml \
-  deploy/k8s/hpa.yaml deploy/k8s/pdb.yaml deploy/k8s/expert-job.yaml
+  deploy/k8s/hpa.yaml deploy/k8s/pdb.yaml deploy/k8s/expert-job.yaml \
+  deploy/k8s/postgres/statefulset.yaml deploy/k8s/postgres/service.yaml
 echo "== docker compose config"
 "$venv/bin/docker-compose" -f deploy/compose/docker-compose.yml config --quiet && echo "compose file valid"
+"$venv/bin/docker-compose" -f deploy/compose/replicas.yml config --quiet && echo "replicas compose file valid"
 echo "== hadolint"
 "$venv/bin/hadolint" Dockerfile && echo "Dockerfile: no findings"
 echo "== yamllint"

@@ -641,3 +641,53 @@ async fn a_sessions_grpc_calls_through_another_replica_reach_its_holder() {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }
+
+#[tokio::test]
+async fn a_holder_that_stalls_past_its_lease_is_fenced_and_stops_the_session_its_successor_steps() {
+    let Some(url) = fresh_database() else { return };
+    let a = start(&url, "2");
+    let b = start(&url, "2");
+    let r = client().post(a.url("/sessions")).json(&fleet(16, 20, 0.05)).send().await.unwrap();
+    assert_eq!(r.status(), 201);
+    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+    let mut on_a = follow(&a, &id, 0).await;
+    let mut seen = Vec::new();
+    read_until(&mut on_a, 10, &mut seen).await;
+
+    // A freezes (SIGSTOP) past its lease: B takes the session over.
+    let signal = |sig: &str| {
+        let status = std::process::Command::new("kill").args([sig, &a.pid().to_string()]).status().unwrap();
+        assert!(status.success());
+    };
+    signal("-STOP");
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let r = state_via(&b, &id).await;
+        if r.status() == 200 && b.metrics().await.contains("himap_session_takeovers_total 1") {
+            break;
+        }
+        assert!(Instant::now() < deadline, "B never took the session over");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    // A wakes and steps on: its first commit finds the lease gone, its
+    // writes refused, and it stops the session; its stream ends there.
+    signal("-CONT");
+    read_until(&mut on_a, u64::MAX, &mut seen).await;
+    let last_on_a: u64 = seen.last().unwrap().id.parse().unwrap();
+    // What A published, B has: the same events under the same numbers.
+    let mut on_b = follow(&b, &id, 0).await;
+    let mut from_b = Vec::new();
+    read_until(&mut on_b, last_on_a + 20, &mut from_b).await;
+    let on_b: std::collections::HashMap<&str, (&str, &str)> =
+        from_b.iter().map(|e| (e.id.as_str(), (e.event.as_str(), e.data.as_str()))).collect();
+    assert!(on_b.contains_key(seen.last().unwrap().id.as_str()), "B has A's last event");
+    for e in seen.iter().filter(|e| e.event != "snapshot") {
+        if let Some(&b_event) = on_b.get(e.id.as_str()) {
+            assert_eq!(b_event, (e.event.as_str(), e.data.as_str()), "event {} as A sent it", e.id);
+        }
+    }
+    a.wait_for_metric("himap_session_leases", Duration::from_secs(10), |n| n == 0.0).await;
+    // A answers for the session again, as B's.
+    let through_a: Value = state_via(&a, &id).await.json().await.unwrap();
+    assert!(through_a["last_event_id"].as_u64().unwrap() >= last_on_a, "{through_a}");
+}

@@ -44,7 +44,10 @@ pub(super) async fn holder(state: &Arc<AppState>, id: Uuid) -> Result<Option<Pla
         let Some(address) = holder.grpc_address else {
             return Err(Status::unavailable(format!("the replica holding session {id} runs no gRPC listener")));
         };
-        let endpoint = Endpoint::from_shared(address).map_err(|e| Status::internal(e.to_string()))?;
+        let endpoint = Endpoint::from_shared(address)
+            .map_err(|e| Status::internal(e.to_string()))?
+            // A holder that hangs (it stalled) answers nobody: its successor will.
+            .timeout(patience);
         match endpoint.connect_timeout(Duration::from_secs(2)).connect().await {
             Ok(channel) => return Ok(Some(PlannerClient::new(channel))),
             // Never reached it: the holder is gone, a takeover is due.

@@ -165,48 +165,83 @@ pub async fn to_holder(State(state): State<Arc<AppState>>, request: Request, nex
             }
             Err(why) => return why.error(id).into_response(),
         };
-        match pass_on(&state, &holder.address, &parts, &body).await {
+        match pass_on(&state, &holder.address, &parts, &body, patience).await {
             Ok(answer) => return answer,
             // Never reached it: the holder is gone, a takeover is due.
-            Err(e) if e.is_connect() && !holder.ended && Instant::now() < give_up => {
+            Err(Failed::Unreached(e)) if !holder.ended && Instant::now() < give_up => {
                 tracing::debug!(session = %id, holder = %holder.address, error = %e, "the session's holder is unreachable; waiting for the next");
                 tokio::time::sleep(LOOK_EVERY).await;
             }
             // An ended session's keeper is gone: so is what it kept.
-            Err(e) if e.is_connect() && holder.ended => {
+            Err(Failed::Unreached(_)) if holder.ended => {
                 return next.run(Request::from_parts(parts, Body::from(body))).await;
             }
-            Err(e) => {
-                let message = format!("the replica holding session {id} did not answer: {e}");
-                return ApiError::new(StatusCode::BAD_GATEWAY, "holder_unreachable", message).into_response();
+            // A holder that hangs (it stalled: its lease runs out): a read is
+            // asked again of the next; a command may have reached it, and is
+            // the client's to retry, with its key.
+            Err(Failed::Silent) if parts.method == axum::http::Method::GET && Instant::now() < give_up => {}
+            Err(why) => {
+                let message = format!(
+                    "the replica holding session {id} did not answer: {why}; retry (with the same Idempotency-Key)"
+                );
+                let mut e = ApiError::new(StatusCode::BAD_GATEWAY, "holder_unreachable", message);
+                e.retry_after = Some(1);
+                return e.into_response();
             }
         }
     }
 }
 
+/// Why a request passed on got no answer.
+#[derive(Debug, thiserror::Error)]
+enum Failed {
+    /// The connection was refused or never made: the request did not reach it.
+    #[error("{0}")]
+    Unreached(reqwest::Error),
+    /// No answer within the wait for a session to change hands.
+    #[error("no answer in time")]
+    Silent,
+    #[error("{0}")]
+    Broken(reqwest::Error),
+}
+
 /// Sends the request to `address` and streams its answer back; the stream
-/// ends when this server shuts down (its clients reconnect elsewhere).
+/// ends when this server shuts down, or when the holder sends nothing for
+/// two keep-alive periods (it stalled), so that its clients reconnect.
 async fn pass_on(
     state: &Arc<AppState>,
     address: &str,
     parts: &axum::http::request::Parts,
     body: &Bytes,
-) -> Result<Response, reqwest::Error> {
+    patience: Duration,
+) -> Result<Response, Failed> {
     let path = parts.uri.path_and_query().map_or(parts.uri.path(), |p| p.as_str());
     let mut headers = without_hop_by_hop(&parts.headers);
     headers.insert(FORWARDED, header::HeaderValue::from_static("1"));
-    let answer = client()
-        .request(parts.method.clone(), format!("{address}{path}"))
-        .headers(headers)
-        .body(body.clone())
-        .send()
-        .await?;
+    let sending =
+        client().request(parts.method.clone(), format!("{address}{path}")).headers(headers).body(body.clone());
+    let answer = match tokio::time::timeout(patience, sending.send()).await {
+        Err(_) => return Err(Failed::Silent),
+        Ok(Err(e)) if e.is_connect() => return Err(Failed::Unreached(e)),
+        Ok(Err(e)) => return Err(Failed::Broken(e)),
+        Ok(Ok(answer)) => answer,
+    };
     let mut response = Response::builder().status(answer.status());
     if let Some(h) = response.headers_mut() {
         *h = without_hop_by_hop(answer.headers());
     }
-    let shutdown = state.shutdown.clone();
-    let stream = answer.bytes_stream().take_until(Box::pin(async move { shutdown.begun().await }));
+    let idle = 2 * state.settings.keepalive() + Duration::from_secs(1);
+    let chunks = answer.bytes_stream().boxed();
+    let stream =
+        futures_util::stream::unfold((chunks, state.shutdown.clone()), move |(mut chunks, shutdown)| async move {
+            tokio::select! {
+                _ = shutdown.begun() => None,
+                next = tokio::time::timeout(idle, chunks.next()) => match next {
+                    Ok(Some(chunk)) => Some((chunk, (chunks, shutdown))),
+                    Ok(None) | Err(_) => None,
+                },
+            }
+        });
     Ok(response.body(Body::from_stream(stream)).unwrap_or_else(|e| {
         ApiError::new(StatusCode::BAD_GATEWAY, "holder_unreachable", e.to_string()).into_response()
     }))

@@ -93,6 +93,19 @@ impl PostgresStore {
     }
 }
 
+impl Drop for PostgresStore {
+    fn drop(&mut self) {
+        // Each blocking client runs a runtime of its own, which may not be
+        // dropped on a thread of the server's (the last handle on the store
+        // may go there at shutdown): they go on a thread of their own.
+        let take = |slot: &mut Mutex<Option<Client>>| slot.get_mut().unwrap_or_else(|p| p.into_inner()).take();
+        let clients = (take(&mut self.writing), take(&mut self.reading));
+        if clients.0.is_some() || clients.1.is_some() {
+            let _ = std::thread::spawn(move || drop(clients)).join();
+        }
+    }
+}
+
 /// `url` without its password.
 fn redacted(url: &str) -> String {
     match (url.find("://"), url.rfind('@')) {
