@@ -9,8 +9,10 @@
 #   scripts/postgres.sh stop             stops it and removes its directory
 #
 # The directory is $HIMAP_PG_DIR (default /tmp/himap-pg); the port
-# $HIMAP_PG_PORT, or else the first free one from 55432 (kept in the
-# directory, so that a second `start` finds the same server).
+# $HIMAP_PG_PORT, or else the first free one from 25432 (kept in the
+# directory, so that a second `start` finds the same server): below Linux's
+# ephemeral range (32768 up), where a client connection could hold the port
+# while the server is down.
 set -euo pipefail
 
 dir=${HIMAP_PG_DIR:-/tmp/himap-pg}
@@ -20,10 +22,10 @@ user=postgres
 in_use() { (exec 3<>"/dev/tcp/127.0.0.1/$1") 2>/dev/null; }
 free_port() {
   local p
-  for p in $(seq 55432 55631); do
+  for p in $(seq 25432 25631); do
     in_use "$p" || { echo "$p"; return; }
   done
-  echo "no free port from 55432 to 55631" >&2
+  echo "no free port from 25432 to 25631" >&2
   return 1
 }
 

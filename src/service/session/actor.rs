@@ -193,8 +193,12 @@ impl Actor {
         };
         match reason {
             Stop::Ended(reason) => self.end(reason, None),
-            Stop::Suspended => self.suspend(),
+            Stop::Suspended => {
+                self.handle.leave();
+                self.suspend();
+            }
             Stop::Lost => {
+                self.handle.leave();
                 tracing::warn!(session = %self.handle.id, t = self.session.t(), "session taken over by another replica; stopped here");
                 self.handle.log.suspend();
             }

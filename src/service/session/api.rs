@@ -323,6 +323,13 @@ pub fn refuse_if_ended(handle: &SessionHandle) -> Result<(), ApiError> {
 fn not_asked(state: &AppState, e: AskError) -> ApiError {
     match e {
         AskError::Ended => ended(),
+        AskError::Moved => {
+            let message =
+                "the session moved to another replica before it took the command (nothing of it was applied); retry";
+            let mut e = ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "session_moving", message);
+            e.retry_after = Some(1);
+            e
+        }
         AskError::QueueFull => {
             let mut e = ApiError::overloaded(state.settings.limits.retry_after_seconds);
             let limits = &state.settings.sessions;

@@ -65,6 +65,9 @@ pub struct SessionHandle {
     /// and in bytes (`queued`).
     commands: SyncSender<Command>,
     pub queued: QueuedBytes,
+    /// Its thread stopped without ending it: it went to the store (this
+    /// server is stopping) or another replica took it over.
+    left: std::sync::atomic::AtomicBool,
 }
 
 /// Bytes of the commands waiting in a session's queue, against
@@ -106,6 +109,11 @@ impl QueuedBytes {
 pub enum AskError {
     #[error("the session has ended")]
     Ended,
+    /// The session left this replica (handed over as it stopped, or taken
+    /// over by another) before it took the command: nothing of it was
+    /// applied where it is now; the client retries.
+    #[error("the session has moved to another replica")]
+    Moved,
     /// As many commands wait as the queue holds, or as many bytes of
     /// them: the session is busy.
     #[error("the session's command queue is full")]
@@ -127,10 +135,24 @@ impl SessionHandle {
             self.queued.give_back(bytes);
             match e {
                 TrySendError::Full(_) => AskError::QueueFull,
-                TrySendError::Disconnected(_) => AskError::Ended,
+                TrySendError::Disconnected(_) => self.gone(),
             }
         })?;
-        rx.await.map_err(|_| AskError::Ended)
+        rx.await.map_err(|_| self.gone())
+    }
+
+    /// Why the session's thread no longer answers.
+    fn gone(&self) -> AskError {
+        match self.left.load(Ordering::Acquire) {
+            true => AskError::Moved,
+            false => AskError::Ended,
+        }
+    }
+
+    /// Marks the session as gone elsewhere (its thread stops without ending
+    /// it): commands it did not take are answered 503, to be retried.
+    pub fn leave(&self) {
+        self.left.store(true, Ordering::Release);
     }
 }
 
@@ -461,7 +483,8 @@ fn build(
     }
     let final_run = Mutex::new(None);
     let queued = QueuedBytes::new(limits.command_queue_kb << 10);
-    let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, final_run, commands, queued });
+    let left = Default::default();
+    let handle = Arc::new(SessionHandle { id, grid, robots, spec, log, answers, final_run, commands, queued, left });
     let recorder = RunRecorder::new(&session, limits.run_window_steps);
     let next_index = match &origin {
         Origin::Stored(s) => {
