@@ -118,12 +118,7 @@ impl Listeners {
 
 pub struct Application {
     state: Arc<AppState>,
-    api: TcpListener,
-    ops: Option<TcpListener>,
-    grpc: Option<TcpListener>,
-    api_addr: SocketAddr,
-    ops_addr: Option<SocketAddr>,
-    grpc_addr: Option<SocketAddr>,
+    listeners: Listeners,
 }
 
 async fn bind(addr: Option<SocketAddr>) -> Result<Option<TcpListener>, StartupError> {
@@ -186,7 +181,6 @@ impl Application {
         store: Result<Arc<dyn SessionStore>, String>,
         listeners: Listeners,
     ) -> Result<Application, StartupError> {
-        let Listeners { api, ops, grpc, api_addr, ops_addr, grpc_addr } = listeners;
         let metrics = Arc::new(Metrics::new(source.clone()));
         let shutdown = Shutdown::new();
         let (writer, store_error) = start_writer(store, &metrics);
@@ -216,20 +210,20 @@ impl Application {
             tracing::info!(sessions = resumed, "sessions taken up from the store");
         }
         crate::service::session::api::sweep_for_takeovers(&state);
-        Ok(Application { state, api, ops, grpc, api_addr, ops_addr, grpc_addr })
+        Ok(Application { state, listeners })
     }
 
     pub fn address(&self) -> SocketAddr {
-        self.api_addr
+        self.listeners.api_addr
     }
 
     pub fn ops_address(&self) -> Option<SocketAddr> {
-        self.ops_addr
+        self.listeners.ops_addr
     }
 
     /// The gRPC listener's address, None when gRPC is off.
     pub fn grpc_address(&self) -> Option<SocketAddr> {
-        self.grpc_addr
+        self.listeners.grpc_addr
     }
 
     pub fn state(&self) -> Arc<AppState> {
@@ -240,11 +234,12 @@ impl Application {
     /// `/readyz`, lets live plans run
     /// for the drain time, ends the rest with an `error` event, and returns.
     pub async fn run_until_stopped(self, stop: impl Future<Output = ()> + Send + 'static) -> Result<(), StartupError> {
-        let Application { state, api, ops, grpc, .. } = self;
+        let Application { state, listeners } = self;
+        let Listeners { api, ops, grpc, api_addr, ops_addr, grpc_addr } = listeners;
         tracing::info!(
-            addr = %self.api_addr,
-            ops_addr = ?self.ops_addr,
-            grpc_addr = %self.grpc_addr.map(|a| a.to_string()).unwrap_or_default(),
+            addr = %api_addr,
+            ops_addr = ?ops_addr,
+            grpc_addr = %grpc_addr.map(|a| a.to_string()).unwrap_or_default(),
             model_id = %state.source.models().default_model().model_id,
             models = state.source.models().all().len(),
             max_live_plans = state.settings.limits.max_live_plans,

@@ -371,6 +371,20 @@ async fn wait_holding(s: &ChildServer) {
     s.wait_for_metric("himap_session_leases", Duration::from_secs(30), |n| n >= 1.0).await;
 }
 
+/// One step of a rolling update: `going` stops (SIGTERM) while only
+/// `staying` takes requests, `staying` holds the session, and `going`'s
+/// replacement comes up and takes requests beside it.
+async fn replace(up: &Up, url: &str, going: &mut ChildServer, staying: &ChildServer) -> ChildServer {
+    up.set(&[staying]);
+    going.terminate();
+    let exit = going.wait_exit(Duration::from_secs(30)).expect("the replica stops");
+    assert!(exit.success(), "{exit}; {:?}", going.log().iter().rev().take(5).collect::<Vec<_>>());
+    wait_holding(staying).await;
+    let replacement = start(url, "3");
+    up.set(&[&replacement, staying]);
+    replacement
+}
+
 #[tokio::test]
 async fn a_rolling_restart_under_a_5000_robot_session_loses_no_task_and_applies_none_twice() {
     let Some(url) = fresh_database() else { return };
@@ -433,21 +447,9 @@ async fn a_rolling_restart_under_a_5000_robot_session_loses_no_task_and_applies_
     steps_on(&a, 6).await;
 
     // A rolling update: A goes (SIGTERM), its replacement comes up, then B.
-    up.set(&[&b]);
-    a.terminate();
-    let exit = a.wait_exit(Duration::from_secs(30)).expect("A stops");
-    assert!(exit.success(), "A: {exit}; {:?}", a.log().iter().rev().take(5).collect::<Vec<_>>());
-    wait_holding(&b).await;
-    let a2 = start(&url, "3");
-    up.set(&[&a2, &b]);
+    let a2 = replace(&up, &url, &mut a, &b).await;
     steps_on(&b, 6).await;
-    up.set(&[&a2]);
-    b.terminate();
-    let exit = b.wait_exit(Duration::from_secs(30)).expect("B stops");
-    assert!(exit.success(), "B: {exit}; {:?}", b.log().iter().rev().take(5).collect::<Vec<_>>());
-    wait_holding(&a2).await;
-    let b2 = start(&url, "3");
-    up.set(&[&a2, &b2]);
+    let b2 = replace(&up, &url, &mut b, &a2).await;
     steps_on(&b2, 6).await;
 
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
