@@ -132,6 +132,17 @@ fn busy_fleet(side: i32, robots: i32, step_seconds: f64) -> Value {
     body
 }
 
+/// Two replicas on a fresh database with `lease_seconds`, and a small
+/// realtime session created on the first; None where there is no database.
+async fn two_replicas_and_a_session(lease_seconds: &str) -> Option<(ChildServer, ChildServer, String)> {
+    let url = fresh_database()?;
+    let (a, b) = (start(&url, lease_seconds), start(&url, lease_seconds));
+    let r = client().post(a.url("/sessions")).json(&fleet(16, 20, 0.05)).send().await.unwrap();
+    assert_eq!(r.status(), 201);
+    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+    Some((a, b, id))
+}
+
 async fn state_via(s: &ChildServer, id: &str) -> reqwest::Response {
     client().get(s.url(&format!("/sessions/{id}"))).send().await.unwrap()
 }
@@ -247,13 +258,8 @@ async fn a_killed_holders_session_is_taken_over_and_every_command_through_either
 
 #[tokio::test]
 async fn a_stopping_replica_hands_its_session_to_another_at_once() {
-    let Some(url) = fresh_database() else { return };
     // A long lease: the hand-over must not wait for it.
-    let mut a = start(&url, "30");
-    let b = start(&url, "30");
-    let r = client().post(a.url("/sessions")).json(&fleet(16, 20, 0.05)).send().await.unwrap();
-    assert_eq!(r.status(), 201);
-    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+    let Some((mut a, b, id)) = two_replicas_and_a_session("30").await else { return };
     let r = client().post(b.url(&format!("/sessions/{id}/pause"))).json(&json!({})).send().await.unwrap();
     assert!(r.status().is_success(), "a command through B reaches A: {}", r.status());
     let paused: Value = client().get(a.url(&format!("/sessions/{id}"))).send().await.unwrap().json().await.unwrap();
@@ -594,12 +600,7 @@ async fn postgres_stopped_and_started_under_a_session_pauses_it_and_it_steps_on_
 #[tokio::test]
 async fn a_sessions_grpc_calls_through_another_replica_reach_its_holder() {
     use himap::service::grpc::pb::{self, planner_client::PlannerClient, session_command, session_reply};
-    let Some(url) = fresh_database() else { return };
-    let a = start(&url, "2");
-    let b = start(&url, "2");
-    let r = client().post(a.url("/sessions")).json(&fleet(16, 20, 0.05)).send().await.unwrap();
-    assert_eq!(r.status(), 201);
-    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+    let Some((a, b, id)) = two_replicas_and_a_session("2").await else { return };
     let grpc_b = format!("http://{}", b.grpc_addr.as_deref().expect("B's gRPC listener"));
     let mut via_b = PlannerClient::connect(grpc_b).await.unwrap();
 
@@ -646,12 +647,7 @@ async fn a_sessions_grpc_calls_through_another_replica_reach_its_holder() {
 
 #[tokio::test]
 async fn a_holder_that_stalls_past_its_lease_is_fenced_and_stops_the_session_its_successor_steps() {
-    let Some(url) = fresh_database() else { return };
-    let a = start(&url, "2");
-    let b = start(&url, "2");
-    let r = client().post(a.url("/sessions")).json(&fleet(16, 20, 0.05)).send().await.unwrap();
-    assert_eq!(r.status(), 201);
-    let id = r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_owned();
+    let Some((a, b, id)) = two_replicas_and_a_session("2").await else { return };
     let mut on_a = follow(&a, &id, 0).await;
     let mut seen = Vec::new();
     read_until(&mut on_a, 10, &mut seen).await;
