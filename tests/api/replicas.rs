@@ -689,3 +689,19 @@ async fn a_holder_that_stalls_past_its_lease_is_fenced_and_stops_the_session_its
     let through_a: Value = state_via(&a, &id).await.json().await.unwrap();
     assert!(through_a["last_event_id"].as_u64().unwrap() >= last_on_a, "{through_a}");
 }
+
+#[tokio::test]
+async fn a_paused_session_flooded_with_commands_that_change_nothing_keeps_its_lease() {
+    // Commands that change nothing write nothing, yet wait their turn in
+    // the store's writer: they must not hold the lease's renewal back.
+    let Some((a, b, id)) = two_replicas_and_a_session("2").await else { return };
+    let pause = || client().post(a.url(&format!("/sessions/{id}/pause"))).json(&json!({})).send();
+    assert!(pause().await.unwrap().status().is_success());
+    let flood_until = Instant::now() + Duration::from_secs(5);
+    while Instant::now() < flood_until {
+        assert!(pause().await.unwrap().status().is_success());
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(!b.metrics().await.contains("himap_session_takeovers_total 1"), "B took a session A held");
+    a.wait_for_metric("himap_session_leases", Duration::from_secs(5), |n| n == 1.0).await;
+}

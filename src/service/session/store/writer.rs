@@ -126,17 +126,21 @@ fn run(store: &dyn SessionStore, metrics: &Metrics, queue: Receiver<Job>, shared
     let mut closed = false;
     // When the store last refused, the next try.
     let mut retry_at: Option<Instant> = None;
+    // Leases (a store replicas share) are renewed by every commit, and by
+    // an empty one when none has been made for `renew_every`.
     let renew_every = store.renew_every();
+    let mut renewed_at = Instant::now();
     loop {
         // Waits for work; while writes wait for the store, only until the
-        // next try; with leases to renew, a third of a lease at most.
+        // next try; with leases to renew, only until they are due.
         let next = if then.is_empty() {
             match renew_every {
                 None => queue.recv().ok(),
-                Some(every) => match queue.recv_timeout(every) {
+                Some(every) => match queue.recv_timeout(every.saturating_sub(renewed_at.elapsed())) {
                     Ok(job) => Some(job),
                     Err(RecvTimeoutError::Timeout) => {
                         renew(store, metrics, shared);
+                        renewed_at = Instant::now();
                         continue;
                     }
                     Err(RecvTimeoutError::Disconnected) => None,
@@ -172,6 +176,12 @@ fn run(store: &dyn SessionStore, metrics: &Metrics, queue: Receiver<Job>, shared
             continue;
         }
         let mut fenced = Vec::new();
+        // Jobs with nothing to write (answers that wait their turn) come
+        // without a commit: they must not hold the renewal back.
+        if writes.is_empty() && renew_every.is_some_and(|every| renewed_at.elapsed() >= every) {
+            renew(store, metrics, shared);
+            renewed_at = Instant::now();
+        }
         if !writes.is_empty() {
             let started = Instant::now();
             match store.write(&writes) {
@@ -193,12 +203,15 @@ fn run(store: &dyn SessionStore, metrics: &Metrics, queue: Receiver<Job>, shared
                 }
             }
             retry_at = None;
+            renewed_at = Instant::now();
             metrics.store_write_seconds.observe(started.elapsed().as_secs_f64());
             metrics.store_bytes_written.inc_by(bytes as u64);
             writes.clear();
-        }
-        if down.swap(false, Ordering::AcqRel) {
-            tracing::info!("the session store takes writes again");
+            // Only a commit says the store is back (a batch of answers alone
+            // proves nothing).
+            if down.swap(false, Ordering::AcqRel) {
+                tracing::info!("the session store takes writes again");
+            }
         }
         lose(&fenced, shared);
         for (session, follow_up) in then.drain(..) {
