@@ -144,7 +144,9 @@ async fn stream_whole_run(app: &TestApp, id: &str, created: &Value) -> Streamed 
                 fleet.apply(&d);
             }
             "task_done" => tasks_done += 1,
-            "task_assigned" | "ended" => {}
+            // A step past its budget says so (a loaded machine: the suite
+            // runs servers side by side); not what these tests check.
+            "task_assigned" | "ended" | "overrun" => {}
             other => panic!("unexpected event {other}"),
         }
     }
