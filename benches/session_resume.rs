@@ -25,6 +25,8 @@
 mod args;
 #[path = "common/server.rs"]
 mod server;
+#[path = "common/store.rs"]
+mod store;
 
 use himap::core::formats::lorr::LorrProblem;
 use himap::core::Grid;
@@ -102,31 +104,9 @@ async fn state(client: &reqwest::Client, server: &Server, id: &str) -> Value {
     }
 }
 
-fn metric(text: &str, series: &str) -> f64 {
-    text.lines().find_map(|l| l.strip_prefix(series).and_then(|v| v.trim().parse().ok())).unwrap_or(f64::NAN)
-}
-
-/// The store's size: its files, or the PostgreSQL database's.
+/// The store's size in MiB.
 fn store_mib(o: &Opts, dir: &Path) -> f64 {
-    if !o.store.starts_with("postgres") {
-        return dir_mib(dir);
-    }
-    let url = o.store.clone();
-    // The blocking client runs a runtime of its own: off this one.
-    std::thread::spawn(move || {
-        let mut db = postgres::Client::connect(&url, postgres::NoTls).expect("the database");
-        let row = db.query_one("SELECT pg_database_size(current_database())", &[]).expect("its size");
-        row.get::<_, i64>(0) as f64 / (1 << 20) as f64
-    })
-    .join()
-    .expect("the size query")
-}
-
-fn dir_mib(dir: &Path) -> f64 {
-    let bytes: u64 = std::fs::read_dir(dir)
-        .map(|d| d.flatten().filter_map(|e| e.metadata().ok()).map(|m| m.len()).sum())
-        .unwrap_or(0);
-    bytes as f64 / (1 << 20) as f64
+    store::store_bytes(&o.store, dir) as f64 / (1 << 20) as f64
 }
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
@@ -180,7 +160,7 @@ async fn main() {
     let t_up = taken_up["t"].as_u64().unwrap();
     let metrics = client.get(format!("http://{}/metrics", second.addr)).send().await.expect("metrics");
     let metrics = metrics.text().await.unwrap_or_default();
-    let resume = metric(&metrics, "himap_session_resume_seconds_sum");
+    let resume = store::metric(&metrics, "himap_session_resume_seconds_sum");
     let restarted = Instant::now();
     let next = loop {
         let s = state(&client, &second, &id).await;
@@ -221,7 +201,7 @@ async fn take_over(o: &Opts, dir: &Path, client: &reqwest::Client, first: Server
     };
     let metrics = client.get(format!("http://{}/metrics", standby.addr)).send().await.expect("metrics");
     let metrics = metrics.text().await.unwrap_or_default();
-    let resume = metric(&metrics, "himap_session_resume_seconds_sum");
+    let resume = store::metric(&metrics, "himap_session_resume_seconds_sum");
     assert!(t_up >= t_seen, "the takeover took back step {t_seen} that a client had seen (it is at {t_up})");
     println!(
         "takeover (lease {} s): the standby answered {answered:.2} s after the kill at step {t_up} ({} steps past the last read), taken up in {resume:.3} s, first new step {next:.2} s after the kill",

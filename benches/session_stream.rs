@@ -22,6 +22,8 @@
 mod args;
 #[path = "common/server.rs"]
 mod server;
+#[path = "common/store.rs"]
+mod store;
 
 use eventsource_stream::Eventsource;
 use futures_util::StreamExt;
@@ -261,20 +263,11 @@ async fn main() {
     if o.store != "memory" {
         let metrics = client.get(format!("http://{}/metrics", server.addr)).send().await.expect("metrics");
         let text = metrics.text().await.unwrap_or_default();
-        let value = |series: &str| {
-            text.lines()
-                .find_map(|l| l.strip_prefix(series).and_then(|v| v.trim().parse::<f64>().ok()))
-                .unwrap_or(f64::NAN)
-        };
+        let value = |series: &str| store::metric(&text, series);
         let written = value("himap_store_written_bytes_total");
         let commits = value("himap_store_write_seconds_count");
         let commit_seconds = value("himap_store_write_seconds_sum");
-        let file: u64 = match o.store.starts_with("postgres") {
-            true => database_bytes(&o.store),
-            false => std::fs::read_dir(&data_dir)
-                .map(|d| d.flatten().filter_map(|e| e.metadata().ok()).map(|m| m.len()).sum())
-                .unwrap_or(0),
-        };
+        let file = store::store_bytes(&o.store, &data_dir);
         println!(
             "store: {:.1} KiB written per step ({:.1} MiB an hour at this step rate), {commits} commits of mean {:.2} ms, store size {:.1} MiB at the end",
             written / steps.max(1) as f64 / 1024.0,
@@ -284,17 +277,4 @@ async fn main() {
         );
     }
     let _ = std::fs::remove_dir_all(&data_dir);
-}
-
-/// The PostgreSQL database's size (the blocking client runs a runtime of
-/// its own: off this one).
-fn database_bytes(url: &str) -> u64 {
-    let url = url.to_owned();
-    std::thread::spawn(move || {
-        let mut db = postgres::Client::connect(&url, postgres::NoTls).expect("the database");
-        let row = db.query_one("SELECT pg_database_size(current_database())", &[]).expect("its size");
-        row.get::<_, i64>(0) as u64
-    })
-    .join()
-    .expect("the size query")
 }

@@ -66,10 +66,9 @@ pub(super) fn outgoing<T>(state: &AppState, message: T) -> tonic::Request<T> {
     let metadata = request.metadata_mut();
     metadata.insert(FORWARDED_NAME, MetadataValue::from_static("1"));
     let token = state.settings.server.auth_token.expose();
-    if let Ok(bearer) = MetadataValue::try_from(format!("Bearer {token}")) {
-        if !token.is_empty() {
-            metadata.insert("authorization", bearer);
-        }
+    if let Some(bearer) = (!token.is_empty()).then(|| MetadataValue::try_from(format!("Bearer {token}")).ok()).flatten()
+    {
+        metadata.insert("authorization", bearer);
     }
     request
 }

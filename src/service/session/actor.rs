@@ -501,21 +501,14 @@ impl Actor {
                 result.map_err(|e| e.to_string())?;
                 self.commit(None, reported, || {});
             }
-            Entry::Paused => {
-                let paused = self.pause();
-                self.commit(None, paused.into_iter().collect(), || {});
-            }
-            Entry::Resumed => {
-                let resumed = self.resume();
-                self.commit(None, resumed.into_iter().collect(), || {});
-            }
-            Entry::StorePaused => {
-                let paused = self.pause_for_store();
-                self.commit(None, paused.into_iter().collect(), || {});
-            }
-            Entry::StoreResumed => {
-                let resumed = self.resume_for_store();
-                self.commit(None, resumed.into_iter().collect(), || {});
+            Entry::Paused | Entry::Resumed | Entry::StorePaused | Entry::StoreResumed => {
+                let changed = match entry {
+                    Entry::Paused => self.pause(),
+                    Entry::Resumed => self.resume(),
+                    Entry::StorePaused => self.pause_for_store(),
+                    _ => self.resume_for_store(),
+                };
+                self.commit(None, changed.into_iter().collect(), || {});
             }
         }
         Ok(())

@@ -15,7 +15,7 @@ use crate::service::session::once::{self, Answer, Claim, Stamp};
 use crate::service::session::replies;
 use crate::service::session::session_events::Snapshot;
 use crate::service::session::session_request::{self as parse, describe};
-use crate::service::session::store::{Creation, Stored};
+use crate::service::session::store::{Creation, SessionStore, Stored};
 use crate::service::session::TakenUp;
 use crate::service::session::{AskError, SessionHandle, StartError};
 use crate::service::state::AppState;
@@ -96,8 +96,7 @@ pub async fn resume_all(state: &Arc<AppState>) -> usize {
 /// it shuts down. A session let go is taken within a sweep; one whose
 /// holder died, within its lease and a sweep.
 pub fn sweep_for_takeovers(state: &Arc<AppState>) {
-    let Some(renew) = state.sessions.writer().and_then(|w| w.store().renew_every()) else { return };
-    let every = renew.min(SWEEP_EVERY);
+    let Some(every) = state.sessions.writer().and_then(|w| sweep_every(&**w.store())) else { return };
     let state = state.clone();
     tokio::spawn(async move {
         let mut ticks = tokio::time::interval(every);
@@ -116,7 +115,13 @@ pub fn sweep_for_takeovers(state: &Arc<AppState>) {
 }
 
 /// The takeover sweep's longest period: one indexed query a second per replica.
-pub const SWEEP_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+const SWEEP_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// How often the takeover sweep runs on `store` (None: a store one process
+/// holds has no leases and nothing to take over).
+pub fn sweep_every(store: &dyn SessionStore) -> Option<std::time::Duration> {
+    Some(store.renew_every()?.min(SWEEP_EVERY))
+}
 
 async fn take_up(state: &Arc<AppState>, takeover: bool) -> usize {
     let Some(writer) = state.sessions.writer() else { return 0 };

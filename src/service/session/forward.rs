@@ -101,9 +101,9 @@ impl Unlocated {
 /// How long a request waits for a session to change hands: a lease, two
 /// sweeps and a second.
 pub fn patience(state: &AppState, store: &dyn SessionStore) -> Option<Duration> {
-    let renew = store.renew_every()?;
+    let sweep = super::api::sweep_every(store)?;
     let lease = Duration::from_secs_f64(state.settings.sessions.lease_seconds);
-    Some(lease + 2 * renew.min(super::api::SWEEP_EVERY) + Duration::from_secs(1))
+    Some(lease + 2 * sweep + Duration::from_secs(1))
 }
 
 /// Where session `id` is, waiting (until `give_up`) while it changes hands:

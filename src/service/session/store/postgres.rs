@@ -176,20 +176,18 @@ impl SessionStore for PostgresStore {
             };
             for write in writes {
                 let id = write.session();
-                if let Write::Create { creation, .. } = write {
-                    create(&mut tx, id, creation, &self.replica)?;
-                    holding.insert(id);
-                    outcome.created.push(id);
-                    continue;
-                }
-                if !holding.contains(&id) {
-                    if !outcome.fenced.contains(&id) {
-                        outcome.fenced.push(id);
-                    }
-                    continue;
-                }
                 match write {
-                    Write::Create { .. } => {}
+                    Write::Create { creation, .. } => {
+                        create(&mut tx, id, creation, &self.replica)?;
+                        holding.insert(id);
+                        outcome.created.push(id);
+                    }
+                    // Not (or no longer) this replica's: refused, named once.
+                    _ if !holding.contains(&id) => {
+                        if !outcome.fenced.contains(&id) {
+                            outcome.fenced.push(id);
+                        }
+                    }
                     Write::Entry { index, entry, .. } => {
                         tx.execute(
                             "INSERT INTO entries (session, idx, body) VALUES ($1, $2, $3)",
